@@ -1,0 +1,1 @@
+"""Subcommands of the ``needlebot`` command line, one module each."""

@@ -1,0 +1,91 @@
+"""The interface where controllers and the closed loop meet.
+
+A controller is built once per run by a factory ``factory(context, **settings) -> Controller``
+(see :mod:`needlebot.controllers.registry`) and then driven by the loop at the control period:
+
+>>> ctrl.reset(measurement, u0)            # once, at t = 0, plant at rest
+>>> u = ctrl.step(measurement, reference)  # every Ts; returns the 4 motor-angle commands (rad)
+
+Conventions (SI):
+- axis order everywhere is (x_a, y_a, x_b, y_b);
+- a command is the motor angle beta (rad) that the motor driver's position servo holds; the block
+  moves ``lead / (2 pi)`` metres per radian (``ControlContext.m_per_rad``);
+- ``reference`` has shape ``(controller.preview_steps, 4)``: row ``i`` is the desired block
+  position (m) at ``t_k + i * Ts``; the loop holds the last value past the end of a run.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Protocol, runtime_checkable
+
+import numpy as np
+
+from needlebot.kinematics import Geometry
+
+if TYPE_CHECKING:  # pragma: no cover
+    from needlebot.identification import PlantModel
+
+
+@dataclass(frozen=True)
+class Measurement:
+    """What the controller sees at one control instant.
+
+    Attributes:
+        time_s: time of the sample (s).
+        blocks_m: (4,) encoder readings of the block positions (m), quantised and noisy,
+            possibly delayed.
+        tip_m: (3,) imaging (CT) measurement of the needle tip (m), or None when no new image.
+    """
+
+    time_s: float
+    blocks_m: np.ndarray
+    tip_m: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class ControlContext:
+    """Everything a controller may know about the system when it is built.
+
+    Attributes:
+        ts_s: control period Ts (s).
+        geometry: the robot's kinematics.
+        m_per_rad: lead-screw ratio, block travel per motor radian (m/rad).
+        model: the identified 4-axis model (``needlebot.identification.PlantModel``), or None.
+        delay_s: the command transport delay that the loop injects (s); a controller that does
+            not compensate delay ignores it.
+        u_min_rad, u_max_rad: (4,) motor-angle command limits (rad), the blocks' travel.
+    """
+
+    ts_s: float
+    geometry: Geometry
+    m_per_rad: float
+    model: PlantModel | None = None
+    delay_s: float = 0.0
+    u_min_rad: np.ndarray = field(default_factory=lambda: np.full(4, -np.inf))
+    u_max_rad: np.ndarray = field(default_factory=lambda: np.full(4, np.inf))
+
+    @property
+    def delay_steps(self) -> int:
+        """The delay in whole control periods (rounded)."""
+        return int(round(self.delay_s / self.ts_s))
+
+
+@runtime_checkable
+class Controller(Protocol):
+    """A controller plug-in. ``preview_steps`` is how many reference rows it wants (>= 1)."""
+
+    name: str
+    preview_steps: int
+
+    def reset(self, measurement: Measurement, u0_rad: np.ndarray) -> None:
+        """Start a run: the plant is at rest at ``measurement`` holding the command ``u0_rad``."""
+        ...
+
+    def step(self, measurement: Measurement, reference_m: np.ndarray) -> np.ndarray:
+        """Return the (4,) motor-angle command (rad) for this control period."""
+        ...
+
+    def stats(self) -> dict[str, float]:
+        """Counters for the run log (e.g. solver failures); may be empty."""
+        ...
