@@ -14,9 +14,7 @@ import sys
 from collections.abc import Sequence
 
 #: Subcommand modules, in the order ``needlebot --help`` lists them.
-COMMANDS: tuple[str, ...] = (
-    "workspace",
-)
+COMMANDS: tuple[str, ...] = ("workspace",)
 
 
 class UsageError(ValueError):

@@ -47,7 +47,9 @@ class Geometry:
         for name in ("d", "h", "travel_a", "travel_b"):
             value = getattr(self, name)
             if not np.isfinite(value) or value <= 0:
-                raise ValueError(f"Geometry.{name} must be a positive finite length in m, got {value!r}")
+                raise ValueError(
+                    f"Geometry.{name} must be a positive finite length in m, got {value!r}"
+                )
 
     # ------------------------------------------------------------------ limits
     @property
@@ -179,8 +181,10 @@ class Geometry:
         """The admissible heading closest in angle to ``phi0`` (|p_b| grows with that angle)."""
         deltas = np.linspace(-np.pi, np.pi, _CIRCLE_SAMPLES, endpoint=False)
         ok = np.array(
-            [self.travel_violation(self._q_on_circle(t_xy, rho, z_t, phi0 + dp)) is None
-             for dp in deltas]
+            [
+                self.travel_violation(self._q_on_circle(t_xy, rho, z_t, phi0 + dp)) is None
+                for dp in deltas
+            ]
         )
         if not ok.any():
             return None
@@ -224,7 +228,9 @@ class Geometry:
         q = np.array([p_a[0], p_a[1], p_b[0], p_b[1]])
         violation = self.travel_violation(q)
         if violation:
-            raise UnreachableError(f"needle path {self._mm(e)} -> {self._mm(g)} unreachable: {violation}")
+            raise UnreachableError(
+                f"needle path {self._mm(e)} -> {self._mm(g)} unreachable: {violation}"
+            )
         return q
 
     # ------------------------------------------------------------------ helpers
@@ -232,7 +238,9 @@ class Geometry:
     def _check_point(p: ArrayLike, what: str) -> np.ndarray:
         arr = np.asarray(p, dtype=float)
         if arr.shape != (3,):
-            raise UnreachableError(f"{what} must have 3 coordinates (x, y, z) in m, got shape {arr.shape}")
+            raise UnreachableError(
+                f"{what} must have 3 coordinates (x, y, z) in m, got shape {arr.shape}"
+            )
         if not np.all(np.isfinite(arr)):
             raise UnreachableError(f"{what} {arr.tolist()} is not finite (NaN or inf)")
         return arr

@@ -1,0 +1,291 @@
+"""ARX models of the motor axes and their state-space forms (paper §3.1, eqs. 20 and 28–32).
+
+Convention (SISO, one axis), u = commanded motor angle (rad), y = block position (m), both at
+the sample time Ts; u(k) is the command applied over [t_k, t_k + Ts), y(k) the encoder at t_k:
+
+    y(k) + a_1 y(k-1) + ... + a_na y(k-na) = b_0 u(k-nk) + ... + b_(nb-1) u(k-nk-nb+1) + e(k)
+
+The paper's form is na = n, nb = 1, nk = 0.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import ArrayLike
+from scipy.linalg import block_diag
+
+AXIS_NAMES: tuple[str, str, str, str] = ("x_a", "y_a", "x_b", "y_b")
+
+
+@dataclass(frozen=True, eq=False)
+class StateSpace:
+    """Discrete LTI model x(k+1) = A x(k) + B u(k), y(k) = C x(k) + D u(k), sample time ts_s (s).
+
+    Shapes: A (n, n), B (n, m), C (p, n), D (p, m).
+    """
+
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    D: np.ndarray
+    ts_s: float
+
+    def __post_init__(self) -> None:
+        n, m = self.B.shape
+        if self.A.shape != (n, n) or self.C.shape[1] != n or self.D.shape != (self.C.shape[0], m):
+            raise ValueError(
+                f"inconsistent state-space shapes A{self.A.shape} B{self.B.shape} "
+                f"C{self.C.shape} D{self.D.shape}"
+            )
+
+    @property
+    def n_states(self) -> int:
+        return self.A.shape[0]
+
+    def simulate(self, u: ArrayLike, x0: ArrayLike | None = None) -> np.ndarray:
+        """Outputs (N, p) for inputs ``u`` (N, m) from state ``x0`` (n,) (zeros by default)."""
+        u = np.asarray(u, dtype=float)
+        if u.ndim == 1:
+            u = u[:, None]
+        if u.shape[1] != self.B.shape[1]:
+            raise ValueError(f"u must have shape (N, {self.B.shape[1]}), got {u.shape}")
+        x = np.zeros(self.n_states) if x0 is None else np.asarray(x0, dtype=float).copy()
+        y = np.empty((len(u), self.C.shape[0]))
+        for k, uk in enumerate(u):
+            y[k] = self.C @ x + self.D @ uk
+            x = self.A @ x + self.B @ uk
+        return y
+
+
+@dataclass(frozen=True, eq=False)
+class ARXModel:
+    """One axis's ARX model (see the module docstring for the convention).
+
+    Attributes:
+        a: (na,) output coefficients a_1..a_na.
+        b: (nb,) input coefficients b_0..b_(nb-1) (m/rad).
+        nk: input delay in samples.
+        ts_s: sample time (s).
+        history: (N, na + nb) parameter estimates per sample (Kalman filter), or None.
+        noise_std: std of the equation error e(k) on the estimation data (m), or None.
+    """
+
+    a: np.ndarray
+    b: np.ndarray
+    nk: int = 0
+    ts_s: float = 0.01
+    history: np.ndarray | None = field(default=None, repr=False)
+    noise_std: float | None = None
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "a", np.atleast_1d(np.asarray(self.a, dtype=float)))
+        object.__setattr__(self, "b", np.atleast_1d(np.asarray(self.b, dtype=float)))
+        if self.a.ndim != 1 or self.b.ndim != 1 or len(self.b) < 1:
+            raise ValueError("ARX coefficients a and b must be 1-D, with at least one b")
+        if self.nk < 0:
+            raise ValueError(f"input delay nk must be >= 0, got {self.nk}")
+        if not (np.all(np.isfinite(self.a)) and np.all(np.isfinite(self.b))):
+            raise ValueError("ARX coefficients must be finite")
+
+    @property
+    def na(self) -> int:
+        return len(self.a)
+
+    @property
+    def nb(self) -> int:
+        return len(self.b)
+
+    @property
+    def theta(self) -> np.ndarray:
+        """(na + nb,) parameter vector [a_1..a_na, b_0..b_(nb-1)]."""
+        return np.concatenate([self.a, self.b])
+
+    @property
+    def static_gain(self) -> float:
+        """DC gain sum(b) / (1 + sum(a)) (m/rad)."""
+        return float(self.b.sum() / (1.0 + self.a.sum()))
+
+    @property
+    def n_past_inputs(self) -> int:
+        """How many past inputs u(k-1), u(k-2), ... the output equation needs."""
+        return max(self.nk + self.nb - 1, 0)
+
+    # ------------------------------------------------------------------ prediction
+    def predict(self, u: ArrayLike, y: ArrayLike) -> np.ndarray:
+        """One-step-ahead predictions (N,) from measured ``u`` and ``y`` (N,); the first
+        ``max(na, nk + nb - 1)`` samples use zeros for the unknown past."""
+        u, y = np.asarray(u, dtype=float), np.asarray(y, dtype=float)
+        yhat = np.zeros(len(y))
+        for k in range(len(y)):
+            yhat[k] = self._equation(k, u, y)
+        return yhat
+
+    def simulate(self, u: ArrayLike, y_init: ArrayLike | None = None) -> np.ndarray:
+        """Free-run simulation (N,) driven by ``u`` (N,); ``y_init`` seeds the first samples
+        (their count is taken as known outputs), zeros otherwise."""
+        u = np.asarray(u, dtype=float)
+        y = np.zeros(len(u))
+        n0 = 0
+        if y_init is not None:
+            y_init = np.asarray(y_init, dtype=float)
+            n0 = len(y_init)
+            y[:n0] = y_init
+        for k in range(n0, len(u)):
+            y[k] = self._equation(k, u, y)
+        return y
+
+    def _equation(self, k: int, u: np.ndarray, y: np.ndarray) -> float:
+        total = 0.0
+        for i, ai in enumerate(self.a, start=1):
+            if k - i >= 0:
+                total -= ai * y[k - i]
+        for j, bj in enumerate(self.b):
+            idx = k - self.nk - j
+            if idx >= 0:
+                total += bj * u[idx]
+        return total
+
+    # ------------------------------------------------------------------ state space
+    def state_space(self) -> StateSpace:
+        """A realisation whose state is measurable from past data:
+        x(k) = [y(k-1), ..., y(k-na), u(k-1), ..., u(k-m)] with m = ``n_past_inputs``.
+
+        y(k) = C x(k) + D u(k), with D = b_0 when nk = 0 (the paper's feedthrough) and 0 otherwise.
+        """
+        na, m = self.na, self.n_past_inputs
+        n = na + m
+        # Row vector of the output equation over [y past, u past] and the current input.
+        c = np.zeros(n)
+        c[:na] = -self.a
+        d = 0.0
+        for j, bj in enumerate(self.b):
+            lag = self.nk + j  # u(k - lag)
+            if lag == 0:
+                d = bj
+            else:
+                c[na + lag - 1] = bj
+        A = np.zeros((n, n))
+        B = np.zeros((n, 1))
+        if na:
+            A[0] = c
+            B[0, 0] = d
+            A[1:na, 0 : na - 1] = np.eye(na - 1)
+        if m:
+            B[na, 0] = 1.0
+            A[na + 1 : n, na : n - 1] = np.eye(m - 1)
+        return StateSpace(A, B, c[None, :], np.array([[d]]), self.ts_s)
+
+    def state_from_history(self, y_past: ArrayLike, u_past: ArrayLike) -> np.ndarray:
+        """State of :meth:`state_space` from ``y_past`` = [y(k-1), y(k-2), ...] (>= na values)
+        and ``u_past`` = [u(k-1), u(k-2), ...] (>= n_past_inputs values), newest first."""
+        y_past = np.asarray(y_past, dtype=float)
+        u_past = np.asarray(u_past, dtype=float)
+        if len(y_past) < self.na or len(u_past) < self.n_past_inputs:
+            raise ValueError(
+                f"need {self.na} past outputs and {self.n_past_inputs} past inputs, "
+                f"got {len(y_past)} and {len(u_past)}"
+            )
+        return np.concatenate([y_past[: self.na], u_past[: self.n_past_inputs]])
+
+    def companion(self) -> StateSpace:
+        """The paper's companion form (eqs. 28–30) for nb = 1: A companion of a, B = [0..0 b_0]^T,
+        C = [0..0 1]. In the paper's reading C x(k+1) = y(k) (the state holds past outputs)."""
+        if self.nb != 1:
+            raise ValueError("the paper's companion form (eqs. 28-30) has one input term, nb = 1")
+        n = self.na
+        A = np.zeros((n, n))
+        A[:-1, 1:] = np.eye(n - 1)
+        A[-1] = -self.a[::-1]
+        B = np.zeros((n, 1))
+        B[-1, 0] = self.b[0]
+        C = np.zeros((1, n))
+        C[0, -1] = 1.0
+        return StateSpace(A, B, C, np.zeros((1, 1)), self.ts_s)
+
+    # ------------------------------------------------------------------ (de)serialisation
+    def to_dict(self) -> dict:
+        return {
+            "a": self.a.tolist(),
+            "b": self.b.tolist(),
+            "nk": int(self.nk),
+            "ts_s": float(self.ts_s),
+            "noise_std": None if self.noise_std is None else float(self.noise_std),
+            "static_gain": self.static_gain,
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict) -> ARXModel:
+        return cls(
+            a=np.asarray(data["a"], dtype=float),
+            b=np.asarray(data["b"], dtype=float),
+            nk=int(data.get("nk", 0)),
+            ts_s=float(data["ts_s"]),
+            noise_std=data.get("noise_std"),
+        )
+
+
+@dataclass(frozen=True, eq=False)
+class PlantModel:
+    """The identified 4-axis model: one :class:`ARXModel` per axis (x_a, y_a, x_b, y_b),
+    block-diagonal as a MIMO model (paper eqs. 31–32, 38–40). Units: u in rad, y in m."""
+
+    axes: tuple[ARXModel, ...]
+    ts_s: float = 0.01
+    meta: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if len(self.axes) != 4:
+            raise ValueError(f"a PlantModel has 4 axes {AXIS_NAMES}, got {len(self.axes)}")
+        for name, axis in zip(AXIS_NAMES, self.axes, strict=True):
+            if abs(axis.ts_s - self.ts_s) > 1e-12:
+                raise ValueError(f"axis {name} has Ts = {axis.ts_s} s, the model {self.ts_s} s")
+
+    def state_space(self) -> StateSpace:
+        """Block-diagonal MIMO realisation of the axes' :meth:`ARXModel.state_space`."""
+        parts = [ax.state_space() for ax in self.axes]
+        return StateSpace(
+            block_diag(*[p.A for p in parts]),
+            block_diag(*[p.B for p in parts]),
+            block_diag(*[p.C for p in parts]),
+            block_diag(*[p.D for p in parts]),
+            self.ts_s,
+        )
+
+    def companion(self) -> StateSpace:
+        """Block-diagonal MIMO form of the paper's companion models (eqs. 31–32)."""
+        parts = [ax.companion() for ax in self.axes]
+        return StateSpace(
+            block_diag(*[p.A for p in parts]),
+            block_diag(*[p.B for p in parts]),
+            block_diag(*[p.C for p in parts]),
+            block_diag(*[p.D for p in parts]),
+            self.ts_s,
+        )
+
+    def to_dict(self) -> dict:
+        return {
+            "ts_s": float(self.ts_s),
+            "units": {"u": "rad (motor angle command)", "y": "m (block position)", "t": "s"},
+            "convention": "y(k) + sum a_i y(k-i) = sum_j b_j u(k-nk-j) + e(k)",
+            "axes": {name: ax.to_dict() for name, ax in zip(AXIS_NAMES, self.axes, strict=True)},
+            "meta": self.meta,
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict) -> PlantModel:
+        try:
+            axes = tuple(ARXModel.from_dict(data["axes"][name]) for name in AXIS_NAMES)
+            return cls(axes=axes, ts_s=float(data["ts_s"]), meta=dict(data.get("meta", {})))
+        except KeyError as exc:
+            raise ValueError(f"model data lacks {exc}") from None
+
+    def to_json(self, path: str | Path) -> None:
+        Path(path).write_text(json.dumps(self.to_dict(), indent=2) + "\n")
+
+    @classmethod
+    def from_json(cls, path: str | Path) -> PlantModel:
+        return cls.from_dict(json.loads(Path(path).read_text()))

@@ -1,0 +1,378 @@
+"""The closed loop: physics at its own step, the controller at Ts, latency injected on purpose.
+
+Timeline (SI): the physics steps every ``plant.timestep_s`` (1 ms); at each control instant
+``t_k = k * Ts`` the loop samples the sensors, hands the controller a :class:`Measurement` and the
+reference preview, and sends the returned motor-angle command to the motor drivers through a
+transport delay of ``command_delay_ms`` (1 ms resolution: the command sent at t_k takes effect at
+physics step ``t_k + delay``). The measurement may be delayed and jittered too. Every random source
+draws from generators seeded from ``LoopParams.seed``.
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from needlebot.controllers.base import Controller, Measurement
+from needlebot.plant import Plant
+
+#: Longest transport delay accepted (ms).
+MAX_DELAY_MS = 1000
+
+
+class LoopError(RuntimeError):
+    """The run could not go on (a non-finite command, a diverging plant); ``log`` holds the
+    samples recorded up to the failure, so no result is lost."""
+
+    def __init__(self, message: str, log: LoopLog):
+        super().__init__(message)
+        self.log = log
+
+
+@dataclass(frozen=True)
+class ImagingParams:
+    """CT imaging of the needle tip: a slower, noisy, delayed measurement.
+
+    Attributes:
+        enabled: deliver tip images to the controller at all.
+        period_s: time between images (s); rounded to whole control periods.
+        noise_m: std of the Gaussian noise per coordinate (m).
+        delay_s: latency from capture to delivery (s); rounded to whole control periods.
+    """
+
+    enabled: bool = False
+    period_s: float = 0.5
+    noise_m: float = 0.2e-3
+    delay_s: float = 0.3
+
+
+@dataclass(frozen=True)
+class LoopParams:
+    """Timing and latency of one closed-loop run.
+
+    Attributes:
+        ts_s: control period (s); a whole number of physics steps.
+        duration_s: run length (s); samples at 0, Ts, ..., duration.
+        command_delay_ms: transport delay of the command, controller -> motor driver (ms, 0-1000).
+        measurement_delay_ms: delay of the encoder reading reaching the controller (ms).
+        measurement_jitter_ms: extra measurement delay drawn uniformly from 0..jitter (ms).
+        imaging: the optional CT tip measurement.
+        seed: seed of the loop's own random sources (jitter, imaging noise).
+    """
+
+    ts_s: float = 0.01
+    duration_s: float = 10.0
+    command_delay_ms: float = 0
+    measurement_delay_ms: float = 0
+    measurement_jitter_ms: float = 0
+    imaging: ImagingParams = field(default_factory=ImagingParams)
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        for name in ("command_delay_ms", "measurement_delay_ms", "measurement_jitter_ms"):
+            value = getattr(self, name)
+            if not np.isfinite(value) or value < 0:
+                raise ValueError(f"{name} must be a non-negative number of ms, got {value!r}")
+            if value > MAX_DELAY_MS:
+                raise ValueError(f"{name} = {value} ms is beyond the {MAX_DELAY_MS} ms limit")
+        if self.ts_s <= 0 or self.duration_s <= 0:
+            raise ValueError("ts_s and duration_s must be positive")
+
+
+@dataclass(eq=False)
+class LoopLog:
+    """Every signal of a run, one row per control instant (SI units; shapes in brackets).
+
+    t_s [N], reference_m [N, 4], command_sent_rad [N, 4] (what the controller returned at t_k),
+    command_applied_rad [N, 4] (what the motor drivers held at t_k), measured_m [N, 4] (what the
+    controller saw), blocks_m [N, 4] (true block positions), tip_m [N, 3] (true physics tip),
+    solve_time_s [N] (wall time of ``controller.step``), and ``applied_changes``: the physics-step
+    index and value of every change of the applied command, to check the delay to 1 ms.
+    """
+
+    t_s: np.ndarray
+    reference_m: np.ndarray
+    command_sent_rad: np.ndarray
+    command_applied_rad: np.ndarray
+    measured_m: np.ndarray
+    blocks_m: np.ndarray
+    tip_m: np.ndarray
+    solve_time_s: np.ndarray
+    applied_change_step: np.ndarray
+    applied_change_value_rad: np.ndarray
+    physics_dt_s: float
+    controller: str = ""
+    command_delay_ms: float = 0.0
+    stats: dict = field(default_factory=dict)
+    wall_time_s: float = 0.0
+    completed: bool = True
+
+    def truncated(self, n: int) -> LoopLog:
+        """The first ``n`` samples (used to keep what was recorded before a failure)."""
+        keep = self.applied_change_step <= (n * self._steps_per_sample() if n else 0)
+        return LoopLog(
+            **{
+                name: getattr(self, name)[:n]
+                for name in (
+                    "t_s",
+                    "reference_m",
+                    "command_sent_rad",
+                    "command_applied_rad",
+                    "measured_m",
+                    "blocks_m",
+                    "tip_m",
+                    "solve_time_s",
+                )
+            },
+            applied_change_step=self.applied_change_step[keep],
+            applied_change_value_rad=self.applied_change_value_rad[keep],
+            physics_dt_s=self.physics_dt_s,
+            controller=self.controller,
+            command_delay_ms=self.command_delay_ms,
+            stats=dict(self.stats),
+            wall_time_s=self.wall_time_s,
+            completed=False,
+        )
+
+    def _steps_per_sample(self) -> int:
+        if len(self.t_s) < 2:
+            return 1
+        return int(round((self.t_s[1] - self.t_s[0]) / self.physics_dt_s))
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """All array signals by name (for ``np.savez``)."""
+        return {
+            "t_s": self.t_s,
+            "reference_m": self.reference_m,
+            "command_sent_rad": self.command_sent_rad,
+            "command_applied_rad": self.command_applied_rad,
+            "measured_m": self.measured_m,
+            "blocks_m": self.blocks_m,
+            "tip_m": self.tip_m,
+            "solve_time_s": self.solve_time_s,
+            "applied_change_step": self.applied_change_step,
+            "applied_change_value_rad": self.applied_change_value_rad,
+        }
+
+    def save_npz(self, path: str | Path) -> Path:
+        """Write every signal to ``path`` (.npz) atomically; returns the path."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(path.name + ".tmp.npz")
+        np.savez_compressed(
+            tmp,
+            **self.arrays(),
+            physics_dt_s=self.physics_dt_s,
+            controller=np.array(self.controller),
+            command_delay_ms=self.command_delay_ms,
+            completed=self.completed,
+        )
+        tmp.replace(path)
+        return path
+
+
+#: Called after each control instant with (plant, k, t_s); e.g. a video recorder.
+Observer = Callable[[Plant, int, float], None]
+
+
+def run_loop(
+    plant: Plant,
+    controller: Controller,
+    reference_m: np.ndarray,
+    params: LoopParams = LoopParams(),
+    q0_m: np.ndarray | None = None,
+    observer: Observer | None = None,
+) -> LoopLog:
+    """Run ``controller`` on ``plant`` tracking ``reference_m`` (N, 4) (m, one row per Ts).
+
+    The plant is reset at rest to ``q0_m`` (default: the reference's first row). The run has
+    ``round(duration / Ts) + 1`` samples; the reference is held at its last row past its end.
+
+    Raises:
+        ValueError: bad timing (Ts not a whole number of physics steps, a delay finer than the
+            physics step) or a reference of the wrong shape.
+        LoopError: the controller returned a non-finite command or the physics diverged; the
+            error's ``log`` has the samples recorded so far.
+    """
+    dt = plant.timestep_s
+    n_sub = _whole_steps(params.ts_s, dt, "control period ts_s")
+    delay_steps = _whole_steps(
+        params.command_delay_ms * 1e-3, dt, "command_delay_ms", allow_zero=True
+    )
+    meas_delay_steps = _whole_steps(
+        params.measurement_delay_ms * 1e-3, dt, "measurement_delay_ms", allow_zero=True
+    )
+    jitter_steps = _whole_steps(
+        params.measurement_jitter_ms * 1e-3, dt, "measurement_jitter_ms", allow_zero=True
+    )
+    reference_m = np.asarray(reference_m, dtype=float)
+    if reference_m.ndim != 2 or reference_m.shape[1] != 4 or len(reference_m) == 0:
+        raise ValueError(f"reference must have shape (N, 4), got {reference_m.shape}")
+    if not np.all(np.isfinite(reference_m)):
+        raise ValueError("reference contains NaN or inf")
+
+    n = int(round(params.duration_s / params.ts_s)) + 1
+    preview = max(int(getattr(controller, "preview_steps", 1)), 1)
+    # reference padded by holding its last row, so that every preview slice exists
+    total = n + preview
+    if len(reference_m) < total:
+        reference_m = np.vstack(
+            [reference_m, np.repeat(reference_m[-1:], total - len(reference_m), 0)]
+        )
+
+    rng = np.random.default_rng(params.seed)
+    q0 = reference_m[0] if q0_m is None else np.asarray(q0_m, dtype=float)
+    plant.reset(q0)
+    u0 = plant.motor_angles_rad().copy()
+    plant.set_command(u0)
+
+    # Per-step encoder history is needed only when the measurement delay is not a whole number
+    # of control periods or is jittered; otherwise the control-instant samples suffice.
+    fine_history = (meas_delay_steps % n_sub != 0) or jitter_steps > 0
+    max_lag = meas_delay_steps + jitter_steps
+    fine_enc: list[np.ndarray] = []
+
+    log = _empty_log(n, dt, controller, params)
+    pending: list[tuple[int, np.ndarray]] = []  # (physics step at which it applies, command)
+    applied = u0.copy()
+    change_steps: list[int] = [0]
+    change_values: list[np.ndarray] = [u0.copy()]
+
+    img = params.imaging
+    img_period = max(int(round(img.period_s / params.ts_s)), 1)
+    img_delay = int(round(img.delay_s / params.ts_s))
+    img_queue: list[tuple[int, np.ndarray]] = []
+
+    enc_at_instants = np.empty((n, 4))
+    wall0 = time.perf_counter()
+    step = 0
+    for k in range(n):
+        t_k = k * params.ts_s
+        enc_now = plant.encoders_m()
+        enc_at_instants[k] = enc_now
+        if fine_history:
+            fine_enc.append(enc_now)
+        lag = meas_delay_steps + (int(rng.integers(0, jitter_steps + 1)) if jitter_steps else 0)
+        if lag == 0:
+            measured = enc_now
+        elif not fine_history:
+            measured = enc_at_instants[max(k - lag // n_sub, 0)]
+        else:
+            measured = fine_enc[max(len(fine_enc) - 1 - lag, 0)]
+        tip_true = plant.tip_m()
+        tip_meas = None
+        if img.enabled:
+            if k % img_period == 0:
+                noisy = tip_true + rng.normal(0.0, img.noise_m, 3)
+                img_queue.append((k + img_delay, noisy))
+            while img_queue and img_queue[0][0] <= k:
+                tip_meas = img_queue.pop(0)[1]
+        meas = Measurement(time_s=t_k, blocks_m=measured.copy(), tip_m=tip_meas)
+
+        log.t_s[k] = t_k
+        log.reference_m[k] = reference_m[k]
+        log.measured_m[k] = measured
+        log.blocks_m[k] = plant.blocks_m()
+        log.tip_m[k] = tip_true
+
+        if k == 0:
+            controller.reset(meas, u0.copy())
+        t0 = time.perf_counter()
+        u = np.asarray(controller.step(meas, reference_m[k : k + preview]), dtype=float)
+        log.solve_time_s[k] = time.perf_counter() - t0
+        if u.shape != (4,) or not np.all(np.isfinite(u)):
+            log.command_sent_rad[k] = np.nan
+            raise LoopError(
+                f"controller {log.controller!r} returned a bad command at t = {t_k:.3f} s: "
+                f"{np.array2string(np.atleast_1d(u), precision=4)} (need 4 finite motor angles)",
+                _finish(log, k + 1, change_steps, change_values, controller, wall0),
+            )
+        log.command_sent_rad[k] = u
+        pending.append((step + delay_steps, u.copy()))
+        while pending and pending[0][0] <= step:
+            applied = pending.pop(0)[1]
+            plant.set_command(applied)
+            change_steps.append(step)
+            change_values.append(applied.copy())
+        log.command_applied_rad[k] = applied  # in force over [t_k, t_k + dt)
+        if observer is not None:
+            observer(plant, k, t_k)
+        if k == n - 1:
+            break
+
+        end = step + n_sub
+        # advance the physics to the next control instant, switching the applied command at the
+        # exact physics step each pending command comes due
+        while step < end:
+            while pending and pending[0][0] <= step:
+                applied = pending.pop(0)[1]
+                plant.set_command(applied)
+                change_steps.append(step)
+                change_values.append(applied.copy())
+            next_change = pending[0][0] if pending else end
+            chunk = min(end, max(next_change, step + 1)) - step
+            if fine_history:
+                for _ in range(chunk):
+                    plant.step(1)
+                    fine_enc.append(plant.encoders_m())
+                del fine_enc[: max(len(fine_enc) - max_lag - 1, 0)]
+            else:
+                plant.step(chunk)
+            step += chunk
+        if not np.all(np.isfinite(plant.blocks_m())):
+            raise LoopError(
+                f"physics diverged at t = {step * dt:.3f} s (non-finite block positions)",
+                _finish(log, k + 1, change_steps, change_values, controller, wall0),
+            )
+    return _finish(log, n, change_steps, change_values, controller, wall0, completed=True)
+
+
+def _finish(
+    log: LoopLog, n: int, change_steps, change_values, controller, wall0, completed: bool = False
+) -> LoopLog:
+    log.applied_change_step = np.asarray(change_steps, dtype=np.int64)
+    log.applied_change_value_rad = np.asarray(change_values, dtype=float).reshape(-1, 4)
+    log.wall_time_s = time.perf_counter() - wall0
+    try:
+        log.stats = dict(controller.stats())
+    except Exception as exc:  # a plug-in's stats() must not lose the run
+        warnings.warn(f"controller stats() failed: {exc}", stacklevel=2)
+    if completed:
+        return log
+    return log.truncated(n)
+
+
+def _empty_log(n: int, dt: float, controller: Controller, params: LoopParams) -> LoopLog:
+    return LoopLog(
+        t_s=np.zeros(n),
+        reference_m=np.zeros((n, 4)),
+        command_sent_rad=np.zeros((n, 4)),
+        command_applied_rad=np.zeros((n, 4)),
+        measured_m=np.zeros((n, 4)),
+        blocks_m=np.zeros((n, 4)),
+        tip_m=np.zeros((n, 3)),
+        solve_time_s=np.zeros(n),
+        applied_change_step=np.zeros(0, dtype=np.int64),
+        applied_change_value_rad=np.zeros((0, 4)),
+        physics_dt_s=dt,
+        controller=str(getattr(controller, "name", type(controller).__name__)),
+        command_delay_ms=float(params.command_delay_ms),
+    )
+
+
+def _whole_steps(duration_s: float, dt: float, what: str, allow_zero: bool = False) -> int:
+    steps = duration_s / dt
+    n = int(round(steps))
+    if abs(steps - n) > 1e-6:
+        raise ValueError(
+            f"{what} = {duration_s * 1e3:g} ms is not a whole number of physics steps "
+            f"({dt * 1e3:g} ms)"
+        )
+    if n == 0 and not allow_zero:
+        raise ValueError(f"{what} must be at least one physics step ({dt * 1e3:g} ms)")
+    return n
