@@ -14,7 +14,7 @@ import sys
 from collections.abc import Sequence
 
 #: Subcommand modules, in the order ``needlebot --help`` lists them.
-COMMANDS: tuple[str, ...] = ("workspace",)
+COMMANDS: tuple[str, ...] = ("workspace", "render", "identify")
 
 
 class UsageError(ValueError):
@@ -43,6 +43,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         # ValueError covers UnreachableError and config errors: the user's input, not a bug.
         print(f"needlebot {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except RuntimeError as exc:
+        # e.g. no headless GL backend: the message names the Debian packages to install
+        if type(exc).__name__ != "GLBackendError":
+            raise
+        print(f"needlebot {args.command}: error: {exc}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print(f"needlebot {args.command}: interrupted", file=sys.stderr)
         return 130

@@ -1,0 +1,135 @@
+"""The closed loop: delay to the physics step, measurement delay, logging, errors, determinism."""
+
+import numpy as np
+import pytest
+
+from needlebot.controllers.base import ControlContext, Measurement
+from needlebot.controllers.open_loop import make_open_loop
+from needlebot.kinematics import Geometry
+from needlebot.loop import LoopError, LoopParams, run_loop
+from needlebot.plant import Plant, SensorParams
+from needlebot.reference import hold, paper_sines, sample_times
+
+
+class Ramp:
+    """Sends a distinct command every step (a slow ramp on every axis) so the delay is visible."""
+
+    name = "ramp"
+    preview_steps = 1
+
+    def __init__(self, m_per_rad, nan_at=None):
+        self.k = 0
+        self.m_per_rad = m_per_rad
+        self.nan_at = nan_at
+        self.resets = 0
+
+    def reset(self, measurement, u0_rad):
+        self.resets += 1
+        self.k = 0
+
+    def step(self, measurement, reference_m):
+        self.k += 1
+        if self.nan_at is not None and self.k > self.nan_at:
+            return np.array([np.nan, 0, 0, 0])
+        return np.full(4, 1e-5 * self.k / self.m_per_rad)
+
+    def stats(self):
+        return {"steps": self.k}
+
+
+@pytest.fixture(scope="module")
+def plant():
+    return Plant()
+
+
+def test_applied_command_is_sent_command_shifted_by_exactly_the_delay(plant):
+    for delay_ms in (0, 37, 50):
+        ctrl = Ramp(plant.m_per_rad)
+        log = run_loop(plant, ctrl, hold(np.zeros(4), 10),
+                       LoopParams(duration_s=0.2, command_delay_ms=delay_ms))
+        n = len(log.t_s)
+        # every sent command comes into force exactly delay_ms after it was sent
+        changes = log.applied_change_step[1:]  # the first entry is the initial hold command
+        sent_steps = np.arange(len(changes)) * 10
+        np.testing.assert_array_equal(changes, sent_steps + delay_ms)
+        np.testing.assert_array_equal(log.applied_change_value_rad[1:], log.command_sent_rad[: len(changes)])
+        if delay_ms % 10 == 0:
+            d = delay_ms // 10
+            np.testing.assert_array_equal(log.command_applied_rad[d:], log.command_sent_rad[: n - d])
+            np.testing.assert_array_equal(log.command_applied_rad[:d], np.zeros((d, 4)))
+        assert ctrl.resets == 1
+        assert log.stats == {"steps": n}
+
+
+def test_bad_commands_stop_the_run_and_keep_the_samples(plant):
+    ctrl = Ramp(plant.m_per_rad, nan_at=7)
+    with pytest.raises(LoopError, match="bad command at t = 0.070") as info:
+        run_loop(plant, ctrl, hold(np.zeros(4), 10), LoopParams(duration_s=0.5))
+    log = info.value.log
+    assert len(log.t_s) == 8 and not log.completed
+    assert np.all(np.isfinite(log.command_sent_rad[:7]))
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "words"),
+    [
+        ({"command_delay_ms": -1}, "non-negative"),
+        ({"command_delay_ms": 1001}, "limit"),
+        ({"command_delay_ms": float("nan")}, "non-negative"),
+    ],
+)
+def test_bad_loop_params(kwargs, words):
+    with pytest.raises(ValueError, match=words):
+        LoopParams(**kwargs)
+
+
+def test_sub_millisecond_delay_is_refused(plant):
+    with pytest.raises(ValueError, match="whole number of physics steps"):
+        run_loop(plant, Ramp(plant.m_per_rad), hold(np.zeros(4), 3),
+                 LoopParams(duration_s=0.05, command_delay_ms=2.5))
+
+
+def test_measurement_delay_shifts_what_the_controller_sees(plant):
+    ctx = ControlContext(ts_s=0.01, geometry=Geometry(), m_per_rad=plant.m_per_rad,
+                         u_min_rad=plant.u_limits_rad()[0], u_max_rad=plant.u_limits_rad()[1])
+    t = sample_times(1.0, 0.01)
+    ref = paper_sines(t)
+    log0 = run_loop(plant, make_open_loop(ctx), ref, LoopParams(duration_s=1.0))
+    log30 = run_loop(plant, make_open_loop(ctx), ref,
+                     LoopParams(duration_s=1.0, measurement_delay_ms=30))
+    # the open loop ignores measurements, so the physics is the same and only the view shifts
+    np.testing.assert_allclose(log30.blocks_m, log0.blocks_m, atol=1e-12)
+    np.testing.assert_allclose(log30.measured_m[3:], log0.measured_m[:-3], atol=1e-12)
+
+
+def test_runs_are_deterministic_for_a_seed():
+    def once(seed):
+        plant = Plant(sensors=SensorParams(encoder_noise_m=5e-6), seed=seed)
+        ctx = ControlContext(ts_s=0.01, geometry=Geometry(), m_per_rad=plant.m_per_rad)
+        t = sample_times(0.5, 0.01)
+        return run_loop(plant, make_open_loop(ctx), paper_sines(t),
+                        LoopParams(duration_s=0.5, measurement_jitter_ms=4, seed=seed))
+    a, b, c = once(3), once(3), once(4)
+    np.testing.assert_array_equal(a.measured_m, b.measured_m)
+    assert not np.array_equal(a.measured_m, c.measured_m)
+
+
+def test_log_shapes_observer_and_npz(plant, tmp_path):
+    calls = []
+    log = run_loop(plant, Ramp(plant.m_per_rad), hold(np.zeros(4), 5), LoopParams(duration_s=0.1),
+                   observer=lambda p, k, t: calls.append(k))
+    assert len(log.t_s) == 11 and log.tip_m.shape == (11, 3)
+    assert calls == list(range(11))
+    path = log.save_npz(tmp_path / "run.npz")
+    with np.load(path) as z:
+        np.testing.assert_array_equal(z["command_sent_rad"], log.command_sent_rad)
+
+
+def test_open_loop_clips_to_travel():
+    ctx = ControlContext(ts_s=0.01, geometry=Geometry(), m_per_rad=1e-3,
+                         u_min_rad=np.full(4, -5.0), u_max_rad=np.full(4, 5.0))
+    ctrl = make_open_loop(ctx)
+    u = ctrl.step(Measurement(0.0, np.zeros(4)), np.array([[0.01, -0.01, 0.002, 0.0]]))
+    np.testing.assert_allclose(u, [5.0, -5.0, 2.0, 0.0])
+    with pytest.raises(ValueError, match="no settings"):
+        make_open_loop(ctx, gain=2)
