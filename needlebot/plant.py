@@ -1,0 +1,441 @@
+"""The physical plant: the MuJoCo model of the robot (``models/needlebot.xml``) and a thin driver.
+
+Per axis (order (x_a, y_a, x_b, y_b)) a motor rotor (hinge, armature = rotor inertia) drives a lead
+screw (stiff joint equality ``beta = (2 pi / lead) * x``) that moves a carriage slide with viscous
+damping, Coulomb friction and hard end stops at +-travel. The motor driver is MuJoCo's position
+actuator on the rotor angle (the control input is the motor angle in rad) with a torque limit and
+a first-order lag. The needle hangs in a gimbal at block b's pivot and slides through a sleeve held
+in block a's ball socket (connect equality), so the tip site is where the physics puts it.
+
+Every physical parameter lives in :class:`PlantParams` (defaults = the XML's values, documented
+in ``docs/plant.md``); geometry (d, h, travel) comes from :class:`needlebot.kinematics.Geometry`.
+Both are applied by editing a :class:`mujoco.MjSpec` of the XML before compiling.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from pathlib import Path
+
+import mujoco
+import numpy as np
+from numpy.typing import ArrayLike
+
+from needlebot.kinematics import Geometry
+
+#: The robot's MJCF file.
+MODEL_PATH = Path(__file__).resolve().parent.parent / "models" / "needlebot.xml"
+#: Axis names in the order used everywhere.
+AXES: tuple[str, ...] = ("x_a", "y_a", "x_b", "y_b")
+#: Needle shaft above block a's pivot, and the hub's length (visual only) (m).
+_NEEDLE_ABOVE_A_M = 0.04
+_HUB_LENGTH_M = 0.012
+#: Length of the conical tip mesh (m); see needlebot.meshes.MeshParams.tip_length.
+_TIP_MESH_LENGTH_M = 0.005
+#: Slack allowed on travel limits in ``reset`` (m).
+_TRAVEL_TOL_M = 1e-12
+_INTEGRATORS = {
+    "Euler": mujoco.mjtIntegrator.mjINT_EULER,
+    "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
+    "implicit": mujoco.mjtIntegrator.mjINT_IMPLICIT,
+    "RK4": mujoco.mjtIntegrator.mjINT_RK4,
+}
+
+
+@dataclass(frozen=True)
+class PlantParams:
+    """Physical and numerical parameters of the plant (SI). Defaults are those of the XML.
+
+    The same value applies to all four axes. See ``docs/plant.md`` for the MuJoCo attribute each
+    field sets.
+
+    Attributes:
+        lead_m: lead-screw lead, carriage travel per motor revolution (m/rev).
+        rotor_inertia_kg_m2: motor rotor + screw inertia about the screw axis (kg m^2), the
+            rotor joint's armature.
+        rotor_mass_kg: mass of each rotor + screw body (kg); the y-rotors ride on the x-carriages.
+        rotor_damping_n_m_s_per_rad: viscous damping of the motor bearings (N m s/rad).
+        carriage_mass_kg: each x-carriage (the bridge that carries the y-slide and y-motor) (kg).
+        block_a_mass_kg, block_b_mass_kg: the blocks on the y-slides (kg).
+        needle_mass_kg, gimbal_mass_kg, sleeve_mass_kg: the needle linkage's bodies (kg).
+        slide_damping_n_s_per_m: viscous damping of each carriage slide (N s/m).
+        screw_friction_n: Coulomb friction of each screw + slide, at the carriage (N).
+        servo_kp_n_m_per_rad: motor driver position gain (N m/rad).
+        servo_kv_n_m_s_per_rad: motor driver velocity (damping) gain (N m s/rad).
+        servo_torque_limit_n_m: motor torque saturation, symmetric (N m).
+        servo_timeconst_s: first-order lag of the driver's command (s).
+        needle_joint_damping: damping of the passive needle joints (N m s/rad on the gimbal,
+            N s/m on the sleeve slide).
+        gravity_m_s2: gravitational acceleration, along -z (m/s^2).
+        timestep_s: physics step (s).
+        integrator: MuJoCo integrator name ("Euler", "implicitfast", "implicit", "RK4").
+        solver_iterations: constraint solver (Newton) iteration limit.
+        constraint_timeconst_s: solref time constant of the screws, socket, stops and friction
+            (s); MuJoCo needs it >= 2 * timestep_s.
+        screw_solimp: solimp of the screw and socket equalities (dmin, dmax, width).
+        stop_solimp: solimp of the end stops (dmin, dmax, width (m)).
+        friction_solimp: solimp of the Coulomb friction (dmin, dmax, width).
+    """
+
+    lead_m: float = 0.002
+    rotor_inertia_kg_m2: float = 1.0e-6
+    rotor_mass_kg: float = 0.02
+    rotor_damping_n_m_s_per_rad: float = 2.0e-6
+    carriage_mass_kg: float = 0.15
+    block_a_mass_kg: float = 0.05
+    block_b_mass_kg: float = 0.06
+    needle_mass_kg: float = 0.004
+    gimbal_mass_kg: float = 0.001
+    sleeve_mass_kg: float = 0.002
+    slide_damping_n_s_per_m: float = 2.0
+    screw_friction_n: float = 3.0
+    servo_kp_n_m_per_rad: float = 0.016
+    servo_kv_n_m_s_per_rad: float = 1.8e-4
+    servo_torque_limit_n_m: float = 0.2
+    servo_timeconst_s: float = 0.005
+    needle_joint_damping: float = 1.0e-5
+    gravity_m_s2: float = 9.81
+    timestep_s: float = 0.001
+    integrator: str = "Euler"
+    solver_iterations: int = 30
+    constraint_timeconst_s: float = 0.002
+    screw_solimp: tuple[float, float, float] = (0.9999, 0.9999, 0.001)
+    stop_solimp: tuple[float, float, float] = (0.99, 0.9999, 0.0001)
+    friction_solimp: tuple[float, float, float] = (0.9999, 0.9999, 0.001)
+
+    def __post_init__(self) -> None:
+        positive = (
+            "lead_m", "rotor_inertia_kg_m2", "rotor_mass_kg", "carriage_mass_kg",
+            "block_a_mass_kg", "block_b_mass_kg", "needle_mass_kg", "gimbal_mass_kg",
+            "sleeve_mass_kg", "servo_kp_n_m_per_rad", "servo_torque_limit_n_m",
+            "servo_timeconst_s", "timestep_s", "constraint_timeconst_s",
+        )
+        non_negative = (
+            "rotor_damping_n_m_s_per_rad", "slide_damping_n_s_per_m", "screw_friction_n",
+            "servo_kv_n_m_s_per_rad", "needle_joint_damping", "gravity_m_s2",
+        )
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if f.name in positive and not (math.isfinite(value) and value > 0):
+                raise ValueError(f"PlantParams.{f.name} must be positive and finite, got {value!r}")
+            if f.name in non_negative and not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"PlantParams.{f.name} must be >= 0 and finite, got {value!r}")
+        if self.integrator not in _INTEGRATORS:
+            raise ValueError(
+                f"PlantParams.integrator {self.integrator!r} unknown; choose one of "
+                f"{', '.join(_INTEGRATORS)}"
+            )
+        if int(self.solver_iterations) != self.solver_iterations or self.solver_iterations < 1:
+            raise ValueError(
+                f"PlantParams.solver_iterations must be a positive integer, got "
+                f"{self.solver_iterations!r}"
+            )
+        if self.constraint_timeconst_s < 2 * self.timestep_s:
+            raise ValueError(
+                f"PlantParams.constraint_timeconst_s = {self.constraint_timeconst_s} s must be at "
+                f"least 2 * timestep_s = {2 * self.timestep_s} s (MuJoCo's stability limit)"
+            )
+        for name in ("screw_solimp", "stop_solimp", "friction_solimp"):
+            imp = tuple(getattr(self, name))
+            if len(imp) != 3 or not (0 < imp[0] < 1 and 0 < imp[1] < 1 and imp[2] > 0):
+                raise ValueError(
+                    f"PlantParams.{name} must be (dmin, dmax, width) with 0 < d < 1 and width > 0, "
+                    f"got {imp!r}"
+                )
+        if self.integrator == "Euler":
+            # Euler treats the servo's velocity gain explicitly: kv * dt / J must stay well below 2.
+            ratio = self.servo_kv_n_m_s_per_rad * self.timestep_s / self.rotor_inertia_kg_m2
+            if ratio > 1.0:
+                raise ValueError(
+                    f"servo_kv * timestep / rotor_inertia = {ratio:.2f} > 1: the explicit Euler "
+                    f"integrator would be unstable; use integrator='implicitfast' or a smaller "
+                    f"timestep"
+                )
+
+    @property
+    def m_per_rad(self) -> float:
+        """Lead-screw ratio lead / (2 pi): carriage travel per motor radian (m/rad)."""
+        return self.lead_m / (2.0 * math.pi)
+
+
+@dataclass(frozen=True)
+class SensorParams:
+    """Encoder model.
+
+    Attributes:
+        encoder_resolution_m: quantisation step of the block encoders (m); 0 disables it.
+        encoder_noise_m: standard deviation of Gaussian noise added before quantisation (m).
+    """
+
+    encoder_resolution_m: float = 1.0e-6
+    encoder_noise_m: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("encoder_resolution_m", "encoder_noise_m"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"SensorParams.{name} must be >= 0 and finite, got {value!r}")
+
+
+def build_spec(
+    params: PlantParams | None = None,
+    geometry: Geometry | None = None,
+    model_path: Path | str = MODEL_PATH,
+) -> mujoco.MjSpec:
+    """Load ``model_path`` as an :class:`mujoco.MjSpec` and write every parameter into it.
+
+    ``None`` means the defaults, ``PlantParams()`` and ``Geometry()``.
+    """
+    spec = mujoco.MjSpec.from_file(str(model_path))
+    p = params if params is not None else PlantParams()
+    g = geometry if geometry is not None else Geometry()
+    k = p.m_per_rad
+    solref = [p.constraint_timeconst_s, 1.0]
+
+    spec.option.timestep = p.timestep_s
+    spec.option.integrator = _INTEGRATORS[p.integrator]
+    spec.option.iterations = int(p.solver_iterations)
+    spec.option.gravity = [0.0, 0.0, -p.gravity_m_s2]
+
+    travel = {"x_a": g.travel_a, "y_a": g.travel_a, "x_b": g.travel_b, "y_b": g.travel_b}
+    for axis in AXES:
+        slide = spec.joint(f"slide_{axis}")
+        slide.range = [-travel[axis], travel[axis]]
+        slide.damping = [p.slide_damping_n_s_per_m, 0.0, 0.0]
+        slide.frictionloss = p.screw_friction_n
+        slide.solref_limit = solref
+        slide.solimp_limit = _solimp(p.stop_solimp)
+        slide.solref_friction = solref
+        slide.solimp_friction = _solimp(p.friction_solimp)
+
+        rotor = spec.joint(f"rotor_{axis}")
+        rotor.armature = p.rotor_inertia_kg_m2
+        rotor.damping = [p.rotor_damping_n_m_s_per_rad, 0.0, 0.0]
+        spec.body(f"rotor_{axis}").mass = p.rotor_mass_kg
+
+        screw = spec.equality(f"screw_{axis}")
+        data = np.array(screw.data, dtype=float)
+        data[:5] = [0.0, 1.0 / k, 0.0, 0.0, 0.0]  # polycoef: rotor = (2 pi / lead) * slide
+        screw.data = data
+        screw.solref = solref
+        screw.solimp = _solimp(p.screw_solimp)
+
+        motor = spec.actuator(f"motor_{axis}")
+        kp, kv = p.servo_kp_n_m_per_rad, p.servo_kv_n_m_s_per_rad
+        gain = np.array(motor.gainprm, dtype=float)
+        gain[0] = kp
+        bias = np.array(motor.biasprm, dtype=float)
+        bias[:3] = [0.0, -kp, -kv]
+        dyn = np.array(motor.dynprm, dtype=float)
+        dyn[0] = p.servo_timeconst_s
+        motor.gainprm, motor.biasprm, motor.dynprm = gain, bias, dyn
+        motor.forcelimited = True
+        motor.forcerange = [-p.servo_torque_limit_n_m, p.servo_torque_limit_n_m]
+
+    socket = spec.equality("sleeve_socket")
+    socket.solref = solref
+    socket.solimp = _solimp(p.screw_solimp)
+
+    for name in ("carriage_a", "carriage_b"):
+        spec.body(name).mass = p.carriage_mass_kg
+    spec.body("block_a").mass = p.block_a_mass_kg
+    spec.body("block_b").mass = p.block_b_mass_kg
+    spec.body("needle").mass = p.needle_mass_kg
+    spec.body("gimbal_b").mass = p.gimbal_mass_kg
+    spec.body("sleeve").mass = p.sleeve_mass_kg
+    for name in ("gimbal_x", "gimbal_y", "sleeve_slide"):
+        spec.joint(name).damping = [p.needle_joint_damping, 0.0, 0.0]
+
+    # Geometry: block a's stack at z = d, the sleeve at d along the needle, the tip h below b.
+    spec.body("base_a").pos = [0.0, 0.0, g.d]
+    spec.body("sleeve").pos = [0.0, 0.0, g.d]
+    spec.site("tip").pos = [0.0, 0.0, -g.h]
+    top = g.d + _NEEDLE_ABOVE_A_M
+    spec.geom("needle_shaft").fromto = [0, 0, -g.h + _TIP_MESH_LENGTH_M, 0, 0, top]
+    spec.geom("needle_tip").pos = [0.0, 0.0, -g.h + _TIP_MESH_LENGTH_M / 2]
+    spec.geom("needle_hub").fromto = [0, 0, top, 0, 0, top + _HUB_LENGTH_M]
+    return spec
+
+
+def _solimp(imp: tuple[float, float, float]) -> list[float]:
+    """MuJoCo's 5-number solimp from (dmin, dmax, width), with the default midpoint and power."""
+    return [float(imp[0]), float(imp[1]), float(imp[2]), 0.5, 2.0]
+
+
+def _reflect_slide_invweights(model: mujoco.MjModel, params: PlantParams) -> None:
+    """Give each carriage slide the inverse weight it has through its lead screw.
+
+    MuJoCo scales a constraint's regulariser (its softness) with the inverse weights
+    ``dof_invweight0`` that the compiler computes from the mass matrix alone, ignoring the screw
+    equality; a slide then looks like a 0.05-0.25 kg body instead of carrying the rotor's reflected
+    inertia J (2 pi / lead)^2 (about 10 kg). With the true value, the friction below breakaway
+    creeps ~100x less and the end stops are ~50x stiffer. Only the regularisers change.
+    """
+    k = params.m_per_rad
+    reflected_mass = params.rotor_inertia_kg_m2 / k**2
+    for axis in AXES:
+        dof = model.joint(f"slide_{axis}").dofadr[0]
+        own = 1.0 / model.dof_invweight0[dof]
+        model.dof_invweight0[dof] = 1.0 / (own + reflected_mass)
+
+
+class Plant:
+    """The robot's physics: a compiled MuJoCo model, its data, and a small driver API.
+
+    Args:
+        params: physical and numerical parameters (default ``PlantParams()``).
+        geometry: d, h and travel (default ``Geometry()``).
+        sensors: encoder model (default ``SensorParams()``).
+        seed: seed of the encoder-noise generator.
+        model_path: MJCF file to load (default ``models/needlebot.xml``).
+    """
+
+    def __init__(
+        self,
+        params: PlantParams | None = None,
+        geometry: Geometry | None = None,
+        sensors: SensorParams | None = None,
+        seed: int = 0,
+        model_path: Path | str = MODEL_PATH,
+    ) -> None:
+        self.params = params if params is not None else PlantParams()
+        self.geometry = geometry if geometry is not None else Geometry()
+        self.sensors = sensors if sensors is not None else SensorParams()
+        self.rng = np.random.default_rng(seed)
+        self.spec = build_spec(self.params, self.geometry, model_path)
+        self.model: mujoco.MjModel = self.spec.compile()
+        self.data: mujoco.MjData = mujoco.MjData(self.model)
+        m = self.model
+        _reflect_slide_invweights(m, self.params)
+        self._slide_q = np.array([m.joint(f"slide_{a}").qposadr[0] for a in AXES])
+        self._rotor_q = np.array([m.joint(f"rotor_{a}").qposadr[0] for a in AXES])
+        self._act = np.array([m.actuator(f"motor_{a}").id for a in AXES])
+        self._act_state = m.actuator_actadr[self._act]
+        self._gimbal_x_q = m.joint("gimbal_x").qposadr[0]
+        self._gimbal_y_q = m.joint("gimbal_y").qposadr[0]
+        self._sleeve_q = m.joint("sleeve_slide").qposadr[0]
+        self._tip_site = m.site("tip").id
+        self.reset()
+
+    # ------------------------------------------------------------------ properties
+    @property
+    def timestep_s(self) -> float:
+        """Physics step (s)."""
+        return float(self.model.opt.timestep)
+
+    @property
+    def m_per_rad(self) -> float:
+        """Block travel per motor radian, lead / (2 pi) (m/rad)."""
+        return self.params.m_per_rad
+
+    @property
+    def time_s(self) -> float:
+        """Simulated time (s)."""
+        return float(self.data.time)
+
+    def u_limits_rad(self) -> tuple[np.ndarray, np.ndarray]:
+        """(u_min, u_max), each (4,): the motor-angle commands (rad) of the blocks' travel."""
+        u_max = self.geometry.q_max / self.m_per_rad
+        return -u_max, u_max
+
+    # ------------------------------------------------------------------ state
+    def reset(self, q_m: ArrayLike | None = None) -> None:
+        """Put the robot at rest at block coordinates ``q_m`` (4,) (m), default home.
+
+        Rotors, slides, the needle's joints, the drivers' filter states and the commands are all
+        set consistently (command = motor angles of ``q_m``), velocities zero, time zero.
+
+        Raises:
+            ValueError: ``q_m`` has the wrong shape, is not finite, or is out of travel.
+        """
+        q = np.zeros(4) if q_m is None else np.asarray(q_m, dtype=float)
+        if q.shape != (4,):
+            raise ValueError(
+                f"reset: q_m must have shape (4,) (x_a, y_a, x_b, y_b) in m, got {q.shape}"
+            )
+        if not np.all(np.isfinite(q)):
+            raise ValueError(f"reset: q_m must be finite, got {q.tolist()}")
+        violation = self.geometry.travel_violation(q, tol=_TRAVEL_TOL_M)
+        if violation:
+            raise ValueError(f"reset: {violation}")
+        m, d = self.model, self.data
+        mujoco.mj_resetData(m, d)
+        beta = q / self.m_per_rad
+        d.qpos[self._slide_q] = q
+        d.qpos[self._rotor_q] = beta
+        alpha, gamma, sleeve = self._needle_joints(q)
+        d.qpos[self._gimbal_x_q] = alpha
+        d.qpos[self._gimbal_y_q] = gamma
+        d.qpos[self._sleeve_q] = sleeve
+        d.ctrl[self._act] = beta
+        d.act[self._act_state] = beta
+        mujoco.mj_forward(m, d)
+
+    def _needle_joints(self, q: np.ndarray) -> tuple[float, float, float]:
+        """Gimbal angles (rad) and sleeve travel (m) that put the needle through both pivots.
+
+        The needle body's +z axis is R_x(alpha) R_y(gamma) e_z = (sin g, -cos g sin a, cos g cos a),
+        which must point from block b's pivot to block a's; the sleeve sits at |p_a - p_b| along
+        it, its slide measured from the model's d.
+        """
+        p_a = np.array([q[0], q[1], self.geometry.d])
+        p_b = np.array([q[2], q[3], 0.0])
+        v = p_a - p_b
+        length = float(np.linalg.norm(v))
+        u = v / length
+        gamma = float(np.arcsin(np.clip(u[0], -1.0, 1.0)))
+        alpha = float(np.arctan2(-u[1], u[2]))
+        return alpha, gamma, length - self.geometry.d
+
+    # ------------------------------------------------------------------ driving
+    def set_command(self, beta_rad: ArrayLike) -> None:
+        """Set the four motor-angle commands (rad), axis order (x_a, y_a, x_b, y_b).
+
+        Raises:
+            ValueError: wrong shape or a non-finite value.
+        """
+        beta = np.asarray(beta_rad, dtype=float)
+        if beta.shape != (4,):
+            raise ValueError(f"set_command: beta_rad must have shape (4,), got {beta.shape}")
+        if not np.all(np.isfinite(beta)):
+            raise ValueError(
+                f"set_command: motor-angle command must be finite, got {beta.tolist()}"
+            )
+        self.data.ctrl[self._act] = beta
+
+    def step(self, n: int = 1) -> None:
+        """Advance ``n`` >= 1 physics steps."""
+        if int(n) != n or n < 1:
+            raise ValueError(f"step: n must be a positive integer, got {n!r}")
+        mujoco.mj_step(self.model, self.data, nstep=int(n))
+
+    # ------------------------------------------------------------------ readings
+    def blocks_m(self) -> np.ndarray:
+        """(4,) true block positions (slide qpos) (m)."""
+        return self.data.qpos[self._slide_q].copy()
+
+    def motor_angles_rad(self) -> np.ndarray:
+        """(4,) rotor angles (rad)."""
+        return self.data.qpos[self._rotor_q].copy()
+
+    def motor_torques_n_m(self) -> np.ndarray:
+        """(4,) motor torques of the last step (N m), after saturation."""
+        return self.data.actuator_force[self._act].copy()
+
+    def tip_m(self) -> np.ndarray:
+        """(3,) physics tip-site position at the current state (m)."""
+        # After mj_step, site_xpos belongs to the state before the step; recompute for the current
+        # qpos (cheap, and mj_step recomputes it anyway).
+        mujoco.mj_kinematics(self.model, self.data)
+        return self.data.site_xpos[self._tip_site].copy()
+
+    def encoders_m(self) -> np.ndarray:
+        """(4,) encoder readings (m): true block position plus Gaussian noise, then quantised."""
+        y = self.blocks_m()
+        s = self.sensors
+        if s.encoder_noise_m > 0:
+            y = y + self.rng.normal(0.0, s.encoder_noise_m, size=4)
+        if s.encoder_resolution_m > 0:
+            y = np.round(y / s.encoder_resolution_m) * s.encoder_resolution_m
+        return y
