@@ -1,0 +1,260 @@
+"""PID per axis on block position, with a filtered derivative, output limits and anti-windup.
+
+Per axis, with the error ``e = r - y`` (m) and ``ρ = m_per_rad``:
+
+- ``form = "position"`` (default): the commanded block position is
+  ``p = f r + Kp e + Ki ∫e dt + Kd dy_f/dt`` (m), the command ``u = p / ρ`` (rad), with the
+  feed-forward ``f`` = 1 or 0 (``feedforward``). Units: Kp dimensionless (m/m), Ki 1/s, Kd s.
+- ``form = "velocity"``: the same sum is a commanded block *speed* (m/s) that the controller
+  integrates into the command, ``p(k) = p(k-1) + Ts (Kp e + Ki ∫e dt + Kd de_f/dt)``. Units: Kp
+  1/s, Ki 1/s², Kd dimensionless.
+
+The derivative acts on the measurement (``derivative_on = "measurement"``, no kick at a
+reference step; its sign is flipped so that Kd > 0 damps) or on the error, through a first-order
+low-pass of time constant ``derivative_tau_s`` (backward Euler). The command is clipped to the
+travel ``u_min/u_max``. Anti-windup: ``"clamp"`` (conditional integration: the integrator
+freezes while the output is saturated and the error drives it further) or
+``"back-calculation"`` (the integrator is bled by ``tracking_gain_per_s`` times the saturation
+excess, never past zero; ``"none"`` for comparison).
+
+:func:`tune_pid` is a small coordinate search over the gains given a ``simulate(settings) ->
+cost`` callable, so that the tuned preset can be re-tuned against the physics plant.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from needlebot.controllers.base import ControlContext, Measurement
+
+#: The paper's gains (§5.2): Kp = 13, Ki = 2, Kd = 0; the paper's PID has no feed-forward.
+PAPER_PID_GAINS: dict[str, object] = {"kp": 13.0, "ki": 2.0, "kd": 0.0, "feedforward": False}
+
+
+class PIDConfigError(ValueError):
+    """Bad PID settings."""
+
+
+@dataclass(frozen=True)
+class PIDSettings:
+    """PID settings (SI; gains' units depend on ``form``, see the module docstring).
+
+    The defaults are the preset tuned with :func:`tune_pid` on a linear surrogate of this plant
+    (2nd-order axis, poles 0.3 and 0.1 at Ts = 0.01 s, nk = 1, its gain 20 % below the nominal
+    m_per_rad; cost: RMS error of the SPEC §6 sines plus a step, 3 s each, no delay); re-tune
+    them on the physics plant for the experiments.
+
+    Attributes:
+        kp: proportional gain.
+        ki: integral gain.
+        kd: derivative gain.
+        derivative_tau_s: time constant of the derivative's low-pass filter (s), > 0.
+        derivative_on: ``"measurement"`` or ``"error"``.
+        feedforward: add the reference itself to the commanded position (position form only).
+        form: ``"position"`` or ``"velocity"``.
+        anti_windup: ``"clamp"``, ``"back-calculation"`` or ``"none"`` (for comparison).
+        tracking_gain_per_s: back-calculation gain (1/s).
+        travel_limits: clip the command to the context's u_min/u_max.
+    """
+
+    kp: float = 0.55
+    ki: float = 55.0
+    kd: float = 0.007
+    derivative_tau_s: float = 0.02
+    derivative_on: str = "measurement"
+    feedforward: bool = True
+    form: str = "position"
+    anti_windup: str = "clamp"
+    tracking_gain_per_s: float = 20.0
+    travel_limits: bool = True
+
+    def __post_init__(self) -> None:
+        for name in ("kp", "ki", "kd"):
+            v = getattr(self, name)
+            if not math.isfinite(v) or v < 0:
+                raise PIDConfigError(f"PID gain {name} must be finite and >= 0, got {v}")
+        if not self.derivative_tau_s > 0:
+            raise PIDConfigError(f"derivative_tau_s must be > 0 s, got {self.derivative_tau_s}")
+        if self.derivative_on not in ("measurement", "error"):
+            raise PIDConfigError(
+                f"derivative_on must be 'measurement' or 'error', got {self.derivative_on!r}"
+            )
+        if self.form not in ("position", "velocity"):
+            raise PIDConfigError(f"form must be 'position' or 'velocity', got {self.form!r}")
+        if self.anti_windup not in ("clamp", "back-calculation", "none"):
+            raise PIDConfigError(
+                "anti_windup must be 'clamp', 'back-calculation' or 'none', "
+                f"got {self.anti_windup!r}"
+            )
+        if not self.tracking_gain_per_s >= 0:
+            raise PIDConfigError("tracking_gain_per_s must be >= 0")
+
+
+class PID:
+    """Four independent PID loops on the block positions; ``preview_steps = 1``."""
+
+    preview_steps = 1
+
+    def __init__(
+        self, context: ControlContext, settings: PIDSettings | None = None, name: str = "pid"
+    ):
+        if not context.m_per_rad > 0:
+            raise PIDConfigError(f"m_per_rad must be > 0, got {context.m_per_rad}")
+        self.name = name
+        self.settings = settings or PIDSettings()
+        self.context = context
+        self._ts = float(context.ts_s)
+        self._rho = float(context.m_per_rad)
+        s = self.settings
+        self._u_min = (
+            np.asarray(context.u_min_rad, float) if s.travel_limits else np.full(4, -np.inf)
+        )
+        self._u_max = (
+            np.asarray(context.u_max_rad, float) if s.travel_limits else np.full(4, np.inf)
+        )
+        self._alpha = s.derivative_tau_s / (s.derivative_tau_s + self._ts)
+        self._saturated_steps = 0
+        self._steps = 0
+        self._ready = False
+
+    def reset(self, measurement: Measurement, u0_rad: np.ndarray) -> None:
+        """Start at rest at ``measurement.blocks_m`` (4,) holding ``u0_rad`` (4,)."""
+        y = np.asarray(measurement.blocks_m, dtype=float).reshape(4)
+        u0 = np.asarray(u0_rad, dtype=float).reshape(4)
+        self._integral = np.zeros(4)  # ∫e dt (m s)
+        self._d_filt = np.zeros(4)  # filtered derivative (m/s)
+        self._x_prev = y.copy()  # previous derivative input (y or e)
+        self._e_prev_set = False
+        self._p = u0 * self._rho  # velocity form: the integrated commanded position (m)
+        self._steps = 0
+        self._saturated_steps = 0
+        self._ready = True
+
+    def step(self, measurement: Measurement, reference_m: np.ndarray) -> np.ndarray:
+        """(4,) motor-angle command (rad) from the block measurement and reference row 0."""
+        if not self._ready:
+            raise RuntimeError("PID.step called before reset")
+        s, ts = self.settings, self._ts
+        ref = np.asarray(reference_m, dtype=float)
+        r = ref.reshape(-1, 4)[0] if ref.ndim > 1 else ref.reshape(4)
+        y = np.asarray(measurement.blocks_m, dtype=float).reshape(4)
+        e = r - y
+        x = -y if s.derivative_on == "measurement" else e
+        if s.derivative_on == "error" and not self._e_prev_set:
+            self._x_prev = e.copy()  # no derivative kick from the first sample
+        if s.derivative_on == "measurement" and not self._e_prev_set:
+            self._x_prev = -y
+        self._e_prev_set = True
+        self._d_filt = self._alpha * self._d_filt + (1.0 - self._alpha) * (x - self._x_prev) / ts
+        self._x_prev = x
+        integral_new = self._integral + e * ts
+        terms_wo_i = s.kp * e + s.kd * self._d_filt
+
+        def output(integral: np.ndarray) -> np.ndarray:
+            v = terms_wo_i + s.ki * integral
+            if s.form == "position":
+                return (r if s.feedforward else 0.0) + v
+            return self._p + ts * v
+
+        p_unsat = output(integral_new)
+        u_unsat = p_unsat / self._rho
+        u = np.clip(u_unsat, self._u_min, self._u_max)
+        excess = u_unsat - u
+        saturated = excess != 0.0
+        if s.anti_windup == "clamp":
+            # Freeze the integrator on axes saturated with the error pushing further out.
+            windup = saturated & (np.sign(excess) == np.sign(e))
+            self._integral = np.where(windup, self._integral, integral_new)
+        elif s.anti_windup == "back-calculation":
+            self._integral = integral_new
+            if s.ki > 0:
+                bled = integral_new - s.tracking_gain_per_s * ts * excess * self._rho / s.ki
+                # The bleed only shrinks the integral (to zero at most): with a feed-forward
+                # beyond the travel it would otherwise wind the integral up the other way.
+                crossed = np.sign(bled) != np.sign(integral_new)
+                self._integral = np.where(crossed & saturated, 0.0, bled)
+        else:
+            self._integral = integral_new
+        if s.form == "velocity":
+            self._p = u * self._rho
+        self._steps += 1
+        self._saturated_steps += int(np.any(saturated))
+        return u
+
+    def stats(self) -> dict[str, float]:
+        return {"steps": float(self._steps), "saturated_steps": float(self._saturated_steps)}
+
+
+def make_pid(context: ControlContext, name: str = "pid", **settings) -> PID:
+    """A :class:`PID` from keyword settings (names of :class:`PIDSettings` fields)."""
+    from needlebot.controllers.registry import settings_from_kwargs
+
+    return PID(context, settings_from_kwargs(PIDSettings, settings, name), name=name)
+
+
+@dataclass
+class TuningResult:
+    """The outcome of :func:`tune_pid`: the best settings, their cost and every evaluation."""
+
+    settings: PIDSettings
+    cost: float
+    history: list[tuple[dict[str, float], float]]
+
+
+def tune_pid(
+    simulate: Callable[[PIDSettings], float],
+    start: PIDSettings | None = None,
+    names: Sequence[str] = ("kp", "ki", "kd"),
+    factor: float = 2.0,
+    min_factor: float = 1.05,
+    max_evaluations: int = 200,
+    zero_probe: dict[str, float] | None = None,
+) -> TuningResult:
+    """Coordinate search on the gains ``names`` minimising ``simulate(settings)`` (a tracking
+    cost; return ``inf`` for an unstable or failed run).
+
+    Each gain in turn is multiplied and divided by ``factor``; an improvement is kept and the
+    same direction tried again; when a whole sweep brings nothing, ``factor`` is square-rooted,
+    until it is below ``min_factor`` or ``max_evaluations`` runs were spent. A gain at 0 is
+    probed at ``zero_probe[name]`` (default: kp 0.1, ki 1 1/s, kd 1e-3 s).
+    """
+    if factor <= 1 or min_factor <= 1:
+        raise ValueError("factor and min_factor must be > 1")
+    probes = {"kp": 0.1, "ki": 1.0, "kd": 1e-3, **(zero_probe or {})}
+    best = start or PIDSettings()
+    history: list[tuple[dict[str, float], float]] = []
+
+    def evaluate(cand: PIDSettings) -> float:
+        try:
+            cost = float(simulate(cand))
+        except (ValueError, FloatingPointError, np.linalg.LinAlgError):
+            cost = math.inf
+        if not math.isfinite(cost):
+            cost = math.inf
+        history.append(({n: getattr(cand, n) for n in names}, cost))
+        return cost
+
+    best_cost = evaluate(best)
+    while factor >= min_factor and len(history) < max_evaluations:
+        improved = False
+        for n in names:
+            value = getattr(best, n)
+            candidates = [value * factor, value / factor] if value > 0 else [probes[n]]
+            if value > 0 and n != "kp":
+                candidates.append(0.0)
+            for c in candidates:
+                if len(history) >= max_evaluations:
+                    break
+                cand = dataclasses.replace(best, **{n: c})
+                cost = evaluate(cand)
+                if cost < best_cost:
+                    best, best_cost, improved = cand, cost, True
+                    break
+        if not improved:
+            factor = math.sqrt(factor)
+    return TuningResult(best, best_cost, history)
