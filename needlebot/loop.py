@@ -62,6 +62,9 @@ class LoopParams:
         measurement_delay_ms: delay of the encoder reading reaching the controller (ms).
         measurement_jitter_ms: extra measurement delay drawn uniformly from 0..jitter (ms).
         imaging: the optional CT tip measurement.
+        lead_in_s: time (s) the loop runs before t = 0 with the plant at rest and the reference
+            held at its first row, so a controller with preview can send, through the delay,
+            the commands the start of the motion needs; not logged (the log starts at t = 0).
         seed: seed of the loop's own random sources (jitter, imaging noise).
     """
 
@@ -71,6 +74,7 @@ class LoopParams:
     measurement_delay_ms: float = 0
     measurement_jitter_ms: float = 0
     imaging: ImagingParams = field(default_factory=ImagingParams)
+    lead_in_s: float = 0.0
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -82,6 +86,8 @@ class LoopParams:
                 raise ValueError(f"{name} = {value} ms is beyond the {MAX_DELAY_MS} ms limit")
         if self.ts_s <= 0 or self.duration_s <= 0:
             raise ValueError("ts_s and duration_s must be positive")
+        if not (np.isfinite(self.lead_in_s) and self.lead_in_s >= 0):
+            raise ValueError(f"lead_in_s must be >= 0 s, got {self.lead_in_s!r}")
 
 
 @dataclass(eq=False)
@@ -112,12 +118,24 @@ class LoopLog:
     wall_time_s: float = 0.0
     completed: bool = True
 
-    def truncated(self, n: int) -> LoopLog:
-        """The first ``n`` samples (used to keep what was recorded before a failure)."""
-        keep = self.applied_change_step <= (n * self._steps_per_sample() if n else 0)
+    def window(self, start: int, stop: int, completed: bool = False) -> LoopLog:
+        """Samples ``start:stop`` (drops a lead-in, or keeps what was recorded before a
+        failure). Applied-command changes are re-based to the window's first physics step."""
+        sps = self._steps_per_sample()
+        steps, values = self.applied_change_step, self.applied_change_value_rad
+        s0, s1 = start * sps, stop * sps
+        if start > 0:
+            before = np.flatnonzero(steps <= s0)
+            first = before[-1] if len(before) else 0
+            keep = (steps > s0) & (steps <= s1)
+            steps = np.concatenate([[s0], steps[keep]]) - s0
+            values = np.vstack([values[first : first + 1], values[keep]])
+        else:
+            keep = steps <= s1
+            steps, values = steps[keep], values[keep]
         return LoopLog(
             **{
-                name: getattr(self, name)[:n]
+                name: getattr(self, name)[start:stop]
                 for name in (
                     "t_s",
                     "reference_m",
@@ -129,14 +147,14 @@ class LoopLog:
                     "solve_time_s",
                 )
             },
-            applied_change_step=self.applied_change_step[keep],
-            applied_change_value_rad=self.applied_change_value_rad[keep],
+            applied_change_step=steps,
+            applied_change_value_rad=values,
             physics_dt_s=self.physics_dt_s,
             controller=self.controller,
             command_delay_ms=self.command_delay_ms,
             stats=dict(self.stats),
             wall_time_s=self.wall_time_s,
-            completed=False,
+            completed=completed,
         )
 
     def _steps_per_sample(self) -> int:
@@ -216,7 +234,10 @@ def run_loop(
     if not np.all(np.isfinite(reference_m)):
         raise ValueError("reference contains NaN or inf")
 
-    n = int(round(params.duration_s / params.ts_s)) + 1
+    n_lead = int(round(params.lead_in_s / params.ts_s))
+    n = int(round(params.duration_s / params.ts_s)) + 1 + n_lead
+    if n_lead:
+        reference_m = np.vstack([np.repeat(reference_m[:1], n_lead, 0), reference_m])
     preview = max(int(getattr(controller, "preview_steps", 1)), 1)
     # reference padded by holding its last row, so that every preview slice exists
     total = n + preview
@@ -252,7 +273,7 @@ def run_loop(
     wall0 = time.perf_counter()
     step = 0
     for k in range(n):
-        t_k = k * params.ts_s
+        t_k = (k - n_lead) * params.ts_s
         enc_now = plant.encoders_m()
         enc_at_instants[k] = enc_now
         if fine_history:
@@ -290,7 +311,7 @@ def run_loop(
             raise LoopError(
                 f"controller {log.controller!r} returned a bad command at t = {t_k:.3f} s: "
                 f"{np.array2string(np.atleast_1d(u), precision=4)} (need 4 finite motor angles)",
-                _finish(log, k + 1, change_steps, change_values, controller, wall0),
+                _finish(log, n_lead, k + 1, change_steps, change_values, controller, wall0),
             )
         log.command_sent_rad[k] = u
         pending.append((step + delay_steps, u.copy()))
@@ -301,7 +322,8 @@ def run_loop(
             change_values.append(applied.copy())
         log.command_applied_rad[k] = applied  # in force over [t_k, t_k + dt)
         if observer is not None:
-            observer(plant, k, t_k)
+            if k >= n_lead:
+                observer(plant, k - n_lead, t_k)
         if k == n - 1:
             break
 
@@ -327,14 +349,22 @@ def run_loop(
         if not np.all(np.isfinite(plant.blocks_m())):
             raise LoopError(
                 f"physics diverged at t = {step * dt:.3f} s (non-finite block positions)",
-                _finish(log, k + 1, change_steps, change_values, controller, wall0),
+                _finish(log, n_lead, k + 1, change_steps, change_values, controller, wall0),
             )
-    return _finish(log, n, change_steps, change_values, controller, wall0, completed=True)
+    return _finish(log, n_lead, n, change_steps, change_values, controller, wall0, completed=True)
 
 
 def _finish(
-    log: LoopLog, n: int, change_steps, change_values, controller, wall0, completed: bool = False
+    log: LoopLog,
+    start: int,
+    stop: int,
+    change_steps,
+    change_values,
+    controller,
+    wall0,
+    completed: bool = False,
 ) -> LoopLog:
+    """Fill in the log's summary fields and keep samples ``start:stop`` (the lead-in dropped)."""
     log.applied_change_step = np.asarray(change_steps, dtype=np.int64)
     log.applied_change_value_rad = np.asarray(change_values, dtype=float).reshape(-1, 4)
     log.wall_time_s = time.perf_counter() - wall0
@@ -342,9 +372,9 @@ def _finish(
         log.stats = dict(controller.stats())
     except Exception as exc:  # a plug-in's stats() must not lose the run
         warnings.warn(f"controller stats() failed: {exc}", stacklevel=2)
-    if completed:
+    if completed and start == 0:
         return log
-    return log.truncated(n)
+    return log.window(start, max(stop, start), completed)
 
 
 def _empty_log(n: int, dt: float, controller: Controller, params: LoopParams) -> LoopLog:
