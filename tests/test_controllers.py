@@ -299,10 +299,12 @@ def test_qp_backends_agree():
 # ---------------------------------------------------------------------------------- PID
 def test_pid_reaches_setpoint():
     for name in ("pid", "pid-paper"):
-        # (the paper's Kp = 13 is unstable on this fast servo surrogate: lower it here)
-        ctrl = create(name, context(), **({} if name == "pid" else {"kp": 0.3, "ki": 5.0}))
+        # pid-paper: the paper's gains in the velocity form (its output is a block speed)
+        ctrl = create(name, context())
         Y, _ = run(ctrl, plant_model(gain=0.8 * RHO), step_ref, 300)
-        np.testing.assert_allclose(Y[-1], STEP, atol=1e-6)
+        # the paper's Ki/Kp leaves a slow pole (s^2 + 13 s + 2: -0.16 1/s), a ~1 % tail at 3 s
+        tol = 1e-6 if name == "pid" else 0.02 * np.abs(STEP).max()
+        np.testing.assert_allclose(Y[-1], STEP, atol=tol)
 
 
 def test_pid_anti_windup_limits_overshoot():

@@ -33,7 +33,14 @@ import numpy as np
 from needlebot.controllers.base import ControlContext, Measurement
 
 #: The paper's gains (§5.2): Kp = 13, Ki = 2, Kd = 0; the paper's PID has no feed-forward.
-PAPER_PID_GAINS: dict[str, object] = {"kp": 13.0, "ki": 2.0, "kd": 0.0, "feedforward": False}
+PAPER_PID_GAINS: dict[str, object] = {
+    "kp": 13.0,
+    "ki": 2.0,
+    "kd": 0.0,
+    "feedforward": False,
+    # The paper's PID drove an integrating plant, 0.5/(s^2 + 6s): its output acts as a speed.
+    "form": "velocity",
+}
 
 
 class PIDConfigError(ValueError):
