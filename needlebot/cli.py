@@ -14,7 +14,7 @@ import sys
 from collections.abc import Sequence
 
 #: Subcommand modules, in the order ``needlebot --help`` lists them.
-COMMANDS: tuple[str, ...] = ("workspace", "render", "identify")
+COMMANDS: tuple[str, ...] = ("workspace", "render", "identify", "reach", "experiment", "bench")
 
 
 class UsageError(ValueError):
