@@ -1,0 +1,168 @@
+"""``needlebot reach``: the JSON report, the human summary, bad input (exit 2, one line on stderr,
+no traceback), in-process and as a subprocess, and the --video MP4."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import imageio
+import numpy as np
+import pytest
+
+from needlebot.cli import main
+from needlebot.kinematics import Geometry
+from needlebot.model_cache import CACHE_ENV
+
+REQUIRED_KEYS = ("target_m", "tip_m", "error_m", "q_m", "settle_time_s", "controller", "delay_ms")
+TOLERANCE_M = 0.05e-3
+#: physics tip vs forward(q of the simulated carriages) at rest (the foundation issue's bound)
+KINEMATICS_TOL_M = 0.01e-3
+
+
+@pytest.fixture(autouse=True)
+def cache(tmp_path_factory, monkeypatch):
+    """Identified models go to a per-session temporary cache, never to the home directory."""
+    path = tmp_path_factory.getbasetemp() / "needlebot-cache"
+    monkeypatch.setenv(CACHE_ENV, str(path))
+    return path
+
+
+def target_mm(seed: int) -> tuple[float, float, float]:
+    """A tip target (mm) away from the axis: the tip of a random admissible q."""
+    g = Geometry()
+    q = np.random.default_rng(seed).uniform(-0.9, 0.9, 4) * g.q_max
+    return tuple(float(v) for v in g.forward(q) * 1e3)
+
+
+def tip_arg(tip_mm) -> str:
+    return "--tip-mm=" + ",".join(f"{v:.4f}" for v in tip_mm)
+
+
+def reach_json(capsys, *argv: str) -> dict:
+    rc = main(["reach", *argv, "--json"])
+    out = capsys.readouterr()
+    assert rc == 0, out.err
+    lines = out.out.strip().splitlines()
+    assert len(lines) == 1, out.out  # one JSON object, nothing else on stdout
+    return json.loads(lines[0])
+
+
+@pytest.mark.parametrize(
+    "controller,delay_ms,duration_s", [("mpc", 0, 1.5), ("mpc", 250, 2.0), ("pid", 0, 1.5)]
+)
+def test_json_report(capsys, controller, delay_ms, duration_s):
+    tip = target_mm(seed=21)
+    res = reach_json(
+        capsys,
+        tip_arg(tip),
+        f"--controller={controller}",
+        f"--delay-ms={delay_ms}",
+        f"--duration-s={duration_s}",
+    )
+    for key in REQUIRED_KEYS:
+        assert key in res, key
+    assert res["controller"] == controller and res["delay_ms"] == delay_ms
+    target = np.asarray(res["target_m"])
+    np.testing.assert_allclose(target, np.round(tip, 4) * 1e-3, rtol=0, atol=1e-12)
+    tip_m, q_m = np.asarray(res["tip_m"]), np.asarray(res["q_m"])
+    assert tip_m.shape == (3,) and q_m.shape == (4,)
+    assert res["error_m"] == pytest.approx(np.linalg.norm(tip_m - target), rel=1e-12)
+    assert res["error_m"] < TOLERANCE_M
+    # the reported tip is the physics tip of the reported carriages
+    assert np.linalg.norm(Geometry().forward(q_m) - tip_m) < KINEMATICS_TOL_M
+    # the tip could not settle before the first command arrived
+    assert delay_ms * 1e-3 < res["settle_time_s"] < duration_s
+    assert res["stopped_early"] is None
+
+
+def test_human_summary(capsys):
+    tip = target_mm(seed=22)
+    rc = main(["reach", tip_arg(tip), "--controller=pid", "--duration-s=1.5"])
+    out = capsys.readouterr().out
+    assert rc == 0
+    assert "error" in out and "settled within 0.05 mm at" in out
+    assert "with pid, delay 0 ms" in out
+
+
+@pytest.mark.parametrize(
+    "argv,words",
+    [
+        (["--tip-mm=10,-5,-40"], ["unreachable", "travel"]),
+        (["--tip-mm=0,0,-60"], ["needle length"]),
+        (["--tip-mm=nan,0,-40"], ["--tip-mm", "finite"]),
+        (["--tip-mm=1,2"], ["--tip-mm", "3 coordinates", "got 2"]),
+        (["--tip-mm=1,2,3,4"], ["--tip-mm", "3 coordinates", "got 4"]),
+        (["--tip-mm=a,b,c"], ["--tip-mm", "numbers"]),
+        (["--tip-mm=26,-14,-43", "--delay-ms=-5"], ["--delay-ms", ">= 0"]),
+        (["--tip-mm=26,-14,-43", "--delay-ms=1001"], ["1000 ms"]),
+        (["--tip-mm=26,-14,-43", "--delay-ms=0.5"], ["--delay-ms", "whole"]),
+        (["--tip-mm=26,-14,-43", "--controller=nope"], ["unknown controller 'nope'", "mpc"]),
+        (["--tip-mm=26,-14,-43", "--duration-s=0"], ["--duration-s", "positive"]),
+    ],
+)
+def test_bad_input_exits_2_with_one_line(capsys, cache, argv, words):
+    before = sorted(cache.rglob("*")) if cache.exists() else []
+    rc = main(["reach", *argv, "--json"])
+    out = capsys.readouterr()
+    assert rc == 2
+    lines = out.err.strip().splitlines()
+    assert len(lines) == 1, out.err
+    assert lines[0].startswith("needlebot reach: error: ")
+    for w in words:
+        assert w in lines[0], (w, lines[0])
+    assert "Traceback" not in out.err and out.out == ""
+    # refused before any identification or simulation
+    assert (sorted(cache.rglob("*")) if cache.exists() else []) == before
+
+
+def test_bad_target_in_a_subprocess(tmp_path):
+    env = dict(os.environ, **{CACHE_ENV: str(tmp_path / "cache")})
+    proc = subprocess.run(
+        [sys.executable, "-m", "needlebot", "reach", "--tip-mm=10,-5,-40", "--json"],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=120,
+    )
+    assert proc.returncode == 2
+    assert "Traceback" not in proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "unreachable" in lines[0]
+    assert proc.stdout == ""
+    assert not (tmp_path / "cache").exists()
+
+
+@pytest.fixture()
+def gl_backend():
+    """The GL backend for --video; skips only on a machine without one, and never under CI."""
+    from needlebot import render
+
+    try:
+        return render.select_gl_backend()
+    except render.GLBackendError as exc:
+        if os.environ.get("CI"):
+            pytest.fail(f"CI must provide a GL backend for headless rendering: {exc}")
+        pytest.skip(f"no OpenGL backend for headless rendering on this machine: {exc}")
+
+
+def test_video_writes_an_mp4(capsys, tmp_path, gl_backend):
+    path = tmp_path / "reach.mp4"
+    res = reach_json(
+        capsys,
+        tip_arg(target_mm(seed=23)),
+        "--controller=pid",
+        "--duration-s=0.3",
+        f"--video={path}",
+    )
+    assert res["video"] == str(path)
+    assert path.exists() and path.read_bytes()[4:8] == b"ftyp"  # an MP4 container
+    with imageio.v2.get_reader(path, format="FFMPEG") as reader:
+        frames = np.stack([f for f in reader])  # len(reader) is inf: iterate
+    assert 5 <= len(frames) <= 15  # 0.3 s at the default 30 fps
+    assert frames.ndim == 4 and frames.shape[-1] == 3
+    # not blank: the robot and the caption make the frame vary
+    assert frames[0].std() > 5
+    assert not list(tmp_path.glob(".*partial*"))
