@@ -316,7 +316,10 @@ def test_pid_anti_windup_limits_overshoot():
 
     overshoot = {}
     for mode in ("clamp", "back-calculation", "none"):
-        ctrl = create("pid", context(travel_m=travel), anti_windup=mode, ki=20.0, feedforward=False)
+        ctrl = create(
+            "pid", context(travel_m=travel), anti_windup=mode, ki=20.0, feedforward=False,
+            integral_band_m=float("inf"),
+        )
         Y, _ = run(ctrl, plant_model(gain=0.8 * RHO), ref, 300)
         assert np.abs(Y[140, 0] - 0.8 * travel) < 1e-9  # saturated at the end-stop command
         assert Y[150:, 0].min() > target[0] - 0.5e-3  # no undershoot either

@@ -40,6 +40,7 @@ PAPER_PID_GAINS: dict[str, object] = {
     "feedforward": False,
     # The paper's PID drove an integrating plant, 0.5/(s^2 + 6s): its output acts as a speed.
     "form": "velocity",
+    "integral_band_m": math.inf,  # a plain PID
 }
 
 
@@ -51,10 +52,14 @@ class PIDConfigError(ValueError):
 class PIDSettings:
     """PID settings (SI; gains' units depend on ``form``, see the module docstring).
 
-    The defaults are the preset tuned with :func:`tune_pid` on a linear surrogate of this plant
-    (2nd-order axis, poles 0.3 and 0.1 at Ts = 0.01 s, nk = 1, its gain 20 % below the nominal
-    m_per_rad; cost: RMS error of the SPEC §6 sines plus a step, 3 s each, no delay); re-tune
-    them on the physics plant for the experiments.
+    The defaults are the preset chosen on the MuJoCo plant by a grid over kp, ki and the
+    integral band (tip steps of 31 mm and the SPEC §6 sines at 0, 50 and 150 ms of command
+    delay): feed-forward of the reference, a small proportional term, and integral action only
+    within 1 mm of the reference, so that large moves do not wind the integrator up. Measured
+    then: a 31 mm tip step settles into 0.05 mm in 0.25 s with 3 % overshoot at 0 ms (0.42 s at
+    50 ms); y_a error std on the sines 0.015 cm at 0 ms, 0.064 cm at 50 ms; at 150 ms it ends in
+    a limit cycle. Faster integral gains track the sines better at 0 ms but lose stability at a
+    few tens of ms of delay (``experiments/paper_table1.toml`` tunes one such preset).
 
     Attributes:
         kp: proportional gain.
@@ -67,11 +72,17 @@ class PIDSettings:
         anti_windup: ``"clamp"``, ``"back-calculation"`` or ``"none"`` (for comparison).
         tracking_gain_per_s: back-calculation gain (1/s).
         travel_limits: clip the command to the context's u_min/u_max.
+        integral_band_m: integrate the error only where |e| <= this (m; integral separation),
+            or where the block has rested (moved slower than ``integral_speed_m_s``) for
+            ``integral_rest_s``; inf integrates always.
+        integral_speed_m_s: block speed (m/s) below which a block counts as resting.
+        integral_rest_s: how long (s) a block must rest before its error is integrated whatever
+            its size (so that a block resting off target is always brought in).
     """
 
-    kp: float = 0.55
-    ki: float = 55.0
-    kd: float = 0.007
+    kp: float = 0.05
+    ki: float = 8.0
+    kd: float = 0.0
     derivative_tau_s: float = 0.02
     derivative_on: str = "measurement"
     feedforward: bool = True
@@ -79,6 +90,9 @@ class PIDSettings:
     anti_windup: str = "clamp"
     tracking_gain_per_s: float = 20.0
     travel_limits: bool = True
+    integral_band_m: float = 1.0e-3
+    integral_speed_m_s: float = 1.0e-3
+    integral_rest_s: float = 0.1
 
     def __post_init__(self) -> None:
         for name in ("kp", "ki", "kd"):
@@ -100,6 +114,14 @@ class PIDSettings:
             )
         if not self.tracking_gain_per_s >= 0:
             raise PIDConfigError("tracking_gain_per_s must be >= 0")
+        if not self.integral_band_m > 0:
+            raise PIDConfigError(f"integral_band_m must be > 0 m, got {self.integral_band_m}")
+        if not self.integral_rest_s >= 0:
+            raise PIDConfigError(f"integral_rest_s must be >= 0 s, got {self.integral_rest_s}")
+        if not self.integral_speed_m_s >= 0:
+            raise PIDConfigError(
+                f"integral_speed_m_s must be >= 0 m/s, got {self.integral_speed_m_s}"
+            )
 
 
 class PID:
@@ -136,6 +158,8 @@ class PID:
         self._integral = np.zeros(4)  # ∫e dt (m s)
         self._d_filt = np.zeros(4)  # filtered derivative (m/s)
         self._x_prev = y.copy()  # previous derivative input (y or e)
+        self._y_prev = y.copy()  # previous measurement (m)
+        self._rest_time = np.zeros(4)  # how long each block has been (nearly) still (s)
         self._e_prev_set = False
         self._p = u0 * self._rho  # velocity form: the integrated commanded position (m)
         self._steps = 0
@@ -159,7 +183,14 @@ class PID:
         self._e_prev_set = True
         self._d_filt = self._alpha * self._d_filt + (1.0 - self._alpha) * (x - self._x_prev) / ts
         self._x_prev = x
-        integral_new = self._integral + e * ts
+        # integral separation: integrate where the error is within the band, or where the block
+        # has (nearly) stopped; the servo's own lag during a large move is not an offset to
+        # integrate away, but an error the block rests at is
+        slow = np.abs(y - self._y_prev) <= s.integral_speed_m_s * ts
+        self._y_prev = y
+        self._rest_time = np.where(slow, self._rest_time + ts, 0.0)
+        active = (np.abs(e) <= s.integral_band_m) | (self._rest_time >= s.integral_rest_s)
+        integral_new = self._integral + np.where(active, e * ts, 0.0)
         terms_wo_i = s.kp * e + s.kd * self._d_filt
 
         def output(integral: np.ndarray) -> np.ndarray:
