@@ -468,15 +468,15 @@ class MPC:
             return dU[:, 0]
         self._active_steps += 1
         for group in self._groups:
-            ax = group.axes
-            if not bad[list(ax)].any():
+            ax = group.idx
+            if not bad[ax].any():
                 continue
             g = g_all if g_all is not None else -group.H @ dU[ax[0]]
-            sol = group.solve(g, self._u_prev[list(ax)])
+            sol = group.solve(g, self._u_prev[ax])
             if sol is None:
-                dU[list(ax)] = 0.0  # fallback: hold the previous command (clipped in _apply)
+                dU[ax] = 0.0  # fallback: hold the previous command (clipped in _apply)
             else:
-                dU[list(ax)] = sol.reshape(len(ax), nc)
+                dU[ax] = sol.reshape(len(ax), nc)
         return dU[:, 0]
 
     def _violations(self, dU: np.ndarray) -> np.ndarray:
@@ -585,8 +585,11 @@ class _Group:
     def __init__(self, mpc: MPC, axes: tuple[int, ...], H: np.ndarray) -> None:
         self.mpc = mpc
         self.axes = axes
+        self.idx = np.asarray(axes, dtype=int)  # index array, built once (used every step)
         nc = mpc.settings.nc_steps
         k = len(axes)
+        self._u_min = mpc._u_min[self.idx]
+        self._u_max = mpc._u_max[self.idx]
         self.H = H
         self.cho = sla.cho_factor(H)
         self._G = np.kron(np.eye(k), mpc._L)
@@ -623,10 +626,9 @@ class _Group:
         """Solve for ΔU (k Nc,) given the linear term and the previous commands; None on failure."""
         mpc = self.mpc
         nc = mpc.settings.nc_steps
-        ax = list(self.axes)
-        k = len(ax)
-        self._lg.reshape(k, nc)[:] = (mpc._u_min[ax] - u_prev)[:, None]
-        self._ug.reshape(k, nc)[:] = (mpc._u_max[ax] - u_prev)[:, None]
+        k = len(self.axes)
+        self._lg.reshape(k, nc)[:] = (self._u_min - u_prev)[:, None]
+        self._ug.reshape(k, nc)[:] = (self._u_max - u_prev)[:, None]
         mpc._qp_calls += 1
         try:
             if self._solver is None:
@@ -635,7 +637,7 @@ class _Group:
             if self._new_hessian:
                 P, self._new_hessian = self.H, False
             sol = self._solver.solve(g, self._lb, self._ub, self._lg, self._ug, P=P)
-            if sol.x is None or not np.all(np.isfinite(sol.x)):
+            if sol.x is None or not np.isfinite(sol.x).all():
                 raise QPSolveError("back end returned no finite solution")
             return sol.x
         except Exception as exc:  # noqa: BLE001 - any back-end failure must not crash the run

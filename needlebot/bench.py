@@ -1,0 +1,419 @@
+"""The MPC benchmark behind ``needlebot bench`` (issue 4, item 6).
+
+What is measured, on the MuJoCo plant in closed loop (no rendering):
+
+- **MPC step time** per QP back end: the wall time of ``MPC.step`` (the controller's own timer,
+  :attr:`MPC.step_times_s`, which covers the state update, the unconstrained optimum, the bounds
+  check, the QP solves and the projection, and nothing of the loop or the physics), over every
+  step of a run tracking the paper's sine references (SPEC §6) from a start away from the
+  reference, so that the first moves hit the Δu bound and the planned moves hit a bound for
+  part of the run;
+- the **naive** approach in the same run conditions: ``MPCSettings(naive=True)`` rebuilds the
+  whole 4-axis QP and calls ``qpsolvers.solve_qp`` every step, as the authors' code did;
+- the **real-time factor** of the whole closed loop (simulated s per wall s, ``run_loop`` wall
+  time including the physics) for the MPC (default back end) and the PID.
+
+Every controller is first warmed up on a short run of its own (imports, solver set-up, caches),
+then timed on a fresh plant; the warm-up run's steps are not counted.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib.metadata
+import math
+import os
+import platform
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from needlebot.arx import PlantModel
+from needlebot.controllers import registry
+from needlebot.controllers.mpc import MPCSettings
+from needlebot.controllers.qp import available_backends
+from needlebot.experiment import (
+    ControllerSpec,
+    ExperimentConfig,
+    identification_key,
+    identify,
+    make_context,
+    make_plant,
+)
+from needlebot.loop import LoopParams, run_loop
+from needlebot.model_cache import cache_dir
+from needlebot.reference import paper_sines, sample_times
+
+#: The issue's performance targets.
+TARGET_MEDIAN_US = 200.0
+TARGET_P99_US = 2000.0
+TARGET_SPEEDUP = 20.0
+TARGET_REALTIME_FACTOR = 50.0
+
+#: The MPC controller of the benchmark (registry name) and the PID it is compared with.
+MPC_CONTROLLER = "mpc"
+PID_CONTROLLER = "pid"
+
+
+class BenchError(ValueError):
+    """Bad benchmark parameters."""
+
+
+@dataclass(frozen=True)
+class BenchParams:
+    """What the benchmark runs (SI units).
+
+    Attributes:
+        steps: timed MPC steps per back end (the run lasts ``(steps - 1) * ts_s``).
+        naive_steps: timed steps of the naive approach (slow: tens of ms per step); at most
+            ``steps``.
+        warmup_steps: steps of the warm-up run before each timed run (not counted).
+        ts_s: control period (s).
+        np_steps, nc_steps: prediction and control horizons.
+        max_motor_speed_rad_s: the motor-speed limit that sets the Δu bound (rad/s).
+        start_offset_m: start of the blocks (m, x_a, y_a, x_b, y_b) relative to the reference's
+            first row: the run begins with a move at the Δu bound.
+        amplitude_m, clip_m: the paper's sine references (SPEC §6).
+        backends: QP back ends to time; empty: every back end installed here.
+        realtime_duration_s: simulated time of each real-time-factor run (s).
+    """
+
+    steps: int = 1201
+    naive_steps: int = 300
+    warmup_steps: int = 50
+    ts_s: float = 0.01
+    np_steps: int = 60
+    nc_steps: int = 30
+    max_motor_speed_rad_s: float = MPCSettings.max_motor_speed_rad_s
+    start_offset_m: tuple[float, float, float, float] = (0.01, -0.01, -0.01, 0.01)
+    amplitude_m: float = 0.0185
+    clip_m: float = 0.02
+    backends: tuple[str, ...] = ()
+    realtime_duration_s: float = 10.0
+
+    def __post_init__(self) -> None:
+        for name in ("steps", "naive_steps", "warmup_steps"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or value < (0 if name == "warmup_steps" else 2):
+                low = 0 if name == "warmup_steps" else 2
+                raise BenchError(f"{name} must be an integer >= {low}, got {value!r}")
+        if not (self.ts_s > 0 and math.isfinite(self.ts_s)):
+            raise BenchError(f"ts_s must be positive, got {self.ts_s!r}")
+        if not (self.realtime_duration_s > 0 and math.isfinite(self.realtime_duration_s)):
+            raise BenchError(
+                f"realtime_duration_s must be positive, got {self.realtime_duration_s!r}"
+            )
+        if len(self.start_offset_m) != 4:
+            raise BenchError(f"start_offset_m needs 4 values, got {len(self.start_offset_m)}")
+
+
+# ------------------------------------------------------------------ the model
+def bench_config(params: BenchParams) -> ExperimentConfig:
+    """The experiment settings of the benchmark runs: the default plant, noise-free encoders
+    (quantised), seed 0 — the same plant as ``needlebot reach``, so the cached model is shared."""
+    return ExperimentConfig(
+        name="bench",
+        controllers=(ControllerSpec(label=MPC_CONTROLLER),),
+        seed=0,
+        loop=LoopParams(ts_s=params.ts_s),
+    )
+
+
+def cached_model(cfg: ExperimentConfig, log=print) -> PlantModel:
+    """The identified model of ``cfg``'s plant, identified once and cached by the plant's key
+    (:mod:`needlebot.model_cache`)."""
+    model, _, _ = identify(cfg, cache_dir(identification_key(cfg)), log=log)
+    return model
+
+
+# ------------------------------------------------------------------ single measurements
+def _reference(params: BenchParams, n_steps: int) -> tuple[np.ndarray, np.ndarray, float]:
+    """(reference (n_steps, 4) m, start q (4,) m, duration s) of a run of ``n_steps`` samples."""
+    duration = (n_steps - 1) * params.ts_s
+    ref = paper_sines(sample_times(duration, params.ts_s), params.amplitude_m, params.clip_m)
+    q0 = np.clip(
+        ref[0] + np.asarray(params.start_offset_m, dtype=float), -params.clip_m, params.clip_m
+    )
+    return ref, q0, duration
+
+
+def _mpc_settings(params: BenchParams, **extra: Any) -> dict[str, Any]:
+    return {
+        "np_steps": params.np_steps,
+        "nc_steps": params.nc_steps,
+        "max_motor_speed_rad_s": params.max_motor_speed_rad_s,
+        **extra,
+    }
+
+
+def _run(
+    cfg: ExperimentConfig,
+    model: PlantModel | None,
+    name: str,
+    settings: dict[str, Any],
+    params: BenchParams,
+    n_steps: int,
+    ctrl=None,
+):
+    """One closed-loop run of ``n_steps`` samples on a fresh plant; returns
+    (controller, log, wall time of run_loop in s). ``ctrl`` reuses a (warmed-up) controller."""
+    plant = make_plant(cfg)
+    if ctrl is None:
+        ctx = make_context(cfg, plant, model, 0.0)
+        ctrl = registry.create(name, ctx, **settings)
+    ref, q0, duration = _reference(params, n_steps)
+    loop = dataclasses.replace(cfg.loop, duration_s=duration, command_delay_ms=0.0)
+    t0 = time.perf_counter()
+    log = run_loop(plant, ctrl, ref, loop, q0_m=q0)
+    return ctrl, log, time.perf_counter() - t0
+
+
+def _warm(cfg, model, name, settings, params):
+    """A controller built and run for ``warmup_steps`` (or 2) steps."""
+    ctrl, _, _ = _run(cfg, model, name, settings, params, max(params.warmup_steps, 2))
+    return ctrl
+
+
+def summarise_us(times_s: np.ndarray) -> dict[str, float]:
+    """{"median", "p99", "max"} of step times given in s, in µs."""
+    t = np.asarray(times_s, dtype=float) * 1e6
+    if t.size == 0:
+        raise BenchError("no step times to summarise")
+    return {
+        "median": float(np.median(t)),
+        "p99": float(np.percentile(t, 99)),
+        "max": float(t.max()),
+    }
+
+
+def time_mpc(
+    cfg: ExperimentConfig,
+    model: PlantModel,
+    params: BenchParams,
+    backend: str,
+    n_steps: int | None = None,
+    **extra: Any,
+) -> dict[str, Any]:
+    """Step times (µs) of the MPC with QP back end ``backend`` over ``n_steps`` (default
+    ``params.steps``) closed-loop steps, plus the bound activity of the run.
+
+    Returns {"median", "p99", "max" (µs), "mean" (µs), "steps", "constrained_fraction" (steps
+    whose planned moves hit a bound, so a QP was solved), "first_move_at_du_bound_fraction"
+    (steps whose applied move is at the Δu bound), "qp_solves", "fallbacks"}.
+    """
+    n = params.steps if n_steps is None else n_steps
+    settings = _mpc_settings(params, backend=backend, **extra)
+    ctrl = _warm(cfg, model, MPC_CONTROLLER, settings, params)
+    ctrl, log, _ = _run(cfg, model, MPC_CONTROLLER, settings, params, n, ctrl=ctrl)
+    times = np.asarray(ctrl.step_times_s)
+    stats = ctrl.stats()
+    steps = max(float(stats["steps"]), 1.0)
+    du = np.abs(np.diff(log.command_sent_rad, axis=0))
+    du_max = params.max_motor_speed_rad_s * params.ts_s
+    at_bound = np.any(du >= du_max * (1 - 1e-9), axis=1)
+    return {
+        **summarise_us(times),
+        "mean": float(times.mean() * 1e6),
+        "steps": int(len(times)),
+        "constrained_fraction": float(stats["constrained_steps"]) / steps,
+        "first_move_at_du_bound_fraction": float(at_bound.mean()) if len(at_bound) else 0.0,
+        "qp_solves": int(stats["qp_solves"]),
+        "fallbacks": int(stats["fallbacks"]),
+        "_commands": log.command_sent_rad,
+    }
+
+
+def realtime_factor(
+    cfg: ExperimentConfig,
+    model: PlantModel | None,
+    params: BenchParams,
+    controller: str,
+    settings: dict[str, Any] | None = None,
+) -> dict[str, float]:
+    """Simulated seconds per wall second of a whole closed-loop run (``run_loop``, physics
+    included, no rendering) of ``params.realtime_duration_s`` with ``controller``.
+
+    Returns {"factor", "simulated_s", "wall_s"}.
+    """
+    settings = settings or {}
+    n = int(round(params.realtime_duration_s / params.ts_s)) + 1
+    ctrl = _warm(cfg, model, controller, settings, params)
+    _, log, wall = _run(cfg, model, controller, settings, params, n, ctrl=ctrl)
+    simulated = (len(log.t_s) - 1) * params.ts_s
+    return {"factor": simulated / wall, "simulated_s": simulated, "wall_s": wall}
+
+
+def machine_description() -> str:
+    """Platform, CPU model, core count and the versions that matter for the timings."""
+    cpu = platform.processor() or "unknown CPU"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    versions = [f"python {platform.python_version()}", f"numpy {np.__version__}"]
+    for dist in ("scipy", "mujoco", "daqp", "osqp", "qpsolvers"):
+        try:
+            versions.append(f"{dist} {importlib.metadata.version(dist)}")
+        except importlib.metadata.PackageNotFoundError:
+            pass
+    return f"{platform.platform()}; {cpu}; {os.cpu_count()} cores; " + ", ".join(versions)
+
+
+# ------------------------------------------------------------------ the whole benchmark
+def run_bench(
+    params: BenchParams = BenchParams(), model: PlantModel | None = None, log=print
+) -> dict[str, Any]:
+    """Run the whole benchmark; returns the JSON object of ``needlebot bench --json``.
+
+    ``model`` defaults to the cached identified model of the default plant. ``log`` receives
+    progress lines.
+    """
+    cfg = bench_config(params)
+    if model is None:
+        model = cached_model(cfg, log=log)
+    backends = list(params.backends) or available_backends()
+    if not backends:
+        raise BenchError("no QP back end is installed")
+    default_backend = MPCSettings.backend
+
+    mpc_us: dict[str, dict[str, float]] = {}
+    details: dict[str, dict[str, Any]] = {}
+    skipped: dict[str, str] = {}
+    reference_cmd = None
+    for backend in backends:
+        log(f"bench: MPC with back end {backend} ({params.steps} steps) ...")
+        try:
+            res = time_mpc(cfg, model, params, backend)
+        except Exception as exc:  # noqa: BLE001 - a broken back end is reported, not fatal
+            skipped[backend] = f"{type(exc).__name__}: {exc}"
+            continue
+        cmds = res.pop("_commands")
+        if res["fallbacks"]:
+            skipped[backend] = (
+                f"{res['fallbacks']} of {res['qp_solves']} QP solves failed (fallback commands)"
+            )
+            continue
+        if reference_cmd is None:
+            reference_cmd = (backend, cmds)
+        res["max_command_diff_rad"] = float(np.max(np.abs(cmds - reference_cmd[1])))
+        mpc_us[backend] = {k: res[k] for k in ("median", "p99", "max")}
+        details[backend] = res
+    if not mpc_us:
+        raise BenchError(
+            "every QP back end failed: " + "; ".join(f"{b}: {why}" for b, why in skipped.items())
+        )
+
+    n_naive = min(params.naive_steps, params.steps)
+    naive_solver = MPCSettings.naive_solver
+    log(f"bench: naive MPC (rebuild + qpsolvers.solve_qp/{naive_solver}, {n_naive} steps) ...")
+    naive = time_mpc(cfg, model, params, default_backend, n_steps=n_naive, naive=True)
+    naive.pop("_commands")
+
+    log(f"bench: real-time factor ({params.realtime_duration_s:g} s, MPC and PID) ...")
+    rtf_mpc = realtime_factor(cfg, model, params, MPC_CONTROLLER, _mpc_settings(params))
+    rtf_pid = realtime_factor(cfg, model, params, PID_CONTROLLER)
+
+    fastest = min(mpc_us, key=lambda b: mpc_us[b]["median"])
+    main = default_backend if default_backend in mpc_us else fastest
+    speedup = {b: naive["median"] / v["median"] for b, v in mpc_us.items()}
+    result: dict[str, Any] = {
+        "mpc_step_us": mpc_us,
+        "naive_step_us": {k: naive[k] for k in ("median", "p99", "max")},
+        "realtime_factor": {"mpc": rtf_mpc["factor"], "pid": rtf_pid["factor"]},
+        "machine": machine_description(),
+        "default_backend": main,
+        "fastest_backend": fastest,
+        "speedup_vs_naive": speedup,
+        "mpc_details": details,
+        "naive_details": {**naive, "solver": f"qpsolvers:{naive_solver}"},
+        "realtime_details": {"mpc": rtf_mpc, "pid": rtf_pid},
+        "skipped_backends": skipped,
+        "settings": {
+            **dataclasses.asdict(params),
+            "backends": backends,
+            "reference": "paper sines (SPEC §6), start offset from the reference",
+            "du_max_rad": params.max_motor_speed_rad_s * params.ts_s,
+        },
+    }
+    result["targets"] = targets(result)
+    return result
+
+
+def targets(result: dict[str, Any]) -> dict[str, dict[str, Any]]:
+    """The issue's four targets, each {"met", "value", "target"}, for the default back end."""
+    b = result["default_backend"]
+    m = result["mpc_step_us"][b]
+    speedup = result["speedup_vs_naive"][b]
+    rtf = result["realtime_factor"]["mpc"]
+    return {
+        "median_us": {
+            "met": m["median"] <= TARGET_MEDIAN_US,
+            "value": m["median"],
+            "target": f"<= {TARGET_MEDIAN_US:g}",
+        },
+        "p99_us": {
+            "met": m["p99"] <= TARGET_P99_US,
+            "value": m["p99"],
+            "target": f"<= {TARGET_P99_US:g}",
+        },
+        "speedup_vs_naive": {
+            "met": speedup >= TARGET_SPEEDUP,
+            "value": speedup,
+            "target": f">= {TARGET_SPEEDUP:g}",
+        },
+        "realtime_factor_mpc": {
+            "met": rtf >= TARGET_REALTIME_FACTOR,
+            "value": rtf,
+            "target": f">= {TARGET_REALTIME_FACTOR:g}",
+        },
+    }
+
+
+def format_report(result: dict[str, Any]) -> str:
+    """The human-readable table of :func:`run_bench`'s result."""
+    s = result["settings"]
+    lines = [
+        f"MPC step time, Np = {s['np_steps']}, Nc = {s['nc_steps']}, Ts = {s['ts_s']:g} s, "
+        f"paper sines on the MuJoCo plant, |du| <= {s['du_max_rad']:.4g} rad",
+        f"{'back end':<20} {'median us':>10} {'p99 us':>10} {'max us':>10} {'steps':>6} "
+        f"{'bound %':>8} {'x naive':>8}",
+    ]
+    for b, v in result["mpc_step_us"].items():
+        d = result["mpc_details"][b]
+        lines.append(
+            f"{b:<20} {v['median']:>10.1f} {v['p99']:>10.1f} {v['max']:>10.1f} {d['steps']:>6d} "
+            f"{100 * d['constrained_fraction']:>7.1f}% {result['speedup_vs_naive'][b]:>8.1f}"
+        )
+    n = result["naive_step_us"]
+    nd = result["naive_details"]
+    lines.append(
+        f"{'naive (' + nd['solver'] + ')':<20} {n['median']:>10.1f} {n['p99']:>10.1f} "
+        f"{n['max']:>10.1f} {nd['steps']:>6d} {'':>8} {1.0:>8.1f}"
+    )
+    b = result["default_backend"]
+    lines.append(
+        f"bound %: steps whose planned moves hit a Δu or travel bound (a QP was solved); the "
+        f"applied move was at the Δu bound in "
+        f"{100 * result['mpc_details'][b]['first_move_at_du_bound_fraction']:.1f}% of steps"
+    )
+    for backend, why in result["skipped_backends"].items():
+        lines.append(f"skipped {backend}: {why}")
+    rt = result["realtime_details"]
+    lines.append(
+        f"closed loop, no rendering: MPC ({b}) {rt['mpc']['factor']:.1f}x real time, "
+        f"PID {rt['pid']['factor']:.1f}x real time ({rt['mpc']['simulated_s']:g} s simulated)"
+    )
+    lines.append(f"targets ({b}):")
+    for name, t in result["targets"].items():
+        lines.append(
+            f"  {'met   ' if t['met'] else 'MISSED'} {name:<20} {t['value']:10.1f} "
+            f"(target {t['target']})"
+        )
+    lines.append(f"machine: {result['machine']}")
+    return "\n".join(lines)

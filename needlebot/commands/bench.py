@@ -1,0 +1,93 @@
+"""``needlebot bench``: MPC step time per QP back end, next to the naive approach, and the
+closed-loop real-time factor of MPC and PID (see :mod:`needlebot.bench`)."""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import os
+import sys
+
+
+def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    from needlebot.bench import BenchParams
+
+    d = BenchParams()
+    p = sub.add_parser(
+        "bench",
+        help="time the MPC step per QP back end, the naive approach, and the real-time factor",
+        description="Closed loop on the MuJoCo plant tracking the paper's sine references from "
+        "a start away from them (Np = 60, Nc = 30, Ts = 0.01 s): the MPC step time (median, "
+        "p99, max) for each installed QP back end, the naive approach (rebuild the QP and call "
+        "qpsolvers.solve_qp every step), and the real-time factor of the whole loop with MPC "
+        "and PID, without rendering. The identified model is cached (as for reach).",
+    )
+    p.add_argument(
+        "--steps",
+        type=int,
+        default=d.steps,
+        metavar="N",
+        help="timed MPC steps per back end (default %(default)s)",
+    )
+    p.add_argument(
+        "--naive-steps",
+        type=int,
+        default=d.naive_steps,
+        metavar="N",
+        help="timed steps of the naive approach, at most --steps (default %(default)s)",
+    )
+    p.add_argument(
+        "--backends",
+        default="",
+        metavar="A,B",
+        help="comma-separated QP back ends (default: every installed one)",
+    )
+    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    p.set_defaults(func=run)
+    return p
+
+
+def run(args: argparse.Namespace) -> int:
+    from needlebot.bench import BenchParams, format_report, run_bench
+    from needlebot.controllers.qp import available_backends
+
+    backends = tuple(b.strip() for b in args.backends.split(",") if b.strip())
+    unknown = [b for b in backends if b not in available_backends()]
+    if unknown:
+        raise ValueError(
+            f"unknown QP back end(s) {', '.join(unknown)}; installed: "
+            f"{', '.join(available_backends())}"
+        )
+    params = BenchParams(steps=args.steps, naive_steps=args.naive_steps, backends=backends)
+
+    def progress(msg: str) -> None:
+        print(msg, file=sys.stderr)
+
+    # OSQP's C library prints polishing notes on stdout whatever its verbose setting: keep
+    # them off stdout, so that --json prints exactly one JSON object there.
+    with _c_stdout_to_stderr():
+        result = run_bench(params, log=progress)
+    if args.json:
+        print(json.dumps(result))
+    else:
+        print(format_report(result))
+    return 0
+
+
+@contextlib.contextmanager
+def _c_stdout_to_stderr():
+    """Point file descriptor 1 at stderr for the duration (C libraries' printf included)."""
+    sys.stdout.flush()
+    try:
+        saved = os.dup(1)
+    except OSError:  # no real stdout (e.g. captured): nothing to protect
+        yield
+        return
+    try:
+        os.dup2(2, 1)
+        yield
+    finally:
+        sys.stdout.flush()
+        os.dup2(saved, 1)
+        os.close(saved)

@@ -1,0 +1,104 @@
+"""``needlebot bench``: the benchmark functions run (a few steps, a surrogate model) and return the
+documented keys with finite positive figures. Speeds are not asserted (not a timed test)."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from needlebot import bench
+from needlebot.arx import ARXModel, PlantModel
+from needlebot.cli import main
+from needlebot.plant import PlantParams
+
+TS = 0.01
+
+
+def surrogate_model() -> PlantModel:
+    """A 2nd-order ARX per axis (poles 0.3, 0.1, nk = 1) with the plant's static gain, so that
+    the tests need no identification run."""
+    a = np.array([-0.4, 0.03])
+    gain = PlantParams().m_per_rad
+    ax = ARXModel(a=a, b=np.array([gain * (1 + a.sum())]), nk=1, ts_s=TS)
+    return PlantModel(axes=(ax,) * 4, ts_s=TS)
+
+
+TINY = bench.BenchParams(
+    steps=25,
+    naive_steps=12,
+    warmup_steps=2,
+    realtime_duration_s=0.1,
+    backends=("daqp", "osqp", "qpsolvers:does-not-exist"),
+)
+
+
+@pytest.fixture(scope="module")
+def result() -> dict:
+    return bench.run_bench(TINY, model=surrogate_model(), log=lambda msg: None)
+
+
+def _positive(x) -> bool:
+    return isinstance(x, float) and math.isfinite(x) and x > 0
+
+
+def test_documented_keys_finite_positive(result):
+    for key in ("mpc_step_us", "naive_step_us", "realtime_factor", "machine"):
+        assert key in result
+    assert set(result["mpc_step_us"]) == {"daqp", "osqp"}
+    for stats in [*result["mpc_step_us"].values(), result["naive_step_us"]]:
+        assert set(stats) == {"median", "p99", "max"}
+        assert all(_positive(v) for v in stats.values())
+        assert stats["median"] <= stats["p99"] <= stats["max"]
+    assert set(result["realtime_factor"]) == {"mpc", "pid"}
+    assert all(_positive(v) for v in result["realtime_factor"].values())
+    assert isinstance(result["machine"], str) and "cores" in result["machine"]
+    json.loads(json.dumps(result))  # one plain JSON object
+
+
+def test_step_counts_and_bound_activity(result):
+    d = result["mpc_details"]["daqp"]
+    assert d["steps"] == TINY.steps
+    assert result["naive_details"]["steps"] == TINY.naive_steps
+    # the run starts away from the reference: the first moves hit the Δu bound
+    assert 0 < d["first_move_at_du_bound_fraction"] <= 1
+    assert 0 < d["constrained_fraction"] <= 1
+    assert d["fallbacks"] == 0
+    # both back ends solve the same QPs: the closed loops agree to solver tolerance
+    assert result["mpc_details"]["osqp"]["max_command_diff_rad"] < 1e-4
+
+
+def test_failing_backend_is_skipped_with_reason(result):
+    assert "qpsolvers:does-not-exist" in result["skipped_backends"]
+    assert "does-not-exist" in result["skipped_backends"]["qpsolvers:does-not-exist"]
+
+
+def test_targets_and_report(result):
+    t = result["targets"]
+    assert set(t) == {"median_us", "p99_us", "speedup_vs_naive", "realtime_factor_mpc"}
+    assert all(isinstance(v["met"], bool) and _positive(v["value"]) for v in t.values())
+    text = bench.format_report(result)
+    for word in ("daqp", "osqp", "naive", "real time", "targets", "machine"):
+        assert word in text
+
+
+def test_summarise_us():
+    s = bench.summarise_us(np.array([1e-6, 2e-6, 3e-6]))
+    assert s["median"] == pytest.approx(2.0) and s["max"] == pytest.approx(3.0)
+    with pytest.raises(bench.BenchError):
+        bench.summarise_us(np.array([]))
+
+
+def test_bad_parameters():
+    with pytest.raises(bench.BenchError, match="steps"):
+        bench.BenchParams(steps=1)
+    with pytest.raises(bench.BenchError, match="start_offset_m"):
+        bench.BenchParams(start_offset_m=(0.0, 0.0))
+
+
+def test_cli_unknown_backend_exits_2(capsys):
+    assert main(["bench", "--backends", "nope"]) == 2
+    err = capsys.readouterr().err
+    assert "nope" in err and len(err.strip().splitlines()) == 1
