@@ -38,13 +38,11 @@ from needlebot.controllers.qp import available_backends
 from needlebot.experiment import (
     ControllerSpec,
     ExperimentConfig,
-    identification_key,
-    identify,
+    cached_model,
     make_context,
     make_plant,
 )
 from needlebot.loop import LoopParams, run_loop
-from needlebot.model_cache import cache_dir
 from needlebot.reference import paper_sines, sample_times
 
 #: The issue's performance targets.
@@ -120,13 +118,6 @@ def bench_config(params: BenchParams) -> ExperimentConfig:
         seed=0,
         loop=LoopParams(ts_s=params.ts_s),
     )
-
-
-def cached_model(cfg: ExperimentConfig, log=print) -> PlantModel:
-    """The identified model of ``cfg``'s plant, identified once and cached by the plant's key
-    (:mod:`needlebot.model_cache`)."""
-    model, _, _ = identify(cfg, cache_dir(identification_key(cfg)), log=log)
-    return model
 
 
 # ------------------------------------------------------------------ single measurements

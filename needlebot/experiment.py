@@ -352,6 +352,15 @@ def identify(cfg: ExperimentConfig, out_dir: Path, resume: bool = True, log=prin
     return result.model, summary, result
 
 
+def cached_model(cfg: ExperimentConfig, log=print) -> PlantModel:
+    """The identified model of ``cfg``'s plant, identified once and then reused from the cache
+    (:mod:`needlebot.model_cache`), keyed by everything the identification depends on."""
+    from needlebot.model_cache import cache_dir
+
+    model, _, _ = identify(cfg, cache_dir(identification_key(cfg)), log=log)
+    return model
+
+
 def tune(
     cfg: ExperimentConfig, model: PlantModel | None, out_dir: Path, resume: bool = True, log=print
 ) -> dict[str, dict]:

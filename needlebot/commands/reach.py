@@ -75,13 +75,11 @@ def run(args: argparse.Namespace) -> int:
         ExperimentConfig,
         ReferenceSpec,
         VideoSpec,
-        identification_key,
-        identify,
+        cached_model,
         needs_model,
         run_case,
     )
     from needlebot.loop import LoopParams
-    from needlebot.model_cache import cache_dir
     from needlebot.plant import SensorParams
 
     tip_mm = parse_tip_mm(args.tip_mm)
@@ -120,8 +118,7 @@ def run(args: argparse.Namespace) -> int:
     model = None
     if needs_model(cfg):
         quiet = (lambda msg: None) if args.json else print
-        ident_cfg = dataclass_for_cache(cfg)
-        model, _, _ = identify(ident_cfg, cache_dir(identification_key(ident_cfg)), log=quiet)
+        model = cached_model(dataclass_for_cache(cfg), log=quiet)
     case = Case(args.controller, delay, tip_mm)
     if args.video is not None:
         from needlebot.experiment_video import render_case, write_frames
