@@ -395,11 +395,12 @@ def test_entry_point_plugin(tmp_path, monkeypatch):
     monkeypatch.delitem(sys.modules, "nb_test_plugin", raising=False)
 
 
-def test_docs_example_plugin_runs():
-    text = (ROOT / "docs" / "controllers.md").read_text()
+@pytest.mark.parametrize("doc", ["docs/controllers.md", "README.md"])
+def test_docs_example_plugin_runs(doc):
+    text = (ROOT / doc).read_text()
     code = re.findall(r"```python\n(.*?)```", text, re.S)[0]
     try:
-        exec(compile(code, "docs/controllers.md", "exec"), {})
+        exec(compile(code, doc, "exec"), {})
         ctrl = create("my-p", context(), kp=0.8)
         Y, _ = run(ctrl, plant_model(gain=0.9 * RHO), step_ref, 100)
         # A P controller with feed-forward: y = 0.9 (r + 0.8 (r - y)) -> y = 1.62 r / 1.72.
