@@ -133,3 +133,48 @@ def test_open_loop_clips_to_travel():
     np.testing.assert_allclose(u, [5.0, -5.0, 2.0, 0.0])
     with pytest.raises(ValueError, match="no settings"):
         make_open_loop(ctx, gain=2)
+
+
+class Recorder:
+    """Holds the reference and records what it is given."""
+
+    name = "recorder"
+    preview_steps = 1
+
+    def __init__(self, m_per_rad):
+        self.m_per_rad = m_per_rad
+        self.seen = []
+
+    def reset(self, measurement, u0_rad):
+        self.seen = []
+
+    def step(self, measurement, reference_m):
+        self.seen.append(measurement)
+        return reference_m[0] / self.m_per_rad
+
+    def stats(self):
+        return {}
+
+
+def test_ct_images_arrive_at_their_rate_with_their_delay(plant):
+    from needlebot.loop import ImagingParams
+
+    ctrl = Recorder(plant.m_per_rad)
+    imaging = ImagingParams(enabled=True, period_s=0.1, noise_m=0.0, delay_s=0.03)
+    log = run_loop(plant, ctrl, hold(np.zeros(4), 5),
+                   LoopParams(duration_s=0.5, imaging=imaging))
+    times = [m.time_s for m in ctrl.seen if m.tip_m is not None]
+    np.testing.assert_allclose(times, [0.03, 0.13, 0.23, 0.33, 0.43])
+    first = next(m for m in ctrl.seen if m.tip_m is not None)
+    np.testing.assert_allclose(first.tip_m, log.tip_m[0], atol=1e-12)  # captured at t = 0
+
+
+def test_lead_in_runs_before_t0_and_is_not_logged(plant):
+    ctrl = Ramp(plant.m_per_rad)
+    log = run_loop(plant, ctrl, hold(np.zeros(4), 5),
+                   LoopParams(duration_s=0.1, lead_in_s=0.05))
+    assert len(log.t_s) == 11 and log.t_s[0] == 0.0
+    assert ctrl.k == 16  # 5 lead-in steps + 11 logged
+    # with no delay, the command in force at t = 0 is the 6th one, sent at t = 0
+    np.testing.assert_allclose(log.command_applied_rad[0], np.full(4, 1e-5 * 6 / plant.m_per_rad))
+    assert log.applied_change_step[0] == 0
