@@ -246,25 +246,11 @@ class PlantModel:
 
     def state_space(self) -> StateSpace:
         """Block-diagonal MIMO realisation of the axes' :meth:`ARXModel.state_space`."""
-        parts = [ax.state_space() for ax in self.axes]
-        return StateSpace(
-            block_diag(*[p.A for p in parts]),
-            block_diag(*[p.B for p in parts]),
-            block_diag(*[p.C for p in parts]),
-            block_diag(*[p.D for p in parts]),
-            self.ts_s,
-        )
+        return _block_diagonal([ax.state_space() for ax in self.axes], self.ts_s)
 
     def companion(self) -> StateSpace:
         """Block-diagonal MIMO form of the paper's companion models (eqs. 31–32)."""
-        parts = [ax.companion() for ax in self.axes]
-        return StateSpace(
-            block_diag(*[p.A for p in parts]),
-            block_diag(*[p.B for p in parts]),
-            block_diag(*[p.C for p in parts]),
-            block_diag(*[p.D for p in parts]),
-            self.ts_s,
-        )
+        return _block_diagonal([ax.companion() for ax in self.axes], self.ts_s)
 
     def to_dict(self) -> dict:
         return {
@@ -289,3 +275,14 @@ class PlantModel:
     @classmethod
     def from_json(cls, path: str | Path) -> PlantModel:
         return cls.from_dict(json.loads(Path(path).read_text()))
+
+
+def _block_diagonal(parts: list[StateSpace], ts_s: float) -> StateSpace:
+    """The parallel (block-diagonal) connection of SISO models."""
+    return StateSpace(
+        block_diag(*[p.A for p in parts]),
+        block_diag(*[p.B for p in parts]),
+        block_diag(*[p.C for p in parts]),
+        block_diag(*[p.D for p in parts]),
+        ts_s,
+    )
