@@ -45,17 +45,25 @@ def plant():
 def test_applied_command_is_sent_command_shifted_by_exactly_the_delay(plant):
     for delay_ms in (0, 37, 50):
         ctrl = Ramp(plant.m_per_rad)
-        log = run_loop(plant, ctrl, hold(np.zeros(4), 10),
-                       LoopParams(duration_s=0.2, command_delay_ms=delay_ms))
+        log = run_loop(
+            plant,
+            ctrl,
+            hold(np.zeros(4), 10),
+            LoopParams(duration_s=0.2, command_delay_ms=delay_ms),
+        )
         n = len(log.t_s)
         # every sent command comes into force exactly delay_ms after it was sent
         changes = log.applied_change_step[1:]  # the first entry is the initial hold command
         sent_steps = np.arange(len(changes)) * 10
         np.testing.assert_array_equal(changes, sent_steps + delay_ms)
-        np.testing.assert_array_equal(log.applied_change_value_rad[1:], log.command_sent_rad[: len(changes)])
+        np.testing.assert_array_equal(
+            log.applied_change_value_rad[1:], log.command_sent_rad[: len(changes)]
+        )
         if delay_ms % 10 == 0:
             d = delay_ms // 10
-            np.testing.assert_array_equal(log.command_applied_rad[d:], log.command_sent_rad[: n - d])
+            np.testing.assert_array_equal(
+                log.command_applied_rad[d:], log.command_sent_rad[: n - d]
+            )
             np.testing.assert_array_equal(log.command_applied_rad[:d], np.zeros((d, 4)))
         assert ctrl.resets == 1
         assert log.stats == {"steps": n}
@@ -85,18 +93,28 @@ def test_bad_loop_params(kwargs, words):
 
 def test_sub_millisecond_delay_is_refused(plant):
     with pytest.raises(ValueError, match="whole number of physics steps"):
-        run_loop(plant, Ramp(plant.m_per_rad), hold(np.zeros(4), 3),
-                 LoopParams(duration_s=0.05, command_delay_ms=2.5))
+        run_loop(
+            plant,
+            Ramp(plant.m_per_rad),
+            hold(np.zeros(4), 3),
+            LoopParams(duration_s=0.05, command_delay_ms=2.5),
+        )
 
 
 def test_measurement_delay_shifts_what_the_controller_sees(plant):
-    ctx = ControlContext(ts_s=0.01, geometry=Geometry(), m_per_rad=plant.m_per_rad,
-                         u_min_rad=plant.u_limits_rad()[0], u_max_rad=plant.u_limits_rad()[1])
+    ctx = ControlContext(
+        ts_s=0.01,
+        geometry=Geometry(),
+        m_per_rad=plant.m_per_rad,
+        u_min_rad=plant.u_limits_rad()[0],
+        u_max_rad=plant.u_limits_rad()[1],
+    )
     t = sample_times(1.0, 0.01)
     ref = paper_sines(t)
     log0 = run_loop(plant, make_open_loop(ctx), ref, LoopParams(duration_s=1.0))
-    log30 = run_loop(plant, make_open_loop(ctx), ref,
-                     LoopParams(duration_s=1.0, measurement_delay_ms=30))
+    log30 = run_loop(
+        plant, make_open_loop(ctx), ref, LoopParams(duration_s=1.0, measurement_delay_ms=30)
+    )
     # the open loop ignores measurements, so the physics is the same and only the view shifts
     np.testing.assert_allclose(log30.blocks_m, log0.blocks_m, atol=1e-12)
     np.testing.assert_allclose(log30.measured_m[3:], log0.measured_m[:-3], atol=1e-12)
@@ -107,8 +125,13 @@ def test_runs_are_deterministic_for_a_seed():
         plant = Plant(sensors=SensorParams(encoder_noise_m=5e-6), seed=seed)
         ctx = ControlContext(ts_s=0.01, geometry=Geometry(), m_per_rad=plant.m_per_rad)
         t = sample_times(0.5, 0.01)
-        return run_loop(plant, make_open_loop(ctx), paper_sines(t),
-                        LoopParams(duration_s=0.5, measurement_jitter_ms=4, seed=seed))
+        return run_loop(
+            plant,
+            make_open_loop(ctx),
+            paper_sines(t),
+            LoopParams(duration_s=0.5, measurement_jitter_ms=4, seed=seed),
+        )
+
     a, b, c = once(3), once(3), once(4)
     np.testing.assert_array_equal(a.measured_m, b.measured_m)
     assert not np.array_equal(a.measured_m, c.measured_m)
@@ -116,8 +139,13 @@ def test_runs_are_deterministic_for_a_seed():
 
 def test_log_shapes_observer_and_npz(plant, tmp_path):
     calls = []
-    log = run_loop(plant, Ramp(plant.m_per_rad), hold(np.zeros(4), 5), LoopParams(duration_s=0.1),
-                   observer=lambda p, k, t: calls.append(k))
+    log = run_loop(
+        plant,
+        Ramp(plant.m_per_rad),
+        hold(np.zeros(4), 5),
+        LoopParams(duration_s=0.1),
+        observer=lambda p, k, t: calls.append(k),
+    )
     assert len(log.t_s) == 11 and log.tip_m.shape == (11, 3)
     assert calls == list(range(11))
     path = log.save_npz(tmp_path / "run.npz")
@@ -126,8 +154,13 @@ def test_log_shapes_observer_and_npz(plant, tmp_path):
 
 
 def test_open_loop_clips_to_travel():
-    ctx = ControlContext(ts_s=0.01, geometry=Geometry(), m_per_rad=1e-3,
-                         u_min_rad=np.full(4, -5.0), u_max_rad=np.full(4, 5.0))
+    ctx = ControlContext(
+        ts_s=0.01,
+        geometry=Geometry(),
+        m_per_rad=1e-3,
+        u_min_rad=np.full(4, -5.0),
+        u_max_rad=np.full(4, 5.0),
+    )
     ctrl = make_open_loop(ctx)
     u = ctrl.step(Measurement(0.0, np.zeros(4)), np.array([[0.01, -0.01, 0.002, 0.0]]))
     np.testing.assert_allclose(u, [5.0, -5.0, 2.0, 0.0])
@@ -161,8 +194,7 @@ def test_ct_images_arrive_at_their_rate_with_their_delay(plant):
 
     ctrl = Recorder(plant.m_per_rad)
     imaging = ImagingParams(enabled=True, period_s=0.1, noise_m=0.0, delay_s=0.03)
-    log = run_loop(plant, ctrl, hold(np.zeros(4), 5),
-                   LoopParams(duration_s=0.5, imaging=imaging))
+    log = run_loop(plant, ctrl, hold(np.zeros(4), 5), LoopParams(duration_s=0.5, imaging=imaging))
     times = [m.time_s for m in ctrl.seen if m.tip_m is not None]
     np.testing.assert_allclose(times, [0.03, 0.13, 0.23, 0.33, 0.43])
     first = next(m for m in ctrl.seen if m.tip_m is not None)
@@ -171,8 +203,7 @@ def test_ct_images_arrive_at_their_rate_with_their_delay(plant):
 
 def test_lead_in_runs_before_t0_and_is_not_logged(plant):
     ctrl = Ramp(plant.m_per_rad)
-    log = run_loop(plant, ctrl, hold(np.zeros(4), 5),
-                   LoopParams(duration_s=0.1, lead_in_s=0.05))
+    log = run_loop(plant, ctrl, hold(np.zeros(4), 5), LoopParams(duration_s=0.1, lead_in_s=0.05))
     assert len(log.t_s) == 11 and log.t_s[0] == 0.0
     assert ctrl.k == 16  # 5 lead-in steps + 11 logged
     # with no delay, the command in force at t = 0 is the 6th one, sent at t = 0
