@@ -43,6 +43,7 @@ from needlebot.experiment import (
     make_plant,
 )
 from needlebot.loop import LoopParams, run_loop
+from needlebot.plant import Plant
 from needlebot.reference import paper_sines, sample_times
 
 #: The issue's performance targets.
@@ -257,8 +258,68 @@ def machine_description() -> str:
 
 
 # ------------------------------------------------------------------ the whole benchmark
+def physics_speed(n_steps: int = 20000) -> dict[str, float]:
+    """Physics steps per wall second of the full plant model: in batches of 1000 with
+    ``mj_step(nstep=...)`` (``Plant.step(1000)``) and from a Python loop of single steps."""
+    plant = Plant()
+    plant.reset(np.zeros(4))
+    plant.step(1000)  # warm-up
+    t0 = time.perf_counter()
+    for _ in range(n_steps // 1000):
+        plant.step(1000)
+    batched = (n_steps // 1000) * 1000 / (time.perf_counter() - t0)
+    n_single = n_steps // 4
+    t0 = time.perf_counter()
+    for _ in range(n_single):
+        plant.step(1)
+    single = n_single / (time.perf_counter() - t0)
+    return {"steps_per_s": batched, "steps_per_s_single": single, "timestep_s": plant.timestep_s}
+
+
+def kinematics_agreement(n_poses: int = 20, seed: int = 0, settle_s: float = 0.3) -> float:
+    """Max distance (m) between the physics tip site and ``Geometry.forward`` of the simulated
+    carriages, over random poses at rest (reset, hold, settle)."""
+    plant = Plant()
+    rng = np.random.default_rng(seed)
+    worst = 0.0
+    for q in rng.uniform(-0.9, 0.9, size=(n_poses, 4)) * plant.geometry.q_max:
+        plant.reset(q)
+        plant.step(int(round(settle_s / plant.timestep_s)))
+        tip = plant.tip_m()
+        worst = max(worst, float(np.linalg.norm(tip - plant.geometry.forward(plant.blocks_m()))))
+    return worst
+
+
+def render_speed(n_frames: int = 30, width: int = 640, height: int = 480) -> dict[str, Any]:
+    """Rendered frames per second at ``width`` x ``height`` with the model's shadows and without
+    shadows and reflections; {"skipped": reason} when no GL backend works."""
+    from needlebot.render import FrameRenderer, GLBackendError, RenderSettings
+
+    plant = Plant()
+    plant.reset(np.array([-0.01, 0.005, 0.005, -0.003]))
+    out: dict[str, Any] = {"width": width, "height": height, "frames": n_frames}
+    try:
+        for key, flags in (("fps_shadows", True), ("fps_no_shadows", False)):
+            settings = RenderSettings(
+                width=width, height=height, camera="closeup", shadows=flags, reflections=flags
+            )
+            with FrameRenderer(plant.model, settings) as renderer:
+                renderer.render(plant.data)  # warm-up
+                t0 = time.perf_counter()
+                for _ in range(n_frames):
+                    renderer.render(plant.data)
+                out[key] = n_frames / (time.perf_counter() - t0)
+            out["backend"] = renderer.backend
+    except GLBackendError as exc:
+        return {"skipped": str(exc)}
+    return out
+
+
 def run_bench(
-    params: BenchParams = BenchParams(), model: PlantModel | None = None, log=print
+    params: BenchParams = BenchParams(),
+    model: PlantModel | None = None,
+    log=print,
+    render: bool = True,
 ) -> dict[str, Any]:
     """Run the whole benchmark; returns the JSON object of ``needlebot bench --json``.
 
@@ -310,6 +371,15 @@ def run_bench(
     rtf_mpc = realtime_factor(cfg, model, params, MPC_CONTROLLER, _mpc_settings(params))
     rtf_pid = realtime_factor(cfg, model, params, PID_CONTROLLER)
 
+    log(
+        "bench: physics speed, physics vs kinematics at rest"
+        + (", render speed" if render else "")
+        + " ..."
+    )
+    physics = physics_speed()
+    physics["tip_vs_kinematics_max_m"] = kinematics_agreement()
+    rendering = render_speed() if render else {"skipped": "--no-render"}
+
     fastest = min(mpc_us, key=lambda b: mpc_us[b]["median"])
     main = default_backend if default_backend in mpc_us else fastest
     speedup = {b: naive["median"] / v["median"] for b, v in mpc_us.items()}
@@ -325,6 +395,8 @@ def run_bench(
         "naive_details": {**naive, "solver": f"qpsolvers:{naive_solver}"},
         "realtime_details": {"mpc": rtf_mpc, "pid": rtf_pid},
         "skipped_backends": skipped,
+        "physics": physics,
+        "render": rendering,
         "settings": {
             **dataclasses.asdict(params),
             "backends": backends,
@@ -400,6 +472,21 @@ def format_report(result: dict[str, Any]) -> str:
         f"closed loop, no rendering: MPC ({b}) {rt['mpc']['factor']:.1f}x real time, "
         f"PID {rt['pid']['factor']:.1f}x real time ({rt['mpc']['simulated_s']:g} s simulated)"
     )
+    ph = result["physics"]
+    lines.append(
+        f"physics: {ph['steps_per_s'] / 1e3:.0f} k steps/s (mj_step nstep=1000), "
+        f"{ph['steps_per_s_single'] / 1e3:.0f} k steps/s one at a time "
+        f"(step {ph['timestep_s'] * 1e3:g} ms); tip site vs forward kinematics at rest: "
+        f"max {ph['tip_vs_kinematics_max_m'] * 1e9:.1f} nm"
+    )
+    rd = result["render"]
+    if "skipped" in rd:
+        lines.append(f"render: skipped ({rd['skipped']})")
+    else:
+        lines.append(
+            f"render {rd['width']}x{rd['height']} ({rd['backend']}): {rd['fps_shadows']:.1f} fps "
+            f"with shadows, {rd['fps_no_shadows']:.1f} fps without shadows and reflections"
+        )
     lines.append(f"targets ({b}):")
     for name, t in result["targets"].items():
         lines.append(

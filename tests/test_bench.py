@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 
 import numpy as np
 import pytest
@@ -37,7 +38,7 @@ TINY = bench.BenchParams(
 
 @pytest.fixture(scope="module")
 def result() -> dict:
-    return bench.run_bench(TINY, model=surrogate_model(), log=lambda msg: None)
+    return bench.run_bench(TINY, model=surrogate_model(), log=lambda msg: None, render=False)
 
 
 def _positive(x) -> bool:
@@ -102,3 +103,14 @@ def test_cli_unknown_backend_exits_2(capsys):
     assert main(["bench", "--backends", "nope"]) == 2
     err = capsys.readouterr().err
     assert "nope" in err and len(err.strip().splitlines()) == 1
+
+
+def test_physics_and_render_measurements():
+    phys = bench.physics_speed(n_steps=2000)
+    assert phys["steps_per_s"] > 0 and phys["steps_per_s_single"] > 0
+    assert bench.kinematics_agreement(n_poses=3) < 1e-5  # the tip site sits on forward(q)
+    rd = bench.render_speed(n_frames=2, width=160, height=120)
+    if "skipped" in rd:
+        assert not os.environ.get("CI"), rd["skipped"]
+        pytest.skip(rd["skipped"])
+    assert rd["fps_shadows"] > 0 and rd["fps_no_shadows"] > 0

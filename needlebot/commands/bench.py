@@ -43,6 +43,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         metavar="A,B",
         help="comma-separated QP back ends (default: every installed one)",
     )
+    p.add_argument("--no-render", action="store_true", help="skip the render-speed measurement")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     p.set_defaults(func=run)
     return p
@@ -67,7 +68,7 @@ def run(args: argparse.Namespace) -> int:
     # OSQP's C library prints polishing notes on stdout whatever its verbose setting: keep
     # them off stdout, so that --json prints exactly one JSON object there.
     with _c_stdout_to_stderr():
-        result = run_bench(params, log=progress)
+        result = run_bench(params, log=progress, render=not args.no_render)
     if args.json:
         print(json.dumps(result))
     else:
