@@ -122,13 +122,16 @@ def step_ref(t: float) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------------------- MPC
-def test_unconstrained_mpc_equals_closed_form():
+@pytest.mark.parametrize("tail", ["hold", "reference"])
+def test_unconstrained_mpc_equals_closed_form(tail):
     """Free response and step responses simulated on the plant itself give the least-squares
-    optimum; the MPC's move (fast path and QP path) must be that optimum's first move."""
+    optimum; the MPC's move (fast path and QP path) must be that optimum's first move. Beyond Nc
+    the input is held, or follows the reference: Δu(k+m) = (r(k+1+m) - r(k+m)) / G."""
     npred, nc, w_du = 20, 8, 0.3
     settings = dict(
         np_steps=npred,
         nc_steps=nc,
+        input_tail=tail,
         du_weight=w_du,
         travel_bounds=False,
         max_motor_speed_rad_s=math.inf,
@@ -148,7 +151,7 @@ def test_unconstrained_mpc_equals_closed_form():
         ref = rng.normal(0, 3e-3, (ctrl.preview_steps, 4))
         u_prev = ctrl._u_prev.copy()
 
-        def outputs(moves: np.ndarray, p=p, u_prev=u_prev) -> np.ndarray:
+        def outputs(moves: np.ndarray, p=p, u_prev=u_prev, ref=ref) -> np.ndarray:
             """Plant outputs y(k+1 .. k+npred) (npred, 4) for the moves (nc, 4) from now."""
             q = LinearPlant(model)
             q.yh, q.uh, q.queue = p.yh.copy(), p.uh.copy(), []
@@ -156,6 +159,8 @@ def test_unconstrained_mpc_equals_closed_form():
             for j in range(npred):
                 if j < nc:
                     u = u + moves[j]
+                elif tail == "reference":
+                    u = u + (ref[j + 1] - ref[j]) / RHO  # the surrogate's static gain is RHO
                 q.apply(u)
                 out.append(q.output())
             return np.array(out)

@@ -8,7 +8,16 @@ Formulation (per axis, from the identified ARX model; paper eqs. 41–55):
   one sample after ``u(k)`` took effect, i.e. it is used with ``nk = 1``);
 - Δu augmentation (eqs. 41–47): ``ξ = [s; u(k-1)]``, ``A_m = [[A, B], [0, 1]]``, ``B_m = [B; 1]``,
   ``C_m = [C, 0]``; condensed prediction ``Y = Ψ ξ + Θ ΔU`` (eqs. 48–51) over ``Np`` outputs and
-  ``Nc`` moves (the input is held after ``Nc``);
+  ``Nc`` moves;
+- beyond ``Nc`` (``input_tail``): ``"hold"`` is the paper's reading, Δu = 0 after ``Nc`` (the
+  input held); ``"reference"`` (the default of ``mpc``) lets the input follow the reference
+  instead, ``Δu(k+m) = (r(k+j0+m) - r(k+j0+m-1)) / G`` for ``Nc <= m < Np`` (``G`` the model's
+  static gain, ``j0`` the input delay), i.e. zero moves relative to the reference input
+  ``u_ref = r / G`` from the preview. These moves are known, so they only add
+  ``Θ_tail ΔU_tail(r)`` to the free response: the decision variables, the Hessian and the bounds
+  are those of the paper. With the input held, a moving reference makes the plan put a large jump
+  into its last moves, which breaks the Δu bound in almost every step (a QP per step); following
+  the reference, the plan has no such jump and the unconstrained optimum is usually feasible;
 - cost (eqs. 52–54): ``Σ w_y (ŷ - r)² + Σ w_Δu (ρ Δu)²`` with ``ρ = m_per_rad``, i.e. the Δu
   penalty is on the block travel the move is worth, so ``w_y = w_Δu = 1`` is the paper's
   identity weighting in consistent units; internally outputs are scaled by ``1/ρ`` so that the
@@ -32,11 +41,11 @@ filled with the measured outputs (the paper's reading, eq. 43) and there is no d
 model.
 
 Speed: every constant (Ψ, Θ, Hessians, the unconstrained gains, the solvers' set-up) is built
-once. Per step: the state update, two small matrix-vector products that give the unconstrained
-optimum, a bounds check, and — only for an axis whose optimum violates a bound — a warm-started
-QP solve. The applied move is finally projected onto the intersection of the Δu and u boxes, so
-the bounds hold exactly whatever the back end's tolerance. A back-end failure falls back to the
-previous command (clipped) and is counted (``stats()["fallbacks"]``).
+once. Per step: the state update, one matrix-vector product (block tracking) that gives the
+unconstrained optimum, a bounds check, and — only for an axis whose optimum violates a bound — a
+warm-started QP solve. The applied move is finally projected onto the intersection of the Δu
+and u boxes, so the bounds hold exactly whatever the back end's tolerance. A back-end failure
+falls back to the previous command (clipped) and is counted (``stats()["fallbacks"]``).
 
 ``naive=True`` is the authors' approach, for the benchmark: rebuild the whole 4-axis QP
 (prediction matrices, Hessian, constraints) every step and call ``qpsolvers.solve_qp`` on it.
@@ -67,6 +76,10 @@ _JAC_REBUILD_RTOL = 1e-3
 _FRACTION_EPS = 1e-6
 
 
+#: Prediction of the input beyond the control horizon (see the module doc).
+INPUT_TAILS: tuple[str, ...] = ("reference", "hold")
+
+
 class MPCConfigError(ValueError):
     """Bad MPC settings or a model the MPC cannot use."""
 
@@ -78,6 +91,8 @@ class MPCSettings:
     Attributes:
         np_steps: prediction horizon Np (control periods).
         nc_steps: control horizon Nc (moves), 1 <= Nc <= Np.
+        input_tail: the input beyond Nc in the prediction: ``"reference"`` (follows the
+            reference, ``Δu = Δr / G``; see the module doc) or ``"hold"`` (the paper: held).
         track: ``"blocks"`` (block coordinates; four decoupled QPs) or ``"tip"`` (the needle tip
             through the Jacobian of the kinematics at the reference; one coupled QP).
         output_weight: weight w_y on the squared output error (block or tip, m²).
@@ -102,6 +117,7 @@ class MPCSettings:
 
     np_steps: int = 60
     nc_steps: int = 30
+    input_tail: str = "reference"
     track: str = "blocks"
     output_weight: float = 1.0
     du_weight: float = 0.02
@@ -124,6 +140,11 @@ class MPCSettings:
                 f"need 1 <= nc_steps <= np_steps, got nc_steps={self.nc_steps}, "
                 f"np_steps={self.np_steps}"
             )
+        if self.input_tail not in INPUT_TAILS:
+            raise MPCConfigError(
+                f"input_tail must be one of {', '.join(map(repr, INPUT_TAILS))}, "
+                f"got {self.input_tail!r}"
+            )
         if self.track not in ("blocks", "tip"):
             raise MPCConfigError(f"track must be 'blocks' or 'tip', got {self.track!r}")
         if not self.output_weight > 0 or not self.du_weight > 0:
@@ -137,8 +158,9 @@ class MPCSettings:
 
 
 #: The paper's formulation (``mpc-paper``): identity weights (in consistent units), measured
-#: outputs in the state, no disturbance model, the delay ignored.
+#: outputs in the state, no disturbance model, the delay ignored, the input held after Nc.
 PAPER_MPC_SETTINGS: dict[str, object] = {
+    "input_tail": "hold",
     "output_weight": 1.0,
     "du_weight": 1.0,
     "delay_compensation": False,
@@ -151,16 +173,20 @@ PAPER_MPC_SETTINGS: dict[str, object] = {
 class AxisPrediction:
     """One axis's matrices. ``A, B, C``: plant realisation (state ``s``, see module doc);
     ``psi`` (Np, n+1) and ``theta`` (Np, Nc): condensed prediction of the tracked outputs
-    ``y(k+j0) … y(k+j0+Np-1)`` from ``ξ = [s; u(k-1)]`` and ΔU; ``j0`` the first tracked lag."""
+    ``y(k+j0) … y(k+j0+Np-1)`` from ``ξ = [s; u(k-1)]`` and ΔU; ``theta_tail`` (Np, Np-Nc): their
+    response to the moves ``Δu(k+Nc) … Δu(k+Np-1)`` (later moves cannot reach them); ``j0`` the
+    first tracked lag (the input delay); ``gain`` the static gain (m/rad)."""
 
     A: np.ndarray
     B: np.ndarray
     C: np.ndarray
     psi: np.ndarray
     theta: np.ndarray
+    theta_tail: np.ndarray
     j0: int
     na: int
     n_inputs: int
+    gain: float
 
 
 def effective_arx(arx: ARXModel, delay_s: float, ts_s: float) -> tuple[np.ndarray, np.ndarray, int]:
@@ -208,7 +234,8 @@ def condensed_prediction(
     A: np.ndarray, B: np.ndarray, C: np.ndarray, j0: int, np_steps: int, nc_steps: int
 ) -> tuple[np.ndarray, np.ndarray]:
     """Eqs. 45–51 for one axis: (Ψ (Np, n+1), Θ (Np, Nc)) such that the outputs
-    ``y(k+j0) … y(k+j0+Np-1) = Ψ ξ(k) + Θ ΔU`` with ``ξ = [s; u(k-1)]``."""
+    ``y(k+j0) … y(k+j0+Np-1) = Ψ ξ(k) + Θ ΔU`` with ``ξ = [s; u(k-1)]`` and
+    ``ΔU = [Δu(k) … Δu(k+Nc-1)]`` (Nc may be up to Np, which gives the tail's columns too)."""
     n = A.shape[0]
     Am = np.block([[A, B], [np.zeros((1, n)), np.ones((1, 1))]])
     Bm = np.vstack([B, np.ones((1, 1))])
@@ -234,8 +261,30 @@ def build_axis(arx: ARXModel, delay_s: float, ts_s: float, s: MPCSettings) -> Ax
     """The per-axis prediction matrices for settings ``s`` (delay 0 unless compensated)."""
     a, b, nk = effective_arx(arx, delay_s if s.delay_compensation else 0.0, ts_s)
     A, B, C = axis_realisation(a, b, nk)
-    psi, theta = condensed_prediction(A, B, C, nk, s.np_steps, s.nc_steps)
-    return AxisPrediction(A, B, C, psi, theta, nk, len(a), A.shape[0] - len(a))
+    # Every move up to Δu(k+Np-1): the first Nc are the decision variables, the rest the tail.
+    psi, theta_all = condensed_prediction(A, B, C, nk, s.np_steps, s.np_steps)
+    gain = float(b.sum() / (1.0 + a.sum()))
+    if s.input_tail == "reference" and not (math.isfinite(gain) and gain != 0.0):
+        raise MPCConfigError(
+            f"input_tail='reference' needs a finite non-zero static gain, the model has {gain}"
+        )
+    theta, tail = theta_all[:, : s.nc_steps].copy(), theta_all[:, s.nc_steps :].copy()
+    return AxisPrediction(A, B, C, psi, theta, tail, nk, len(a), A.shape[0] - len(a), gain)
+
+
+def tail_response(ax: AxisPrediction, nc_steps: int, tail: str) -> np.ndarray:
+    """(Np, Np) matrix T: the outputs' response to the tail moves is ``T r_g`` (m), with ``r_g``
+    (Np,) the reference rows ``j0 … j0+Np-1`` (m) of the axis; zero for ``tail="hold"``."""
+    npred = ax.theta.shape[0]
+    T = np.zeros((npred, npred))
+    if tail == "hold" or nc_steps >= npred:
+        return T
+    # Δu(k+m) = (r_g[m] - r_g[m-1]) / G for m = Nc .. Np-1.
+    diff = np.zeros((npred - nc_steps, npred))
+    m = np.arange(nc_steps, npred)
+    diff[m - nc_steps, m] = 1.0
+    diff[m - nc_steps, m - 1] = -1.0
+    return ax.theta_tail @ diff / ax.gain
 
 
 # ---------------------------------------------------------------------------------- controller
@@ -296,6 +345,10 @@ class MPC:
         self._ref_idx = np.concatenate(
             [(ax.j0 + np.arange(npred)) * 4 + i for i, ax in enumerate(self.axes)]
         )
+        # Scaled error of the free response, e = D d + E r_g (4 Np): the disturbance, minus the
+        # reference, plus the tail moves' response (module doc), all / rho.
+        self._E = self._error_matrix(self.axes)
+        self._D = np.kron(np.eye(4), np.ones((npred, 1))) / self.rho
         self._r_diag = s.du_weight * np.eye(nc)  # (rho du)^2 / rho^2 = du^2 in rad units
         self._L = np.tril(np.ones((nc, nc)))
 
@@ -330,6 +383,15 @@ class MPC:
         self._initialised = False
 
     # ------------------------------------------------------------------ set-up
+    def _error_matrix(self, axes: list[AxisPrediction]) -> np.ndarray:
+        """E (4 Np, 4 Np), block diagonal: the scaled free-response error's dependence on the
+        gathered reference, ``(T_i - I) / rho`` per axis (T from :func:`tail_response`)."""
+        s = self.settings
+        eye = np.eye(s.np_steps)
+        return sla.block_diag(
+            *[(tail_response(ax, s.nc_steps, s.input_tail) - eye) / self.rho for ax in axes]
+        )
+
     def _build_block_groups(self) -> None:
         s, nc, npred = self.settings, self.settings.nc_steps, self.settings.np_steps
         ns = self._ns
@@ -346,6 +408,8 @@ class MPC:
             self._K_e[rows, cols] = K
             self._K_xi[rows] = K @ self._psi_all[cols]
             self._groups.append(_Group(self, axes=(i,), H=H))
+        # dU = K [xi; d; r_g]: one matrix-vector product per step.
+        self._K = np.hstack([self._K_xi, self._K_e @ self._D, self._K_e @ self._E])
 
     def _build_tip_group(self) -> None:
         nc = self.settings.nc_steps
@@ -372,10 +436,7 @@ class MPC:
             self._s[self._u_slots[i]] = u0[i]
             if self.settings.offset_free:
                 # The model at its own equilibrium for u0; the disturbance takes the rest.
-                gain = float(ax.B[0, 0] + ax.A[0, ax.na :].sum()) / (
-                    1.0 + float(-ax.A[0, : ax.na].sum())
-                )
-                y_model = gain * u0[i]
+                y_model = ax.gain * u0[i]
                 self._s[self._y_slots[i]] = y_model
                 self._d[i] = y[i] - y_model
             else:
@@ -407,15 +468,11 @@ class MPC:
         else:
             s[self._y_slot] = y
         xi = np.concatenate([s, self._u_prev])
-        # e = d - r, scaled, axis-major (4 Np).
-        e = (
-            np.repeat(self._d / self.rho, self.settings.np_steps)
-            - ref.ravel()[self._ref_idx] / self.rho
-        )
+        r_g = ref.ravel()[self._ref_idx]  # the tracked reference rows, axis-major (4 Np)
         if self.settings.naive:
-            du0 = self._naive_moves(xi, e, ref)
+            du0 = self._naive_moves(xi, r_g, ref)
         else:
-            du0 = self._moves(xi, e, ref)
+            du0 = self._moves(xi, r_g, ref)
         u = self._apply(du0)
         self._s = self._A_all @ s + self._B_all @ u
         dt = time.perf_counter() - t0
@@ -443,10 +500,10 @@ class MPC:
         return np.asarray(self._times)
 
     # ------------------------------------------------------------------ per step
-    def _moves(self, xi: np.ndarray, e: np.ndarray, ref: np.ndarray) -> np.ndarray:
+    def _moves(self, xi: np.ndarray, r_g: np.ndarray, ref: np.ndarray) -> np.ndarray:
         s, nc = self.settings, self.settings.nc_steps
         if s.track == "blocks":
-            dU = self._K_xi @ xi + self._K_e @ e
+            dU = self._K @ np.concatenate([xi, self._d, r_g])
             g_all = None
         else:
             group = self._groups[0]
@@ -459,7 +516,7 @@ class MPC:
                 H = np.einsum("ab,abcd->acbd", jw, self._T).reshape(4 * nc, 4 * nc)
                 H += np.kron(np.eye(4), self._r_diag)
                 group.set_hessian(H)
-            err = (self._psi_all @ xi + e).reshape(4, s.np_steps)
+            err = (self._psi_all @ xi + self._D @ self._d + self._E @ r_g).reshape(4, s.np_steps)
             g_all = np.einsum("anc,an->ac", self._theta, self._jw @ err).ravel()
             dU = -sla.cho_solve(group.cho, g_all)
         dU = dU.reshape(4, nc)
@@ -481,28 +538,28 @@ class MPC:
 
     def _violations(self, dU: np.ndarray) -> np.ndarray:
         """(4,) True for the axes whose planned moves dU (4, Nc) break a Δu or u bound."""
-        u = np.cumsum(dU, axis=1)
-        u += self._u_prev[:, None]
-        return (
-            (np.abs(dU) > self._du_max).any(axis=1)
-            | (u < self._u_min[:, None]).any(axis=1)
-            | (u > self._u_max[:, None]).any(axis=1)
-        )
+        # Array methods, not np.any/np.clip: these run every step on tiny arrays.
+        up = self._u_prev
+        travel = dU.cumsum(axis=1)  # u - u_prev over the control horizon
+        bad = abs(dU).max(axis=1) > self._du_max
+        bad |= travel.min(axis=1) < self._u_min - up
+        bad |= travel.max(axis=1) > self._u_max - up
+        return bad
 
     def _apply(self, du0: np.ndarray) -> np.ndarray:
         """Project the first move onto {|Δu| <= du_max} ∩ {u_min <= u_prev + Δu <= u_max}; when
         the previous command lies outside the travel, move towards it at the Δu limit."""
         up = self._u_prev
-        lo = np.maximum(-self._du_max, self._u_min - up)
-        hi = np.minimum(self._du_max, self._u_max - up)
+        lo = np.maximum(self._u_min - up, -self._du_max)
+        hi = np.minimum(self._u_max - up, self._du_max)
         empty = lo > hi
-        if np.any(empty):
+        if empty.any():
             toward = np.clip(
                 np.clip(up, self._u_min, self._u_max) - up, -self._du_max, self._du_max
             )
             lo = np.where(empty, toward, lo)
             hi = np.where(empty, toward, hi)
-        u = up + np.clip(du0, lo, hi)
+        u = up + np.minimum(np.maximum(du0, lo), hi)
         self._u_prev = u
         return u.copy()
 
@@ -519,18 +576,20 @@ class MPC:
             )
 
     # ------------------------------------------------------------------ naive (benchmark)
-    def _naive_moves(self, xi: np.ndarray, e: np.ndarray, ref: np.ndarray) -> np.ndarray:
+    def _naive_moves(self, xi: np.ndarray, r_g: np.ndarray, ref: np.ndarray) -> np.ndarray:
         """The authors' approach: build everything from the ARX models and solve one 4-axis QP
         with ``qpsolvers.solve_qp`` from scratch."""
         import qpsolvers
 
         s, nc, npred = self.settings, self.settings.nc_steps, self.settings.np_steps
         ctx = self.context
-        thetas, psis = [], []
+        thetas, psis, axes = [], [], []
         for arx in ctx.model.axes:
             ax = build_axis(arx, ctx.delay_s, ctx.ts_s, s)
+            axes.append(ax)
             thetas.append(ax.theta / self.rho)
             psis.append(ax.psi / self.rho)
+        e = np.repeat(self._d / self.rho, npred) + self._error_matrix(axes) @ r_g
         theta = sla.block_diag(*thetas)
         psi = np.zeros((4 * npred, self._ns + 4))
         for i in range(4):

@@ -57,6 +57,7 @@ class OsqpSolver(QPSolver):
             eps_rel=s.eps_rel,
             max_iter=s.max_iter,
             polishing=s.polish,
+            polish_refine_iter=s.polish_refine_iter,
             warm_starting=True,
             verbose=False,
         )

@@ -37,12 +37,17 @@ class QPSettings:
         eps_rel: relative tolerance (OSQP ``eps_rel``).
         max_iter: iteration limit.
         polish: OSQP solution polishing (recovers the active set's exact solution).
+        polish_refine_iter: OSQP's iterative-refinement steps of the polished solution. At
+            OSQP's default (3) polishing fails on most of the MPC's QPs when they come through
+            qpsolvers (one-sided rows ``G x <= h``, ``-G x <= -l``), leaving the ADMM solution,
+            ~1e-4 rad off; 10 recovers the exact one.
     """
 
     eps_abs: float = 1e-9
     eps_rel: float = 1e-9
     max_iter: int = 4000
     polish: bool = True
+    polish_refine_iter: int = 10
 
 
 @dataclass(eq=False)

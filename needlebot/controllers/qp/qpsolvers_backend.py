@@ -89,6 +89,7 @@ def _tolerance_kwargs(solver: str, s: QPSettings) -> dict:
             "eps_rel": s.eps_rel,
             "max_iter": s.max_iter,
             "polishing": s.polish,
+            "polish_refine_iter": s.polish_refine_iter,
             "verbose": False,
         }
     if solver == "daqp":
