@@ -78,6 +78,10 @@ class BenchParams:
         amplitude_m, clip_m: the paper's sine references (SPEC §6).
         backends: QP back ends to time; empty: every back end installed here.
         realtime_duration_s: simulated time of each real-time-factor run (s).
+        realtime_repeats: real-time-factor runs per controller; the median is reported.
+        qp_heavy_max_motor_speed_rad_s: a second, QP-heavy timing per back end with this lower
+            motor-speed limit (rad/s), so that the Δu bound is active in most steps and the back
+            ends are compared where they work; 0 skips it.
     """
 
     steps: int = 1201
@@ -92,8 +96,14 @@ class BenchParams:
     clip_m: float = 0.02
     backends: tuple[str, ...] = ()
     realtime_duration_s: float = 10.0
+    qp_heavy_max_motor_speed_rad_s: float = 110.0
+    realtime_repeats: int = 3
 
     def __post_init__(self) -> None:
+        if not isinstance(self.realtime_repeats, int) or self.realtime_repeats < 1:
+            raise BenchError(
+                f"realtime_repeats must be an integer >= 1, got {self.realtime_repeats!r}"
+            )
         for name in ("steps", "naive_steps", "warmup_steps"):
             value = getattr(self, name)
             if not isinstance(value, int) or value < (0 if name == "warmup_steps" else 2):
@@ -226,16 +236,26 @@ def realtime_factor(
     settings: dict[str, Any] | None = None,
 ) -> dict[str, float]:
     """Simulated seconds per wall second of a whole closed-loop run (``run_loop``, physics
-    included, no rendering) of ``params.realtime_duration_s`` with ``controller``.
+    included, no rendering) of ``params.realtime_duration_s`` with ``controller``; the median
+    of ``params.realtime_repeats`` runs (a shared machine's noise hits single runs).
 
-    Returns {"factor", "simulated_s", "wall_s"}.
+    Returns {"factor" (the median), "factors" (each run), "simulated_s", "wall_s" (median)}.
     """
     settings = settings or {}
     n = int(round(params.realtime_duration_s / params.ts_s)) + 1
     ctrl = _warm(cfg, model, controller, settings, params)
-    _, log, wall = _run(cfg, model, controller, settings, params, n, ctrl=ctrl)
-    simulated = (len(log.t_s) - 1) * params.ts_s
-    return {"factor": simulated / wall, "simulated_s": simulated, "wall_s": wall}
+    factors, walls = [], []
+    for _ in range(params.realtime_repeats):
+        _, log, wall = _run(cfg, model, controller, settings, params, n, ctrl=ctrl)
+        simulated = (len(log.t_s) - 1) * params.ts_s
+        factors.append(simulated / wall)
+        walls.append(wall)
+    return {
+        "factor": float(np.median(factors)),
+        "factors": factors,
+        "simulated_s": simulated,
+        "wall_s": float(np.median(walls)),
+    }
 
 
 def machine_description() -> str:
@@ -361,6 +381,22 @@ def run_bench(
             "every QP back end failed: " + "; ".join(f"{b}: {why}" for b, why in skipped.items())
         )
 
+    heavy_us: dict[str, dict[str, Any]] = {}
+    if params.qp_heavy_max_motor_speed_rad_s > 0:
+        heavy = dataclasses.replace(
+            params, max_motor_speed_rad_s=params.qp_heavy_max_motor_speed_rad_s
+        )
+        for backend in mpc_us:
+            log(
+                f"bench: QP-heavy MPC ({heavy.max_motor_speed_rad_s:g} rad/s), back end "
+                f"{backend} ..."
+            )
+            res = time_mpc(cfg, model, heavy, backend)
+            res.pop("_commands")
+            heavy_us[backend] = {
+                k: res[k] for k in ("median", "p99", "max", "constrained_fraction", "fallbacks")
+            }
+
     n_naive = min(params.naive_steps, params.steps)
     naive_solver = MPCSettings.naive_solver
     log(f"bench: naive MPC (rebuild + qpsolvers.solve_qp/{naive_solver}, {n_naive} steps) ...")
@@ -392,6 +428,7 @@ def run_bench(
         "fastest_backend": fastest,
         "speedup_vs_naive": speedup,
         "mpc_details": details,
+        "mpc_step_us_qp_heavy": heavy_us,
         "naive_details": {**naive, "solver": f"qpsolvers:{naive_solver}"},
         "realtime_details": {"mpc": rtf_mpc, "pid": rtf_pid},
         "skipped_backends": skipped,
@@ -465,12 +502,23 @@ def format_report(result: dict[str, Any]) -> str:
         f"applied move was at the Δu bound in "
         f"{100 * result['mpc_details'][b]['first_move_at_du_bound_fraction']:.1f}% of steps"
     )
+    heavy = result.get("mpc_step_us_qp_heavy") or {}
+    if heavy:
+        lines.append(
+            f"QP-heavy run (|du| <= {s['qp_heavy_max_motor_speed_rad_s'] * s['ts_s']:.4g} rad):"
+        )
+        for bk, v in heavy.items():
+            lines.append(
+                f"{bk:<20} {v['median']:>10.1f} {v['p99']:>10.1f} {v['max']:>10.1f} "
+                f"{'':>6} {100 * v['constrained_fraction']:>7.1f}%"
+            )
     for backend, why in result["skipped_backends"].items():
         lines.append(f"skipped {backend}: {why}")
     rt = result["realtime_details"]
     lines.append(
         f"closed loop, no rendering: MPC ({b}) {rt['mpc']['factor']:.1f}x real time, "
-        f"PID {rt['pid']['factor']:.1f}x real time ({rt['mpc']['simulated_s']:g} s simulated)"
+        f"PID {rt['pid']['factor']:.1f}x real time (median of {len(rt['mpc']['factors'])} runs "
+        f"of {rt['mpc']['simulated_s']:g} s simulated)"
     )
     ph = result["physics"]
     lines.append(

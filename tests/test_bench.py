@@ -32,6 +32,8 @@ TINY = bench.BenchParams(
     naive_steps=12,
     warmup_steps=2,
     realtime_duration_s=0.1,
+    realtime_repeats=1,
+    qp_heavy_max_motor_speed_rad_s=50.0,
     backends=("daqp", "osqp", "qpsolvers:does-not-exist"),
 )
 
@@ -56,6 +58,9 @@ def test_documented_keys_finite_positive(result):
     assert set(result["realtime_factor"]) == {"mpc", "pid"}
     assert all(_positive(v) for v in result["realtime_factor"].values())
     assert isinstance(result["machine"], str) and "cores" in result["machine"]
+    heavy = result["mpc_step_us_qp_heavy"]
+    assert set(heavy) == {"daqp", "osqp"}
+    assert all(h["constrained_fraction"] > 0.5 for h in heavy.values())  # QPs solved there
     json.loads(json.dumps(result))  # one plain JSON object
 
 

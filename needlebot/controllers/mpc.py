@@ -581,6 +581,8 @@ class MPC:
         with ``qpsolvers.solve_qp`` from scratch."""
         import qpsolvers
 
+        from needlebot.controllers.qp.qpsolvers_backend import quiet_qpsolvers
+
         s, nc, npred = self.settings, self.settings.nc_steps, self.settings.np_steps
         ctx = self.context
         thetas, psis, axes = [], [], []
@@ -617,16 +619,17 @@ class MPC:
             lb = ub = None
         self._qp_calls += 1
         try:
-            x = qpsolvers.solve_qp(
-                H,
-                g,
-                G[fin] if fin.any() else None,
-                h[fin] if fin.any() else None,
-                lb=lb,
-                ub=ub,
-                solver=s.naive_solver,
-                **_naive_tolerances(s.naive_solver, s.eps_abs, s.max_iter),
-            )
+            with quiet_qpsolvers():
+                x = qpsolvers.solve_qp(
+                    H,
+                    g,
+                    G[fin] if fin.any() else None,
+                    h[fin] if fin.any() else None,
+                    lb=lb,
+                    ub=ub,
+                    solver=s.naive_solver,
+                    **_naive_tolerances(s.naive_solver, s.eps_abs, s.max_iter),
+                )
         except Exception as exc:  # noqa: BLE001 - any back-end failure falls back
             x = None
             err = exc

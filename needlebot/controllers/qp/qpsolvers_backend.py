@@ -5,7 +5,9 @@ cross-checks and users' preference."""
 
 from __future__ import annotations
 
+import contextlib
 import time
+import warnings
 
 import numpy as np
 
@@ -62,12 +64,13 @@ class QpsolversSolver(QPSolver):
             lg=base.lg if lg is None else lg,
             ug=base.ug if ug is None else ug,
         )
-        sol = qpsolvers.solve_problem(
-            prob.to_qpsolvers(sparse=self._sparse),
-            solver=self.solver,
-            initvals=self._x_prev,
-            **self._kwargs,
-        )
+        with quiet_qpsolvers():
+            sol = qpsolvers.solve_problem(
+                prob.to_qpsolvers(sparse=self._sparse),
+                solver=self.solver,
+                initvals=self._x_prev,
+                **self._kwargs,
+            )
         dt = time.perf_counter() - t0
         if not sol.found or sol.x is None or not np.all(np.isfinite(sol.x)):
             raise QPSolveError(f"qpsolvers/{self.solver} did not find an optimum")
@@ -95,3 +98,14 @@ def _tolerance_kwargs(solver: str, s: QPSettings) -> dict:
     if solver == "daqp":
         return {"primal_tol": s.eps_abs, "iter_limit": s.max_iter}
     return {}
+
+
+@contextlib.contextmanager
+def quiet_qpsolvers():
+    """Silence the two notices qpsolvers' calls print every solve: the dense-to-sparse
+    conversion (the naive benchmark path converts on purpose, as the authors' code did) and
+    OSQP's pending change of ``raise_error``; other warnings pass through."""
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="Converted matrix")
+        warnings.filterwarnings("ignore", message="The default value of raise_error")
+        yield
