@@ -28,7 +28,7 @@ def main(argv: list[str]) -> int:
         [
             *rows,
             "",
-            f"Measured by the run that wrote `{results.relative_to(ROOT) if results.is_relative_to(ROOT) else results}`: "
+            f"Measured by the run that wrote `results/{results.name}/`: "
             f"wall time {timing['total_s']:.1f} s in all (identification "
             f"{timing['identification_s']:.1f} s, PID tuning {timing['tuning_s']:.1f} s, "
             f"runs {timing['runs_s']:.1f} s, report {timing['report_s']:.1f} s, video "
