@@ -96,12 +96,14 @@
     <geom name="phantom" type="box" pos="0 0 -0.05" size="0.06 0.06 0.015" material="phantom"/>
 
     <!-- overview: 3/4 view from above of the whole robot; closeup: from below block b, the
-         needle, its tip and both blocks; front: level view along +y. -->
+         needle, its tip and both blocks; front: level view along +y; needle: the tip workspace. -->
     <camera name="overview" pos="0.25 -0.34 0.38"
             xyaxes="0.8057 0.5924 0 -0.4032 0.5483 0.7327" fovy="45"/>
     <camera name="closeup" pos="0.075 -0.09 -0.02"
             xyaxes="0.7682 0.6402 0 0.0652 -0.0783 0.9948" fovy="45"/>
     <camera name="front" pos="0 -0.6 0.02" xyaxes="1 0 0 0 0.0333 0.9994" fovy="40"/>
+    <!-- needle: level side view (along +y) at the tip's height, framing the tip workspace -->
+    <camera name="needle" pos="0 -0.16 -0.035" xyaxes="1 0 0 0 0.0187 0.9998" fovy="50"/>
 
     <!-- Frame (outer 0.376 x 0.376 x 0.16 m): four posts and two square rings. -->
     <geom name="post_pp" type="box" pos="0.178 0.178 0.015" size="0.0098 0.0098 0.08" material="frame"/>

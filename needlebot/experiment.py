@@ -100,7 +100,7 @@ class VideoSpec:
     enabled: bool = True
     cases: tuple[str, ...] = ()
     path: str = "renders/{name}.mp4"
-    camera: str = "closeup"
+    camera: str = "needle"
     width: int = 640
     height: int = 480
     fps: float = 30.0

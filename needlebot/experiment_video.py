@@ -59,7 +59,7 @@ def render_case(
         holder["rec"].record(
             plant.data,
             t,
-            markers=(Marker(tuple(targets[min(k, len(targets) - 1)]), radius_m=0.0008),),
+            markers=(Marker(tuple(targets[min(k, len(targets) - 1)]), radius_m=0.0015),),
             caption=lambda: [
                 f"{case.label}, TD = {case.delay_ms:g} ms",
                 f"t = {t:5.2f} s",

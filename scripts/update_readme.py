@@ -58,7 +58,7 @@ def main(argv: list[str]) -> int:
         if src.exists():
             im = Image.open(src).convert("RGB")
             im = im.resize((width, round(im.height * width / im.width)), Image.LANCZOS)
-            im.save(dst, optimize=True)
+            im.quantize(colors=128, method=Image.Quantize.MEDIANCUT).save(dst, optimize=True)
             print(f"wrote {dst}")
     print("updated README.md")
     return 0

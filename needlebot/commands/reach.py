@@ -104,7 +104,7 @@ def run(args: argparse.Namespace) -> int:
         sensors=SensorParams(encoder_noise_m=noise_um * 1e-6),
         loop=LoopParams(duration_s=duration, command_delay_ms=delay),
         reference=ReferenceSpec(kind="tip-steps", targets_mm=(tip_mm,)),
-        video=VideoSpec(enabled=args.video is not None, camera="closeup"),
+        video=VideoSpec(enabled=args.video is not None, camera="needle"),
         settle_tolerance_m=tol_mm * 1e-3,
     )
     # plan first: an unreachable target is reported before any simulation
