@@ -3,13 +3,15 @@
 Each subcommand lives in its own module under :mod:`needlebot.commands` and provides
 ``add_parser(subparsers) -> argparse.ArgumentParser`` (which sets ``func=run`` as default) and
 ``run(args) -> int``. Errors the user can fix (bad target, malformed file) are raised as
-:class:`UsageError`/``ValueError`` and printed as one line on stderr with exit status 2.
+:class:`UsageError`/``ValueError`` and printed as one line on stderr with exit status 2
+(``NEEDLEBOT_DEBUG=1`` shows the traceback instead).
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 from collections.abc import Sequence
 
@@ -41,6 +43,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(args.func(args) or 0)
     except (UsageError, ValueError) as exc:
         # ValueError covers UnreachableError and config errors: the user's input, not a bug.
+        # NEEDLEBOT_DEBUG=1 shows the traceback instead.
+        if os.environ.get("NEEDLEBOT_DEBUG"):
+            raise
         print(f"needlebot {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except RuntimeError as exc:

@@ -73,7 +73,7 @@ class Geometry:
 
     # ------------------------------------------------------------------ forward
     def forward(self, q: ArrayLike) -> np.ndarray:
-        """Needle tip position (m) for joint coordinates ``q``: (4,) -> (3,), or (N, 4) -> (N, 3)."""
+        """Needle tip (m) for joint coordinates ``q``: (4,) -> (3,), or (N, 4) -> (N, 3)."""
         q = np.asarray(q, dtype=float)
         single = q.ndim == 1
         q2 = np.atleast_2d(q)

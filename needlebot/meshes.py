@@ -101,10 +101,12 @@ def generate(out_dir: Path = MESH_DIR, params: MeshParams = MeshParams()) -> lis
     out_dir.mkdir(parents=True, exist_ok=True)
     meshes = {
         "thread.stl": threaded_rod(params),
-        "gimbal_ring.stl": ring(params.gimbal_ring_inner, params.gimbal_ring_outer,
-                                params.gimbal_ring_height),
-        "socket_ring.stl": ring(params.socket_ring_inner, params.socket_ring_outer,
-                                params.socket_ring_height),
+        "gimbal_ring.stl": ring(
+            params.gimbal_ring_inner, params.gimbal_ring_outer, params.gimbal_ring_height
+        ),
+        "socket_ring.stl": ring(
+            params.socket_ring_inner, params.socket_ring_outer, params.socket_ring_height
+        ),
         "needle_tip.stl": needle_tip(params),
     }
     paths = []

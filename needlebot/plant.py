@@ -106,14 +106,28 @@ class PlantParams:
 
     def __post_init__(self) -> None:
         positive = (
-            "lead_m", "rotor_inertia_kg_m2", "rotor_mass_kg", "carriage_mass_kg",
-            "block_a_mass_kg", "block_b_mass_kg", "needle_mass_kg", "gimbal_mass_kg",
-            "sleeve_mass_kg", "servo_kp_n_m_per_rad", "servo_torque_limit_n_m",
-            "servo_timeconst_s", "timestep_s", "constraint_timeconst_s",
+            "lead_m",
+            "rotor_inertia_kg_m2",
+            "rotor_mass_kg",
+            "carriage_mass_kg",
+            "block_a_mass_kg",
+            "block_b_mass_kg",
+            "needle_mass_kg",
+            "gimbal_mass_kg",
+            "sleeve_mass_kg",
+            "servo_kp_n_m_per_rad",
+            "servo_torque_limit_n_m",
+            "servo_timeconst_s",
+            "timestep_s",
+            "constraint_timeconst_s",
         )
         non_negative = (
-            "rotor_damping_n_m_s_per_rad", "slide_damping_n_s_per_m", "screw_friction_n",
-            "servo_kv_n_m_s_per_rad", "needle_joint_damping", "gravity_m_s2",
+            "rotor_damping_n_m_s_per_rad",
+            "slide_damping_n_s_per_m",
+            "screw_friction_n",
+            "servo_kv_n_m_s_per_rad",
+            "needle_joint_damping",
+            "gravity_m_s2",
         )
         for f in fields(self):
             value = getattr(self, f.name)

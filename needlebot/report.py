@@ -246,12 +246,59 @@ def _write_table1(cfg: ExperimentConfig, path: Path, rows: list[dict]) -> Path:
     return path
 
 
+def step_summary(rows: list[dict]) -> list[dict[str, Any]]:
+    """Per controller and delay, over the tip targets: how many settled, median and max
+    settling time (s) of those that did, max overshoot (%) and max static tip error (mm)."""
+    groups: dict[tuple[str, float], list[dict]] = {}
+    for r in rows:
+        groups.setdefault((r["controller"], r["delay_ms"]), []).append(r)
+    out = []
+    for (label, delay), rs in groups.items():
+        settles = [
+            r["settle_time_s"]
+            for r in rs
+            if r.get("settle_time_s") is not None and math.isfinite(r["settle_time_s"])
+        ]
+        out.append(
+            {
+                "controller": label,
+                "delay_ms": delay,
+                "targets": len(rs),
+                "settled": len(settles),
+                "settle_median_s": float(np.median(settles)) if settles else None,
+                "settle_max_s": max(settles) if settles else None,
+                "overshoot_max_pct": max(r.get("overshoot_pct", 0.0) for r in rs),
+                "static_error_max_mm": max(r.get("static_tip_error_mm", math.inf) for r in rs),
+            }
+        )
+    return out
+
+
 def _write_step_table(path: Path, rows: list[dict]) -> Path:
+    def f(x, spec=".2f"):
+        return "—" if x is None else format(x, spec)
+
     lines = [
         "# Step responses of the needle tip",
         "",
         "Settling: the tip error stays within the experiment's tolerance from then on;",
         "overshoot: along the move, % of the move; static error: tip error at the end.",
+        "",
+        "## Summary over the targets",
+        "",
+        "| controller | delay (ms) | settled | settling, median / max (s) | max overshoot (%) "
+        "| max static tip error (mm) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for g in step_summary(rows):
+        lines.append(
+            f"| {g['controller']} | {g['delay_ms']:g} | {g['settled']} of {g['targets']} "
+            f"| {f(g['settle_median_s'])} / {f(g['settle_max_s'])} "
+            f"| {g['overshoot_max_pct']:.1f} | {g['static_error_max_mm']:.4f} |"
+        )
+    lines += [
+        "",
+        "## Every case",
         "",
         "| controller | delay (ms) | target (mm) | move (mm) | settling (s) | overshoot (%) "
         "| static tip error (mm) |",

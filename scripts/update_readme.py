@@ -1,11 +1,14 @@
 """Refresh the measured parts of README.md from the outputs of the main job.
 
     .venv/bin/needlebot experiment experiments/paper_table1.toml
+    .venv/bin/needlebot experiment experiments/step_reach.toml        # optional
     .venv/bin/python scripts/update_readme.py [results/paper_table1] [renders/paper_table1.png]
 
 Replaces the block between ``<!-- table1:start -->`` and ``<!-- table1:end -->`` with the table
-the experiment wrote (table1.md) and its wall times (timing.json), and copies the overlay figure
-and a video frame into docs/img/ (downscaled) for the README.
+the experiment wrote (table1.md) and its wall times (timing.json); pastes the summary of
+results/step_reach/step_reach.md between ``<!-- steps:start -->`` and ``<!-- steps:end -->``
+when that experiment has run; copies the overlay figure and a video frame into docs/img/
+(downscaled) for the README.
 """
 
 from __future__ import annotations
@@ -44,8 +47,23 @@ def main(argv: list[str]) -> int:
         flags=re.S,
     )
     if n != 1:
-        print("README.md has no <!-- table1:start --> ... <!-- table1:end --> block", file=sys.stderr)
+        print(
+            "README.md has no <!-- table1:start --> ... <!-- table1:end --> block", file=sys.stderr
+        )
         return 1
+    steps = results.parent / "step_reach" / "step_reach.md"
+    if steps.exists():
+        text = steps.read_text()
+        summary = text.split("## Summary over the targets", 1)[1].split("## Every case", 1)[0]
+        rows = [line for line in summary.splitlines() if line.startswith("|")]
+        new, n = re.subn(
+            r"(<!-- steps:start -->\n).*?(\n<!-- steps:end -->)",
+            lambda m: m.group(1) + "\n".join(rows) + m.group(2),
+            new,
+            flags=re.S,
+        )
+        if n == 1:
+            print(f"pasted the summary of {steps}")
     readme.write_text(new)
     img = ROOT / "docs" / "img"
     img.mkdir(parents=True, exist_ok=True)

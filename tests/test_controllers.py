@@ -322,7 +322,11 @@ def test_pid_anti_windup_limits_overshoot():
     overshoot = {}
     for mode in ("clamp", "back-calculation", "none"):
         ctrl = create(
-            "pid", context(travel_m=travel), anti_windup=mode, ki=20.0, feedforward=False,
+            "pid",
+            context(travel_m=travel),
+            anti_windup=mode,
+            ki=20.0,
+            feedforward=False,
             integral_band_m=float("inf"),
         )
         Y, _ = run(ctrl, plant_model(gain=0.8 * RHO), ref, 300)

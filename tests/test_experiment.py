@@ -161,3 +161,33 @@ def test_unknown_controller_fails_before_running(tmp_path):
     cfg = load_experiment(path)
     with pytest.raises(ValueError, match="pid-papr"):
         run_experiment(cfg, tmp_path / "out", video=False, progress=False, log=lambda m: None)
+
+
+def test_step_experiment_writes_its_table(tmp_path):
+    path = tmp_path / "steps.toml"
+    path.write_text(
+        textwrap.dedent(
+            """
+        name = "steps"
+        delays_ms = [0]
+        jobs = 1
+        [loop]
+        duration_s = 1.0
+        [reference]
+        kind = "tip-steps"
+        targets_mm = [[10.0, 0.0, -50.0], [26.8, -14.6, -43.5]]
+        [[controllers]]
+        label = "pid"
+        [video]
+        enabled = false
+        """
+        )
+    )
+    cfg = load_experiment(path)
+    run_experiment(cfg, tmp_path / "out", video=False, progress=False, log=lambda m: None)
+    rows = json.loads((tmp_path / "out" / "results.json").read_text())["cases"]
+    assert [r["target_mm"] for r in rows] == [[10.0, 0.0, -50.0], [26.8, -14.6, -43.5]]
+    for r in rows:
+        assert r["static_tip_error_mm"] < 0.05 and r["settle_time_s"] < 1.0
+    table = (tmp_path / "out" / "step_reach.md").read_text()
+    assert "| pid | 0 | 2 of 2 |" in table

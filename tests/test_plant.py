@@ -110,10 +110,26 @@ def test_parameter_overrides_take_effect() -> None:
 def test_xml_holds_the_documented_defaults(plant: Plant) -> None:
     raw = mujoco.MjModel.from_xml_path(str(MODEL_PATH))
     m = plant.model
-    for name in ("dof_armature", "dof_damping", "dof_frictionloss", "jnt_range", "body_mass",
-                 "eq_data", "eq_solref", "eq_solimp", "actuator_gainprm", "actuator_biasprm",
-                 "actuator_dynprm", "actuator_forcerange", "site_pos", "body_pos",
-                 "jnt_solref", "jnt_solimp", "dof_solref", "dof_solimp"):
+    for name in (
+        "dof_armature",
+        "dof_damping",
+        "dof_frictionloss",
+        "jnt_range",
+        "body_mass",
+        "eq_data",
+        "eq_solref",
+        "eq_solimp",
+        "actuator_gainprm",
+        "actuator_biasprm",
+        "actuator_dynprm",
+        "actuator_forcerange",
+        "site_pos",
+        "body_pos",
+        "jnt_solref",
+        "jnt_solimp",
+        "dof_solref",
+        "dof_solimp",
+    ):
         assert np.allclose(getattr(raw, name), getattr(m, name)), name
     assert raw.opt.timestep == m.opt.timestep
     assert raw.opt.integrator == m.opt.integrator
@@ -141,8 +157,10 @@ def test_encoders_quantised_and_seeded_noise() -> None:
     y = quiet.encoders_m()
     assert np.allclose(y / 1e-6, np.round(y / 1e-6))
     assert np.max(np.abs(y - q)) <= 0.5e-6 + 1e-15
-    noisy = [Plant(sensors=SensorParams(encoder_resolution_m=0.0, encoder_noise_m=1e-5), seed=s)
-             for s in (3, 3, 4)]
+    noisy = [
+        Plant(sensors=SensorParams(encoder_resolution_m=0.0, encoder_noise_m=1e-5), seed=s)
+        for s in (3, 3, 4)
+    ]
     readings = []
     for p in noisy:
         p.reset(q)

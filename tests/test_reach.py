@@ -166,3 +166,22 @@ def test_video_writes_an_mp4(capsys, tmp_path, gl_backend):
     # not blank: the robot and the caption make the frame vary
     assert frames[0].std() > 5
     assert not list(tmp_path.glob(".*partial*"))
+
+
+def test_log_writes_every_signal(capsys, tmp_path):
+    path = tmp_path / "run.npz"
+    report = reach_json(
+        capsys, tip_arg(target_mm(3)), "--controller=pid", "--duration-s=0.5", f"--log={path}"
+    )
+    assert report["log"] == str(path)
+    with np.load(path) as z:
+        assert z["t_s"].shape == (51,)
+        for name in (
+            "reference_m",
+            "command_sent_rad",
+            "command_applied_rad",
+            "measured_m",
+            "blocks_m",
+        ):
+            assert z[name].shape == (51, 4), name
+        np.testing.assert_allclose(z["tip_m"][-1], report["tip_m"])

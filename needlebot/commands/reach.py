@@ -37,6 +37,12 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--tolerance-mm", default="0.05", help="settling band of the tip error (mm)")
     p.add_argument("--noise-um", default="0", help="encoder noise std (um)")
     p.add_argument("--video", type=Path, default=None, help="write an MP4 of the run")
+    p.add_argument(
+        "--log",
+        type=Path,
+        default=None,
+        help="write every signal of the run (LoopLog) to this .npz",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=run)
     return p
@@ -127,6 +133,8 @@ def run(args: argparse.Namespace) -> int:
         write_frames(args.video, frames, cfg.video.fps)
     else:
         summary, log = run_case(cfg, case, model)
+    if args.log is not None:
+        log.save_npz(args.log)
     target = np.asarray(tip_mm) * 1e-3
     tip = log.tip_m[-1]
     out = {
@@ -146,6 +154,8 @@ def run(args: argparse.Namespace) -> int:
     }
     if args.video is not None:
         out["video"] = str(args.video)
+    if args.log is not None:
+        out["log"] = str(args.log)
     if args.json:
         print(json.dumps(out))
     else:
