@@ -269,6 +269,15 @@ def run_loop(
     img_delay = int(round(img.delay_s / params.ts_s))
     img_queue: list[tuple[int, np.ndarray]] = []
 
+    def apply_due(step: int, applied: np.ndarray) -> np.ndarray:
+        """Send the pending commands due at physics ``step`` to the drivers; the one in force."""
+        while pending and pending[0][0] <= step:
+            applied = pending.pop(0)[1]
+            plant.set_command(applied)
+            change_steps.append(step)
+            change_values.append(applied.copy())
+        return applied
+
     enc_at_instants = np.empty((n, 4))
     wall0 = time.perf_counter()
     step = 0
@@ -295,10 +304,16 @@ def run_loop(
                 tip_meas = img_queue.pop(0)[1]
         meas = Measurement(time_s=t_k, blocks_m=measured.copy(), tip_m=tip_meas)
 
+        blocks = plant.blocks_m()
+        if not np.isfinite(blocks).all():
+            raise LoopError(
+                f"physics diverged at t = {t_k:.3f} s (non-finite block positions)",
+                _finish(log, n_lead, k, change_steps, change_values, controller, wall0),
+            )
         log.t_s[k] = t_k
         log.reference_m[k] = reference_m[k]
         log.measured_m[k] = measured
-        log.blocks_m[k] = plant.blocks_m()
+        log.blocks_m[k] = blocks
         log.tip_m[k] = tip_true
 
         if k == 0:
@@ -306,7 +321,7 @@ def run_loop(
         t0 = time.perf_counter()
         u = np.asarray(controller.step(meas, reference_m[k : k + preview]), dtype=float)
         log.solve_time_s[k] = time.perf_counter() - t0
-        if u.shape != (4,) or not np.all(np.isfinite(u)):
+        if u.shape != (4,) or not np.isfinite(u).all():
             log.command_sent_rad[k] = np.nan
             raise LoopError(
                 f"controller {log.controller!r} returned a bad command at t = {t_k:.3f} s: "
@@ -315,11 +330,7 @@ def run_loop(
             )
         log.command_sent_rad[k] = u
         pending.append((step + delay_steps, u.copy()))
-        while pending and pending[0][0] <= step:
-            applied = pending.pop(0)[1]
-            plant.set_command(applied)
-            change_steps.append(step)
-            change_values.append(applied.copy())
+        applied = apply_due(step, applied)
         log.command_applied_rad[k] = applied  # in force over [t_k, t_k + dt)
         if observer is not None:
             if k >= n_lead:
@@ -331,11 +342,7 @@ def run_loop(
         # advance the physics to the next control instant, switching the applied command at the
         # exact physics step each pending command comes due
         while step < end:
-            while pending and pending[0][0] <= step:
-                applied = pending.pop(0)[1]
-                plant.set_command(applied)
-                change_steps.append(step)
-                change_values.append(applied.copy())
+            applied = apply_due(step, applied)
             next_change = pending[0][0] if pending else end
             chunk = min(end, max(next_change, step + 1)) - step
             if fine_history:
@@ -346,11 +353,6 @@ def run_loop(
             else:
                 plant.step(chunk)
             step += chunk
-        if not np.all(np.isfinite(plant.blocks_m())):
-            raise LoopError(
-                f"physics diverged at t = {step * dt:.3f} s (non-finite block positions)",
-                _finish(log, n_lead, k + 1, change_steps, change_values, controller, wall0),
-            )
     return _finish(log, n_lead, n, change_steps, change_values, controller, wall0, completed=True)
 
 

@@ -412,7 +412,7 @@ class Plant:
         beta = np.asarray(beta_rad, dtype=float)
         if beta.shape != (4,):
             raise ValueError(f"set_command: beta_rad must have shape (4,), got {beta.shape}")
-        if not np.all(np.isfinite(beta)):
+        if not np.isfinite(beta).all():
             raise ValueError(
                 f"set_command: motor-angle command must be finite, got {beta.tolist()}"
             )
