@@ -50,6 +50,9 @@ class ControllerSpec:
             before the runs, starting from ``settings``; the search is written to tuning.json.
         lead_in_s: this controller's lead-in (s) before t = 0 (see ``LoopParams.lead_in_s``);
             negative: the experiment's ``loop.lead_in_s``.
+        supplementary: a variant shown for comparison: its rows go to ``results.json``'s
+            ``supplementary_cases`` (``cases`` keeps the experiment's main controllers) and are
+            still in every table and figure.
     """
 
     label: str
@@ -58,6 +61,7 @@ class ControllerSpec:
     delays_ms: tuple[float, ...] = ()
     tune: bool = False
     lead_in_s: float = -1.0
+    supplementary: bool = False
 
     @property
     def registry_name(self) -> str:

@@ -128,6 +128,9 @@ def write_report(
     """Write every report file for the experiment; returns {name: path}."""
     files: dict[str, Path] = {}
     rows = [deterministic_row(r) for r in results]
+    supplementary = {spec.label for spec in cfg.controllers if spec.supplementary}
+    main_rows = [r for r in rows if r["controller"] not in supplementary]
+    extra_rows = [r for r in rows if r["controller"] in supplementary]
     files["results_json"] = (
         atomic_write_json(
             out / "results.json",
@@ -141,7 +144,8 @@ def write_report(
                     "settle_time_s": "s",
                     "overshoot_pct": "%",
                 },
-                "cases": rows,
+                "cases": main_rows,
+                "supplementary_cases": extra_rows,
                 "tuned_settings": tuned,
                 "identification": identification,
             },

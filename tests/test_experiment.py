@@ -41,6 +41,13 @@ TINY = textwrap.dedent(
     label = "open-loop"
     delays_ms = [0]
 
+    [[controllers]]
+    label = "mpc-delay-aware-cold"
+    name = "mpc"
+    lead_in_s = 0.0
+    delays_ms = [50]
+    supplementary = true
+
     [video]
     enabled = false
     """
@@ -72,6 +79,7 @@ def test_cases_are_controllers_times_delays(tiny_file):
         "pid-paper_0ms",
         "pid-paper_50ms",
         "open-loop_0ms",
+        "mpc-delay-aware-cold_50ms",
     ]
 
 
@@ -80,6 +88,11 @@ def test_small_table1_runs_end_to_end(tiny_run):
     results = json.loads((out / "results.json").read_text())
     rows = {(r["controller"], r["delay_ms"]): r for r in results["cases"]}
     assert len(rows) == 7
+    assert {r["controller"] for r in results["cases"]} <= {
+        "mpc-paper", "mpc-delay-aware", "pid-paper", "pid-tuned", "open-loop"}
+    (cold,) = results["supplementary_cases"]
+    # without the lead-in the first 50 ms of motion cannot be influenced: a larger error
+    assert cold["ya_error_std_cm"] > 2 * rows[("mpc-delay-aware", 50)]["ya_error_std_cm"]
     for r in rows.values():
         assert r["error"] is None
         assert r["samples"] == 101
