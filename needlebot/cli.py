@@ -49,8 +49,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"needlebot {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except RuntimeError as exc:
-        # e.g. no headless GL backend: the message names the Debian packages to install
-        if type(exc).__name__ != "GLBackendError":
+        # no headless GL backend: the message names the Debian packages to install
+        from needlebot.render import GLBackendError
+
+        if not isinstance(exc, GLBackendError):
             raise
         print(f"needlebot {args.command}: error: {exc}", file=sys.stderr)
         return 1

@@ -344,9 +344,7 @@ def identify(cfg: ExperimentConfig, out_dir: Path, resume: bool = True, log=prin
     summary.pop("wall_time_s", None)  # timing is not part of the deterministic record
     plot_convergence(result, ident_dir / "fig6_parameter_convergence.png")
     plot_validation(result, ident_dir / "fig7_validation.png")
-    tmp = ident_dir / ".model.json.tmp"
-    result.model.to_json(tmp)
-    tmp.replace(ident_dir / "model.json")
+    atomic_write_json(ident_dir / "model.json", result.model.to_dict())
     atomic_write_json(summary_path, {"key": key, "summary": summary})
     for ax in result.axes:
         log(

@@ -179,18 +179,17 @@ class LoopLog:
 
     def save_npz(self, path: str | Path) -> Path:
         """Write every signal to ``path`` (.npz) atomically; returns the path."""
+        from needlebot.runner import atomic_savez
+
         path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(path.name + ".tmp.npz")
-        np.savez_compressed(
-            tmp,
+        atomic_savez(
+            path,
             **self.arrays(),
             physics_dt_s=self.physics_dt_s,
             controller=np.array(self.controller),
             command_delay_ms=self.command_delay_ms,
             completed=self.completed,
         )
-        tmp.replace(path)
         return path
 
 

@@ -131,27 +131,25 @@ def write_report(
     supplementary = {spec.label for spec in cfg.controllers if spec.supplementary}
     main_rows = [r for r in rows if r["controller"] not in supplementary]
     extra_rows = [r for r in rows if r["controller"] in supplementary]
-    files["results_json"] = (
-        atomic_write_json(
-            out / "results.json",
-            {
-                "experiment": cfg.name,
-                "description": cfg.description,
-                "seed": cfg.seed,
-                "units": {
-                    "ya_error_std_cm": "cm",
-                    "*_mm": "mm",
-                    "settle_time_s": "s",
-                    "overshoot_pct": "%",
-                },
-                "cases": main_rows,
-                "supplementary_cases": extra_rows,
-                "tuned_settings": tuned,
-                "identification": identification,
+    atomic_write_json(
+        out / "results.json",
+        {
+            "experiment": cfg.name,
+            "description": cfg.description,
+            "seed": cfg.seed,
+            "units": {
+                "ya_error_std_cm": "cm",
+                "*_mm": "mm",
+                "settle_time_s": "s",
+                "overshoot_pct": "%",
             },
-        )
-        or out / "results.json"
+            "cases": main_rows,
+            "supplementary_cases": extra_rows,
+            "tuned_settings": tuned,
+            "identification": identification,
+        },
     )
+    files["results_json"] = out / "results.json"
     files["results_csv"] = _write_csv(out / "results.csv", results)
     if cfg.reference.kind == "paper-sines":
         files["table1"] = _write_table1(cfg, out / "table1.md", rows)

@@ -89,7 +89,12 @@ def test_small_table1_runs_end_to_end(tiny_run):
     rows = {(r["controller"], r["delay_ms"]): r for r in results["cases"]}
     assert len(rows) == 7
     assert {r["controller"] for r in results["cases"]} <= {
-        "mpc-paper", "mpc-delay-aware", "pid-paper", "pid-tuned", "open-loop"}
+        "mpc-paper",
+        "mpc-delay-aware",
+        "pid-paper",
+        "pid-tuned",
+        "open-loop",
+    }
     (cold,) = results["supplementary_cases"]
     # without the lead-in the first 50 ms of motion cannot be influenced: a larger error
     assert cold["ya_error_std_cm"] > 2 * rows[("mpc-delay-aware", 50)]["ya_error_std_cm"]
