@@ -18,7 +18,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy.linalg import block_diag
 
-AXIS_NAMES: tuple[str, str, str, str] = ("x_a", "y_a", "x_b", "y_b")
+from needlebot.kinematics import AXIS_NAMES
 
 
 @dataclass(frozen=True, eq=False)

@@ -15,6 +15,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
+from needlebot.errors import UserError
+
 #: Angular samples used when the preferred inverse solution is out of travel (see ``inverse``).
 _CIRCLE_SAMPLES = 1440
 #: Bisection steps to refine the admissible end of an arc (2 pi / 1440 / 2**40 rad: exact enough).
@@ -23,7 +25,11 @@ _BISECT_STEPS = 40
 _LENGTH_SLACK = 1e-9
 
 
-class UnreachableError(ValueError):
+#: The joint coordinates, in the order every array of 4 uses.
+AXIS_NAMES: tuple[str, str, str, str] = ("x_a", "y_a", "x_b", "y_b")
+
+
+class UnreachableError(UserError):
     """A target that no admissible joint position reaches; the message names the limit."""
 
 
@@ -60,8 +66,7 @@ class Geometry:
     def travel_violation(self, q: ArrayLike, tol: float = 1e-12) -> str | None:
         """Describe the first travel limit that ``q`` (4,) exceeds, or None when within travel."""
         q = np.asarray(q, dtype=float)
-        names = ("x_a", "y_a", "x_b", "y_b")
-        for i, name in enumerate(names):
+        for i, name in enumerate(AXIS_NAMES):
             limit = self.q_max[i]
             if abs(q[i]) > limit + tol:
                 block = "a" if i < 2 else "b"

@@ -18,9 +18,11 @@ import dataclasses
 import importlib.metadata
 import logging
 from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
 from typing import Any, TypeVar
 
 from needlebot.controllers.base import ControlContext, Controller
+from needlebot.errors import UserError
 
 log = logging.getLogger(__name__)
 
@@ -29,26 +31,98 @@ ENTRY_POINT_GROUP = "needlebot.controllers"
 Factory = Callable[..., Controller]
 T = TypeVar("T")
 
-_REGISTRY: dict[str, Factory] = {}
 
 
-class UnknownControllerError(ValueError):
+@dataclass(frozen=True)
+class SearchParam:
+    """One tunable setting's search range.
+
+    Either a numeric range ``low``..``high`` (``log``: sampled on a log scale; ``integer``: whole
+    numbers) or a list of ``choices``.
+    """
+
+    low: float | None = None
+    high: float | None = None
+    log: bool = False
+    integer: bool = False
+    choices: tuple[Any, ...] = ()
+
+    def __post_init__(self) -> None:
+        if self.choices:
+            if self.low is not None or self.high is not None:
+                raise UserError("a search parameter has either choices or low/high, not both")
+            return
+        if self.low is None or self.high is None:
+            raise UserError("a search parameter needs low and high (or choices)")
+        if not self.low < self.high:
+            raise UserError(f"search range low = {self.low} must be below high = {self.high}")
+        if self.log and self.low <= 0:
+            raise UserError(f"a log-scale search range needs low > 0, got {self.low}")
+
+
+@dataclass(frozen=True)
+class ControllerInfo:
+    """What a registered controller is and needs, declared where it is registered.
+
+    Attributes:
+        name: the registry name.
+        factory: ``factory(context, **settings) -> Controller``.
+        needs_model: build its context with the identified plant model (runs identification).
+        settings_type: the frozen dataclass of the factory's keyword settings, or None when the
+            factory takes free-form settings; used to validate settings before any run.
+        search_space: the default tuning space, setting name -> range (empty: not tunable by
+            default).
+        paper_row: the family of the paper's Table 1 rows this controller reproduces
+            (``"MPC"``, ``"pid"``, ``"reality"``), or None.
+    """
+
+    name: str
+    factory: Factory
+    needs_model: bool = False
+    settings_type: type | None = None
+    search_space: Mapping[str, SearchParam] = field(default_factory=dict)
+    paper_row: str | None = None
+
+
+_REGISTRY: dict[str, ControllerInfo] = {}
+
+
+class UnknownControllerError(UserError):
     """No controller of that name; the message lists the available ones."""
 
 
-class ControllerSettingsError(ValueError):
+class ControllerSettingsError(UserError):
     """A setting that the controller does not have, or a bad value."""
 
 
-def register(name: str, factory: Factory, *, replace: bool = False) -> None:
-    """Make ``factory`` available as ``name``; an existing name needs ``replace=True``."""
+def register(
+    name: str,
+    factory: Factory,
+    *,
+    needs_model: bool = False,
+    settings_type: type | None = None,
+    search_space: Mapping[str, SearchParam] | None = None,
+    paper_row: str | None = None,
+    replace: bool = False,
+) -> ControllerInfo:
+    """Make ``factory`` available as ``name`` with its declared capabilities (see
+    :class:`ControllerInfo`); an existing name needs ``replace=True``."""
     if not isinstance(name, str) or not name:
-        raise ValueError("a controller name must be a non-empty string")
+        raise UserError("a controller name must be a non-empty string")
     if not callable(factory):
-        raise ValueError(f"the factory for {name!r} is not callable")
-    if name in _REGISTRY and not replace and _REGISTRY[name] is not factory:
-        raise ValueError(f"a controller named {name!r} is already registered")
-    _REGISTRY[name] = factory
+        raise UserError(f"the factory for {name!r} is not callable")
+    if name in _REGISTRY and not replace and _REGISTRY[name].factory is not factory:
+        raise UserError(f"a controller named {name!r} is already registered")
+    entry = ControllerInfo(
+        name=name,
+        factory=factory,
+        needs_model=needs_model,
+        settings_type=settings_type,
+        search_space=dict(search_space or {}),
+        paper_row=paper_row,
+    )
+    _REGISTRY[name] = entry
+    return entry
 
 
 def unregister(name: str) -> None:
@@ -67,27 +141,36 @@ def available() -> list[str]:
     return sorted(set(_REGISTRY) | set(_entry_points()))
 
 
-def get_factory(name: str) -> Factory:
-    """The factory registered (or advertised by an entry point) under ``name``."""
+def info(name: str) -> ControllerInfo:
+    """The registration of ``name``: a built-in, one made with :func:`register`, or an entry
+    point. An entry point may name a factory (no declared capabilities) or a
+    :class:`ControllerInfo`."""
     _ensure_builtins()
     if name in _REGISTRY:
         return _REGISTRY[name]
     eps = _entry_points()
     if name in eps:
         try:
-            factory = eps[name].load()
+            obj = eps[name].load()
         except Exception as exc:  # noqa: BLE001 - report any import problem with its cause
             raise UnknownControllerError(
                 f"controller plug-in {name!r} ({eps[name].value}) failed to load: {exc}"
             ) from exc
-        if not callable(factory):
+        if isinstance(obj, ControllerInfo):
+            return obj
+        if not callable(obj):
             raise UnknownControllerError(
                 f"controller plug-in {name!r} ({eps[name].value}) is not callable"
             )
-        return factory
+        return ControllerInfo(name=name, factory=obj)
     raise UnknownControllerError(
         f"unknown controller {name!r}; available: {', '.join(available())}"
     )
+
+
+def get_factory(name: str) -> Factory:
+    """The factory registered (or advertised by an entry point) under ``name``."""
+    return info(name).factory
 
 
 def create(name: str, context: ControlContext, **settings: Any) -> Controller:
@@ -160,4 +243,5 @@ def _ensure_builtins() -> None:
         ("pid-paper", pid_paper),
         ("open-loop", open_loop.make_open_loop),
     ):
-        _REGISTRY.setdefault(name, factory)
+        if name not in _REGISTRY:
+            register(name, factory, needs_model=name.startswith("mpc"))

@@ -1,0 +1,145 @@
+"""The one atomic writer: every file needlebot writes goes through :func:`atomic_path`.
+
+A file is written to a temporary sibling (same folder, same suffix, so libraries that pick a
+format from the name still work) and moved over the target with ``os.replace``: readers see the
+old file or the complete new one, never a truncated one, and a killed process leaves at most a
+hidden ``.NAME.*.tmpSUFFIX`` file, which :func:`remove_stale_temps` clears.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import enum
+import json
+import math
+import os
+import tempfile
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+
+_UMASK = os.umask(0)
+os.umask(_UMASK)
+
+#: Temporary files of writes under way in this process (removed on interrupt).
+PENDING_TEMPS: set[str] = set()
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
+    """Yield a temporary path next to ``path``; on a clean exit it replaces ``path``.
+
+    On an exception the temporary file is removed and ``path`` is left as it was.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(
+        dir=path.parent, prefix=f".{path.name}.", suffix=".tmp" + path.suffix
+    )
+    os.close(fd)
+    PENDING_TEMPS.add(tmp)
+    try:
+        yield Path(tmp)
+        with open(tmp, "rb+") as fh:
+            os.fsync(fh.fileno())
+        os.chmod(tmp, 0o666 & ~_UMASK)
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise
+    finally:
+        PENDING_TEMPS.discard(tmp)
+
+
+def _write(path: str | os.PathLike[str], write: Callable[[IO[Any]], object], mode: str) -> Path:
+    target = Path(path)
+    with atomic_path(target) as tmp:
+        kwargs: dict[str, Any] = {} if "b" in mode else {"encoding": "utf-8"}
+        with open(tmp, mode, **kwargs) as fh:
+            write(fh)
+    return target
+
+
+def write_text(path: str | os.PathLike[str], text: str) -> Path:
+    """Write ``text`` (UTF-8) to ``path`` atomically."""
+    return _write(path, lambda fh: fh.write(text), "w")
+
+
+def write_bytes(path: str | os.PathLike[str], data: bytes) -> Path:
+    """Write ``data`` to ``path`` atomically."""
+    return _write(path, lambda fh: fh.write(data), "wb")
+
+
+def jsonable(obj: Any) -> Any:
+    """``obj`` as plain JSON data: dataclasses (their init fields) to dicts, numpy scalars and
+    arrays to numbers and lists, tuples to lists, paths to strings, non-finite floats to None."""
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return {f.name: jsonable(getattr(obj, f.name)) for f in dataclasses.fields(obj) if f.init}
+    if isinstance(obj, enum.Enum):
+        return jsonable(obj.value)
+    if isinstance(obj, dict):
+        return {str(k): jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return jsonable(obj.tolist())
+    if isinstance(obj, np.generic):
+        return jsonable(obj.item())
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, os.PathLike):
+        return os.fspath(obj)
+    return obj
+
+
+def write_json(path: str | os.PathLike[str], obj: Any, *, indent: int | None = 2) -> Path:
+    """Write ``obj`` as strict JSON atomically (see :func:`jsonable`); key order is kept, so
+    equal inputs give byte-identical files."""
+    text = json.dumps(jsonable(obj), indent=indent, allow_nan=False, ensure_ascii=False)
+    return write_text(path, text + "\n")
+
+
+def savez(path: str | os.PathLike[str], **arrays: Any) -> Path:
+    """Write numeric arrays as an uncompressed ``.npz`` atomically; object arrays are refused."""
+    converted = {}
+    for name, value in arrays.items():
+        arr = np.asarray(value)
+        if arr.dtype == object:
+            raise TypeError(f"array {name!r} has dtype object; only numeric or string arrays")
+        converted[name] = arr
+    return _write(path, lambda fh: np.savez(fh, **converted), "wb")
+
+
+def remove_stale_temps(folder: str | os.PathLike[str]) -> int:
+    """Delete leftover temporary files of interrupted writes under ``folder``; their count."""
+    n = 0
+    for p in Path(folder).rglob(".*.tmp*"):
+        if p.is_file() and p.name.count(".tmp"):
+            with contextlib.suppress(FileNotFoundError):
+                p.unlink()
+                n += 1
+    return n
+
+
+def remove_pending_temps() -> None:
+    """Delete this process's temporary files of writes still under way (signal handlers)."""
+    for tmp in list(PENDING_TEMPS):
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+    PENDING_TEMPS.clear()
+
+
+__all__ = [
+    "atomic_path",
+    "jsonable",
+    "remove_pending_temps",
+    "remove_stale_temps",
+    "savez",
+    "write_bytes",
+    "write_json",
+    "write_text",
+]
