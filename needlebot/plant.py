@@ -15,14 +15,16 @@ Both are applied by editing a :class:`mujoco.MjSpec` of the XML before compiling
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 import mujoco
 import numpy as np
 from numpy.typing import ArrayLike
 
+from needlebot.drive import DriveParams, apply_drive_limits, finish_drive_limits, nut_qpos_addresses
 from needlebot.kinematics import Geometry
+from needlebot.tissue import TissueForce, TissueParams
 
 #: The robot's MJCF file.
 MODEL_PATH = Path(__file__).resolve().parent.parent / "models" / "needlebot.xml"
@@ -76,6 +78,10 @@ class PlantParams:
         screw_solimp: solimp of the screw and socket equalities (dmin, dmax, width).
         stop_solimp: solimp of the end stops (dmin, dmax, width (m)).
         friction_solimp: solimp of the Coulomb friction (dmin, dmax, width).
+        drive_limits: switch on the real drive limits (``drive``: torque-speed curve, backlash,
+            screw efficiency) and the needle-tissue force (``tissue``); off, both are unused.
+        drive: the drive limits (:class:`needlebot.drive.DriveParams`).
+        tissue: the needle-tissue force (:class:`needlebot.tissue.TissueParams`).
     """
 
     lead_m: float = 0.002
@@ -103,6 +109,9 @@ class PlantParams:
     screw_solimp: tuple[float, float, float] = (0.9999, 0.9999, 0.001)
     stop_solimp: tuple[float, float, float] = (0.99, 0.9999, 0.0001)
     friction_solimp: tuple[float, float, float] = (0.9999, 0.9999, 0.001)
+    drive_limits: bool = False
+    drive: DriveParams = field(default_factory=DriveParams)
+    tissue: TissueParams = field(default_factory=TissueParams)
 
     def __post_init__(self) -> None:
         positive = (
@@ -165,6 +174,10 @@ class PlantParams:
                     f"servo_kv * timestep / rotor_inertia = {ratio:.2f} > 1: the explicit Euler "
                     f"integrator would be unstable; use integrator='implicitfast' or a smaller "
                     f"timestep"
+                )
+            if self.drive_limits:
+                self.drive.check_stable(
+                    self.servo_torque_limit_n_m, self.timestep_s, self.rotor_inertia_kg_m2
                 )
 
     @property
@@ -269,6 +282,15 @@ def build_spec(
     spec.geom("needle_shaft").fromto = [0, 0, -g.h + _TIP_MESH_LENGTH_M, 0, 0, top]
     spec.geom("needle_tip").pos = [0.0, 0.0, -g.h + _TIP_MESH_LENGTH_M / 2]
     spec.geom("needle_hub").fromto = [0, 0, top, 0, 0, top + _HUB_LENGTH_M]
+    if p.drive_limits:
+        apply_drive_limits(
+            spec,
+            p.drive,
+            torque_limit_n_m=p.servo_torque_limit_n_m,
+            solref=solref,
+            friction_solimp=_solimp(p.friction_solimp),
+            stop_solimp=_solimp(p.stop_solimp),
+        )
     return spec
 
 
@@ -322,8 +344,19 @@ class Plant:
         self.data: mujoco.MjData = mujoco.MjData(self.model)
         m = self.model
         _reflect_slide_invweights(m, self.params)
+        if self.params.drive_limits:
+            finish_drive_limits(
+                m,
+                self.params.drive,
+                torque_limit_n_m=self.params.servo_torque_limit_n_m,
+                servo_kv_n_m_s_per_rad=self.params.servo_kv_n_m_s_per_rad,
+                reflected_mass_kg=self.params.rotor_inertia_kg_m2 / self.m_per_rad**2,
+            )
+        self._nut_q = nut_qpos_addresses(m)
+        self._tissue = TissueForce(m, self.params.tissue) if self.params.drive_limits else None
         self._slide_q = np.array([m.joint(f"slide_{a}").qposadr[0] for a in AXES])
         self._rotor_q = np.array([m.joint(f"rotor_{a}").qposadr[0] for a in AXES])
+        self._rotor_dof = np.array([m.joint(f"rotor_{a}").dofadr[0] for a in AXES])
         self._act = np.array([m.actuator(f"motor_{a}").id for a in AXES])
         self._act_state = m.actuator_actadr[self._act]
         self._gimbal_x_q = m.joint("gimbal_x").qposadr[0]
@@ -377,7 +410,11 @@ class Plant:
         mujoco.mj_resetData(m, d)
         beta = q / self.m_per_rad
         d.qpos[self._slide_q] = q
+        if len(self._nut_q):
+            d.qpos[self._nut_q] = q
         d.qpos[self._rotor_q] = beta
+        if self._tissue is not None:
+            self._tissue.reset(d)
         alpha, gamma, sleeve = self._needle_joints(q)
         d.qpos[self._gimbal_x_q] = alpha
         d.qpos[self._gimbal_y_q] = gamma
@@ -422,7 +459,10 @@ class Plant:
         """Advance ``n`` >= 1 physics steps."""
         if int(n) != n or n < 1:
             raise ValueError(f"step: n must be a positive integer, got {n!r}")
-        mujoco.mj_step(self.model, self.data, nstep=int(n))
+        if self._tissue is not None:
+            self._tissue.step(self.model, self.data, int(n))
+        else:
+            mujoco.mj_step(self.model, self.data, nstep=int(n))
 
     # ------------------------------------------------------------------ readings
     def blocks_m(self) -> np.ndarray:
@@ -434,8 +474,9 @@ class Plant:
         return self.data.qpos[self._rotor_q].copy()
 
     def motor_torques_n_m(self) -> np.ndarray:
-        """(4,) motor torques of the last step (N m), after saturation."""
-        return self.data.actuator_force[self._act].copy()
+        """(4,) motor torques of the last step (N m), after saturation (with ``drive_limits``:
+        servo plus back-EMF, after the rotor's total torque limit)."""
+        return self.data.qfrc_actuator[self._rotor_dof].copy()
 
     def tip_m(self) -> np.ndarray:
         """(3,) physics tip-site position at the current state (m)."""

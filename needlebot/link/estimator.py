@@ -1,0 +1,116 @@
+"""The controller side of the link: delays learned from the echoes in the measurement packets.
+
+Three delays, each a high quantile (default the 95th percentile) of its last ``window`` samples:
+
+- uplink: robot arrival time - sender time of the newest command packet the robot received;
+- downlink: controller arrival time - robot send time of each measurement packet;
+- command: robot application time of the command row in force - the time it was meant for
+  (``cmd_sent_s`` + row * the controller's period): what the controller must predict through.
+
+The controller is never told the link's parameters; it learns them from the link itself.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from needlebot.errors import UserError
+from needlebot.link.packets import MeasurementPacket
+
+
+class _Window:
+    """The last ``size`` samples and a cached quantile of them."""
+
+    def __init__(self, size: int, quantile: float) -> None:
+        self._buf = np.empty(size)
+        self._n = 0
+        self._i = 0
+        self._q = quantile
+        self._cache: float | None = None
+
+    def add(self, value: float) -> None:
+        self._buf[self._i] = value
+        self._i = (self._i + 1) % len(self._buf)
+        self._n = min(self._n + 1, len(self._buf))
+        self._cache = None
+
+    @property
+    def count(self) -> int:
+        return self._n
+
+    def quantile(self) -> float:
+        if self._cache is None:
+            data = self._buf[: self._n]
+            kth = min(int(math.ceil(self._q * (self._n - 1))), self._n - 1)
+            self._cache = float(np.partition(data, kth)[kth])
+        return self._cache
+
+
+class DelayEstimator:
+    """Learns the link's delays from measurement packets.
+
+    Args:
+        period_s: the controller's period, the spacing of its plan rows (s), > 0.
+        window: samples kept per delay, >= 1.
+        quantile: quantile reported, 0..1 (1: the window's maximum).
+        min_samples: samples needed before an estimate is reported, 1..window.
+    """
+
+    def __init__(
+        self, period_s: float, window: int = 256, quantile: float = 0.95, min_samples: int = 10
+    ) -> None:
+        if not (math.isfinite(period_s) and period_s > 0):
+            raise UserError(f"estimator period_s must be > 0 s, got {period_s!r}")
+        if int(window) != window or window < 1:
+            raise UserError(f"estimator window must be a positive integer, got {window!r}")
+        if not 0.0 <= quantile <= 1.0:
+            raise UserError(f"estimator quantile = {quantile!r} is outside 0..1")
+        if int(min_samples) != min_samples or not 1 <= min_samples <= window:
+            raise UserError(f"estimator min_samples = {min_samples!r} is outside 1..{window}")
+        self.period_s = float(period_s)
+        self.min_samples = int(min_samples)
+        self._up = _Window(int(window), quantile)
+        self._down = _Window(int(window), quantile)
+        self._cmd = _Window(int(window), quantile)
+        self._rx_seq = -1
+        self._in_force = (-1, -1)
+        self.newest_seq = -1
+
+    def observe(self, arrival_s: float, packet: MeasurementPacket) -> bool:
+        """Take the samples of a measurement packet that arrived at ``arrival_s`` (s). Returns
+        whether it is the newest measurement so far (an older one arrived out of order)."""
+        self._down.add(arrival_s - packet.sent_s)
+        if packet.rx_seq > self._rx_seq:
+            self._rx_seq = packet.rx_seq
+            self._up.add(packet.rx_received_s - packet.rx_sent_s)
+        in_force = (packet.cmd_seq, packet.cmd_row)
+        if packet.cmd_seq >= 0 and in_force > self._in_force:
+            self._in_force = in_force
+            meant_s = packet.cmd_sent_s + packet.cmd_row * self.period_s
+            self._cmd.add(packet.cmd_applied_s - meant_s)
+        if packet.seq > self.newest_seq:
+            self.newest_seq = packet.seq
+            return True
+        return False
+
+    def _get(self, window: _Window) -> float | None:
+        return window.quantile() if window.count >= self.min_samples else None
+
+    def uplink_s(self) -> float | None:
+        """Uplink (command) one-way delay estimate (s), None until enough samples."""
+        return self._get(self._up)
+
+    def downlink_s(self) -> float | None:
+        """Downlink (measurement) one-way delay estimate (s), None until enough samples."""
+        return self._get(self._down)
+
+    def command_delay_s(self) -> float | None:
+        """Delay from a command row's meant time to its application (s), None until enough."""
+        return self._get(self._cmd)
+
+    def round_trip_s(self) -> float | None:
+        """Uplink + downlink estimate (s), None until both have enough samples."""
+        up, down = self.uplink_s(), self.downlink_s()
+        return None if up is None or down is None else up + down

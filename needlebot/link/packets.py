@@ -1,0 +1,61 @@
+"""Timestamped, sequence-numbered packets of the link, one type per direction.
+
+Times are seconds of the simulation clock, which both ends share (the robot and the controller
+are assumed clock-synchronised, as a playout at "sender time + delay" needs anyway).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True, slots=True)
+class CommandPacket:
+    """Controller -> robot: a short plan of motor-angle commands.
+
+    Attributes:
+        seq: sequence number, increasing by one per packet sent (from 0).
+        sent_s: sender's timestamp (s).
+        plan_rad: (k, 4) motor-angle commands (rad); row j is meant for ``period_s * j`` after
+            row 0, so that a lost packet is bridged by the rows of the one before.
+        period_s: spacing of the plan's rows (s), the control period.
+        apply_s: planned application time of row 0 (s, sender's clock), or ``None`` to let the
+            robot's playout choose it (``sent_s`` + its playout delay).
+    """
+
+    seq: int
+    sent_s: float
+    plan_rad: np.ndarray
+    period_s: float
+    apply_s: float | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class MeasurementPacket:
+    """Robot -> controller: encoder readings and echoes of the command side.
+
+    Attributes:
+        seq: sequence number of this measurement (from 0).
+        sent_s: robot's timestamp of the reading (s).
+        blocks_m: (4,) encoder readings (m).
+        cmd_seq: sequence number of the command packet whose plan is in force (-1: none yet).
+        cmd_row: row of that plan in force (-1: none yet).
+        cmd_sent_s: sender timestamp of the packet in force (s; nan: none yet).
+        cmd_applied_s: robot time at which that row took effect (s; nan: none yet).
+        rx_seq: newest command packet received by the robot (-1: none yet).
+        rx_sent_s: its sender timestamp (s; nan: none).
+        rx_received_s: robot time at which it arrived (s; nan: none).
+    """
+
+    seq: int
+    sent_s: float
+    blocks_m: np.ndarray
+    cmd_seq: int = -1
+    cmd_row: int = -1
+    cmd_sent_s: float = float("nan")
+    cmd_applied_s: float = float("nan")
+    rx_seq: int = -1
+    rx_sent_s: float = float("nan")
+    rx_received_s: float = float("nan")

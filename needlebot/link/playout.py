@@ -1,0 +1,148 @@
+"""The robot side of the link (part of the plant model): a playout buffer of command plans.
+
+Each :class:`~needlebot.link.packets.CommandPacket` carries a plan of k commands spaced by its
+``period_s``. Row j of a packet starts at
+
+- mode ``"arrival"``: arrival + j period (the command is applied on arrival: a plain transport
+  delay that jitters with the link);
+- mode ``"playout"``: t0 + j period with t0 = the packet's ``apply_s`` if it has one, else its
+  ``sent_s`` + ``playout_delay_ms``: a constant delay as long as the packets arrive in time; a
+  late packet starts at its arrival, with the row its planned schedule has reached.
+
+At any time the plan in force is that of the newest packet (highest ``seq``) whose start has
+come; its row is the last one started, the last row held when the plan runs out. A packet older
+than the one in force is ignored, so reordering never brings an older command back, and a lost
+packet is bridged by the rows of the one before. The buffer echoes what is in force back to the
+controller in the measurement packets.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from needlebot.errors import UserError
+from needlebot.link.channel import MAX_DELAY_MS
+from needlebot.link.packets import CommandPacket, MeasurementPacket
+from needlebot.validate import check_range
+
+_EPS = 1e-9
+PlayoutMode = Literal["arrival", "playout"]
+
+
+@dataclass(frozen=True)
+class PlayoutParams:
+    """Robot-side playout.
+
+    Attributes:
+        mode: ``"arrival"`` (apply on arrival) or ``"playout"`` (apply at the planned time).
+        playout_delay_ms: delay from a packet's ``sent_s`` to its row 0 in ``"playout"`` mode when
+            the packet has no ``apply_s`` (ms), 0..1000.
+    """
+
+    mode: PlayoutMode = "arrival"
+    playout_delay_ms: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.mode not in ("arrival", "playout"):
+            raise UserError(
+                f"playout mode = {self.mode!r} is unknown; choose 'arrival' or 'playout'"
+            )
+        check_range("playout_delay_ms", self.playout_delay_ms, 0.0, MAX_DELAY_MS)
+
+
+class Playout:
+    """Playout buffer: ``receive`` packets, ask ``command_at`` the command in force."""
+
+    def __init__(self, params: PlayoutParams | None = None) -> None:
+        self.params = params if params is not None else PlayoutParams()
+        self._delay_s = self.params.playout_delay_ms * 1e-3
+        self._arrival = self.params.mode == "arrival"
+        self._waiting: list[tuple[int, float, CommandPacket]] = []  # (seq, start_s, packet)
+        self._active: CommandPacket | None = None
+        self._active_start_s = 0.0
+        self._row = -1
+        self._applied_s = math.nan
+        self._rx: tuple[int, float, float] = (-1, math.nan, math.nan)
+
+    def receive(self, packet: CommandPacket, arrival_s: float) -> None:
+        """Take in a packet that arrived at ``arrival_s`` (s); older than the one in force (or a
+        duplicate): ignored."""
+        if packet.seq > self._rx[0]:
+            self._rx = (packet.seq, packet.sent_s, arrival_s)
+        if self._active is not None and packet.seq <= self._active.seq:
+            return
+        if self._arrival:
+            start = arrival_s
+        else:
+            # a late packet (start before its arrival) keeps its schedule: it takes over at once,
+            # at the row the schedule has reached
+            start = packet.apply_s if packet.apply_s is not None else packet.sent_s + self._delay_s
+        self._waiting.append((packet.seq, start, packet))
+
+    def _promote(self, t_s: float) -> None:
+        best = None
+        for item in self._waiting:
+            if item[1] <= t_s + _EPS and (best is None or item[0] > best[0]):
+                best = item
+        if best is None:
+            return
+        self._active = best[2]
+        self._active_start_s = best[1]
+        self._row = -1
+        self._waiting = [w for w in self._waiting if w[0] > best[0]]
+
+    def command_at(self, t_s: float) -> np.ndarray | None:
+        """The (4,) command (rad) in force at ``t_s`` (s), or None before the first packet.
+        Times must not decrease between calls."""
+        if self._waiting:
+            self._promote(t_s)
+        pkt = self._active
+        if pkt is None:
+            return None
+        k = len(pkt.plan_rad)
+        row = int((t_s - self._active_start_s) / pkt.period_s + _EPS)
+        row = min(max(row, 0), k - 1)
+        if row != self._row:
+            self._row = row
+            self._applied_s = t_s
+        return pkt.plan_rad[row]
+
+    def next_change_s(self, t_s: float) -> float:
+        """Earliest time after ``t_s`` at which the command in force may change (s; inf: none
+        unless a new packet arrives)."""
+        nxt = math.inf
+        pkt = self._active
+        if pkt is not None:
+            row = int((t_s - self._active_start_s) / pkt.period_s + _EPS)
+            if row + 1 < len(pkt.plan_rad):
+                nxt = self._active_start_s + (row + 1) * pkt.period_s
+        for _, start, _ in self._waiting:
+            if t_s + _EPS < start < nxt:
+                nxt = start
+        return nxt
+
+    @property
+    def in_force(self) -> tuple[int, int]:
+        """(seq, row) of the command in force, (-1, -1) before the first."""
+        return (self._active.seq, self._row) if self._active is not None else (-1, -1)
+
+    def measurement(self, seq: int, t_s: float, blocks_m: np.ndarray) -> MeasurementPacket:
+        """A measurement packet of ``blocks_m`` (4,) (m) read at ``t_s`` (s), with the echoes."""
+        pkt = self._active
+        rx_seq, rx_sent, rx_at = self._rx
+        return MeasurementPacket(
+            seq=seq,
+            sent_s=t_s,
+            blocks_m=blocks_m,
+            cmd_seq=pkt.seq if pkt is not None else -1,
+            cmd_row=self._row if pkt is not None else -1,
+            cmd_sent_s=pkt.sent_s if pkt is not None else math.nan,
+            cmd_applied_s=self._applied_s if pkt is not None else math.nan,
+            rx_seq=rx_seq,
+            rx_sent_s=rx_sent,
+            rx_received_s=rx_at,
+        )

@@ -1,0 +1,117 @@
+"""Needle-tissue force on the tip during an insertion: a disturbance applied by the plant.
+
+The robot holds the needle; the insertion itself (the needle advancing into tissue) is not a
+degree of freedom of the model, so it is a force profile in plant time t (s, from
+``Plant.reset``), starting at ``start_s``:
+
+- axial, along the needle towards its hub (the tissue resisting the insertion): rising linearly
+  to ``axial_peak_n`` over ``rise_s`` (the tissue deforming before puncture), then dropping to
+  ``axial_plateau_n`` (friction and cutting after puncture);
+- lateral, perpendicular to the needle: the tissue as a spring of ``lateral_stiffness_n_per_m``
+  anchored where the tip was at ``start_s``, its magnitude capped at ``lateral_max_n``.
+
+Both act at the tip site, applied through ``xfrc_applied`` of the needle body before every physics
+step from the state of the previous step (a lag of one physics step).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from needlebot.validate import check_range
+
+
+@dataclass(frozen=True)
+class TissueParams:
+    """Needle-tissue force profile (see ``docs/plant.md`` for the sources).
+
+    Attributes:
+        start_s: plant time at which the tip meets the tissue (s), >= 0.
+        rise_s: time from contact to puncture (s), > 0.
+        axial_peak_n: axial force just before puncture (N), 0..50.
+        axial_plateau_n: axial force after puncture (N), 0..50.
+        lateral_stiffness_n_per_m: lateral tissue stiffness at the tip (N/m), 0..1e5.
+        lateral_max_n: cap of the lateral force (N), 0..50.
+    """
+
+    start_s: float = 1.0
+    rise_s: float = 0.5
+    axial_peak_n: float = 2.0
+    axial_plateau_n: float = 0.8
+    lateral_stiffness_n_per_m: float = 300.0
+    lateral_max_n: float = 0.3
+
+    def __post_init__(self) -> None:
+        limits = {
+            "start_s": (0.0, 1e6),
+            "rise_s": (1e-6, 1e3),
+            "axial_peak_n": (0.0, 50.0),
+            "axial_plateau_n": (0.0, 50.0),
+            "lateral_stiffness_n_per_m": (0.0, 1e5),
+            "lateral_max_n": (0.0, 50.0),
+        }
+        for name, (low, high) in limits.items():
+            check_range(f"tissue.{name}", getattr(self, name), low, high)
+
+    def axial_n(self, t_s: float) -> float:
+        """Axial force magnitude (N) at plant time ``t_s`` (s)."""
+        tau = t_s - self.start_s
+        if tau < 0:
+            return 0.0
+        if tau < self.rise_s:
+            return self.axial_peak_n * tau / self.rise_s
+        return self.axial_plateau_n
+
+
+class TissueForce:
+    """Applies :class:`TissueParams`' force to the tip of ``model``'s needle, step by step."""
+
+    def __init__(self, model: mujoco.MjModel, params: TissueParams) -> None:
+        self.params = params
+        self._needle = model.body("needle").id
+        self._tip = model.site("tip").id
+        self._anchor: np.ndarray | None = None
+
+    def reset(self, data: mujoco.MjData) -> None:
+        """Forget the anchor (a new run) and clear the applied force."""
+        self._anchor = None
+        data.xfrc_applied[self._needle] = 0.0
+
+    def step(self, model: mujoco.MjModel, data: mujoco.MjData, n: int) -> None:
+        """Advance ``n`` physics steps, setting the tissue force before each one."""
+        start = self.params.start_s
+        for _ in range(n):
+            if data.time >= start:
+                self.apply(data)
+            mujoco.mj_step(model, data)
+
+    def force_n(self, data: mujoco.MjData) -> np.ndarray:
+        """(3,) force on the tip (N, world frame) for the state in ``data``'s kinematics."""
+        p = self.params
+        tip = data.site_xpos[self._tip]
+        if self._anchor is None:
+            self._anchor = tip.copy()
+        axis = data.xmat[self._needle].reshape(3, 3)[:, 2]  # needle +z: from the tip to the hub
+        force = p.axial_n(float(data.time)) * axis
+        if p.lateral_stiffness_n_per_m > 0:
+            offset = tip - self._anchor
+            offset = offset - offset.dot(axis) * axis
+            lateral = -p.lateral_stiffness_n_per_m * offset
+            size = math.sqrt(float(lateral.dot(lateral)))
+            if size > p.lateral_max_n:
+                lateral *= p.lateral_max_n / size
+            force = force + lateral
+        return force
+
+    def apply(self, data: mujoco.MjData) -> None:
+        """Write the tip force (and its moment about the needle's centre of mass) into
+        ``xfrc_applied``."""
+        force = self.force_n(data)
+        arm = data.site_xpos[self._tip] - data.xipos[self._needle]
+        frc = data.xfrc_applied[self._needle]
+        frc[:3] = force
+        frc[3:] = np.cross(arm, force)
