@@ -2,7 +2,8 @@
 
 Three delays, each a high quantile (default the 95th percentile) of its last ``window`` samples:
 
-- uplink: robot arrival time - sender time of the newest command packet the robot received;
+- uplink: robot arrival time - sender time of the command packet the robot received last
+  (each packet counted once, whatever its order);
 - downlink: controller arrival time - robot send time of each measurement packet;
 - command: robot application time of the command row in force - the time it was meant for
   (``cmd_sent_s`` + row * the controller's period): what the controller must predict through.
@@ -13,6 +14,7 @@ The controller is never told the link's parameters; it learns them from the link
 from __future__ import annotations
 
 import math
+from collections import deque
 
 import numpy as np
 
@@ -74,7 +76,7 @@ class DelayEstimator:
         self._up = _Window(int(window), quantile)
         self._down = _Window(int(window), quantile)
         self._cmd = _Window(int(window), quantile)
-        self._rx_seq = -1
+        self._rx_seen: deque[int] = deque(maxlen=64)  # recent echoes, to count each once
         self._in_force = (-1, -1)
         self.newest_seq = -1
 
@@ -82,8 +84,8 @@ class DelayEstimator:
         """Take the samples of a measurement packet that arrived at ``arrival_s`` (s). Returns
         whether it is the newest measurement so far (an older one arrived out of order)."""
         self._down.add(arrival_s - packet.sent_s)
-        if packet.rx_seq > self._rx_seq:
-            self._rx_seq = packet.rx_seq
+        if packet.rx_seq >= 0 and packet.rx_seq not in self._rx_seen:
+            self._rx_seen.append(packet.rx_seq)
             self._up.add(packet.rx_received_s - packet.rx_sent_s)
         in_force = (packet.cmd_seq, packet.cmd_row)
         if packet.cmd_seq >= 0 and in_force > self._in_force:

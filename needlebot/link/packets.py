@@ -44,7 +44,7 @@ class MeasurementPacket:
         cmd_row: row of that plan in force (-1: none yet).
         cmd_sent_s: sender timestamp of the packet in force (s; nan: none yet).
         cmd_applied_s: robot time at which that row took effect (s; nan: none yet).
-        rx_seq: newest command packet received by the robot (-1: none yet).
+        rx_seq: the command packet the robot received last, in arrival order (-1: none yet).
         rx_sent_s: its sender timestamp (s; nan: none).
         rx_received_s: robot time at which it arrived (s; nan: none).
     """

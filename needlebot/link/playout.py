@@ -71,8 +71,7 @@ class Playout:
     def receive(self, packet: CommandPacket, arrival_s: float) -> None:
         """Take in a packet that arrived at ``arrival_s`` (s); older than the one in force (or a
         duplicate): ignored."""
-        if packet.seq > self._rx[0]:
-            self._rx = (packet.seq, packet.sent_s, arrival_s)
+        self._rx = (packet.seq, packet.sent_s, arrival_s)
         if self._active is not None and packet.seq <= self._active.seq:
             return
         if self._arrival:
