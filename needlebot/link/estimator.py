@@ -1,6 +1,7 @@
 """The controller side of the link: delays learned from the echoes in the measurement packets.
 
-Three delays, each a high quantile (default the 95th percentile) of its last ``window`` samples:
+Three delays, each a high quantile (default the 95th percentile) of its last ``window`` samples
+(recomputed every few samples):
 
 - uplink: robot arrival time - sender time of the command packet the robot received last
   (each packet counted once, whatever its order);
@@ -22,8 +23,14 @@ from needlebot.errors import UserError
 from needlebot.link.packets import MeasurementPacket
 
 
+#: Samples added between recomputations of a window's quantile (the delays change slowly; the
+#: partial sort is most of the estimator's cost).
+_REFRESH = 8
+
+
 class _Window:
-    """The last ``size`` samples and a cached quantile of them."""
+    """The last ``size`` samples and a cached quantile of them, refreshed every ``_REFRESH``
+    samples."""
 
     def __init__(self, size: int, quantile: float) -> None:
         self._buf = np.empty(size)
@@ -31,19 +38,21 @@ class _Window:
         self._i = 0
         self._q = quantile
         self._cache: float | None = None
+        self._stale = 0
 
     def add(self, value: float) -> None:
         self._buf[self._i] = value
         self._i = (self._i + 1) % len(self._buf)
         self._n = min(self._n + 1, len(self._buf))
-        self._cache = None
+        self._stale += 1
 
     @property
     def count(self) -> int:
         return self._n
 
     def quantile(self) -> float:
-        if self._cache is None:
+        if self._cache is None or self._stale >= _REFRESH:
+            self._stale = 0
             data = self._buf[: self._n]
             kth = min(int(math.ceil(self._q * (self._n - 1))), self._n - 1)
             self._cache = float(np.partition(data, kth)[kth])
