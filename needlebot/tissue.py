@@ -10,8 +10,9 @@ degree of freedom of the model, so it is a force profile in plant time t (s, fro
 - lateral, perpendicular to the needle: the tissue as a spring of ``lateral_stiffness_n_per_m``
   anchored where the tip was at ``start_s``, its magnitude capped at ``lateral_max_n``.
 
-Both act at the tip site, applied through ``xfrc_applied`` of the needle body before every physics
-step from the state of the previous step (a lag of one physics step).
+Both act at the tip site, applied through ``xfrc_applied`` of the needle body and held for
+``update_period_s`` (a zero-order hold: the force is recomputed from the state every few physics
+steps, not every step, to keep Python out of the inner loop).
 """
 
 from __future__ import annotations
@@ -36,6 +37,8 @@ class TissueParams:
         axial_plateau_n: axial force after puncture (N), 0..50.
         lateral_stiffness_n_per_m: lateral tissue stiffness at the tip (N/m), 0..1e5.
         lateral_max_n: cap of the lateral force (N), 0..50.
+        update_period_s: how often the force is recomputed from the state (s), 1e-4..0.1; at
+            least one physics step.
     """
 
     start_s: float = 1.0
@@ -44,6 +47,7 @@ class TissueParams:
     axial_plateau_n: float = 0.8
     lateral_stiffness_n_per_m: float = 300.0
     lateral_max_n: float = 0.3
+    update_period_s: float = 0.005
 
     def __post_init__(self) -> None:
         limits = {
@@ -53,6 +57,7 @@ class TissueParams:
             "axial_plateau_n": (0.0, 50.0),
             "lateral_stiffness_n_per_m": (0.0, 1e5),
             "lateral_max_n": (0.0, 50.0),
+            "update_period_s": (1e-4, 0.1),
         }
         for name, (low, high) in limits.items():
             check_range(f"tissue.{name}", getattr(self, name), low, high)
@@ -75,6 +80,7 @@ class TissueForce:
         self._needle = model.body("needle").id
         self._tip = model.site("tip").id
         self._anchor: np.ndarray | None = None
+        self._hold_steps = max(int(round(params.update_period_s / model.opt.timestep)), 1)
 
     def reset(self, data: mujoco.MjData) -> None:
         """Forget the anchor (a new run) and clear the applied force."""
@@ -82,36 +88,52 @@ class TissueForce:
         data.xfrc_applied[self._needle] = 0.0
 
     def step(self, model: mujoco.MjModel, data: mujoco.MjData, n: int) -> None:
-        """Advance ``n`` physics steps, setting the tissue force before each one."""
+        """Advance ``n`` physics steps, recomputing the tissue force every ``update_period_s``."""
         start = self.params.start_s
-        for _ in range(n):
+        while n > 0:
             if data.time >= start:
                 self.apply(data)
-            mujoco.mj_step(model, data)
+            chunk = min(n, self._hold_steps)
+            mujoco.mj_step(model, data, nstep=chunk)
+            n -= chunk
 
     def force_n(self, data: mujoco.MjData) -> np.ndarray:
         """(3,) force on the tip (N, world frame) for the state in ``data``'s kinematics."""
+        return np.array(self._force(data))
+
+    def _force(self, data: mujoco.MjData) -> tuple[float, float, float]:
+        # plain floats: numpy's per-call overhead on 3-vectors would dominate the step
         p = self.params
-        tip = data.site_xpos[self._tip]
+        tx, ty, tz = (float(v) for v in data.site_xpos[self._tip])
         if self._anchor is None:
-            self._anchor = tip.copy()
-        axis = data.xmat[self._needle].reshape(3, 3)[:, 2]  # needle +z: from the tip to the hub
-        force = p.axial_n(float(data.time)) * axis
+            self._anchor = np.array([tx, ty, tz])
+        m = data.xmat[self._needle]
+        ax, ay, az = float(m[2]), float(m[5]), float(m[8])  # needle +z: from the tip to the hub
+        f = p.axial_n(float(data.time))
+        fx, fy, fz = f * ax, f * ay, f * az
         if p.lateral_stiffness_n_per_m > 0:
-            offset = tip - self._anchor
-            offset = offset - offset.dot(axis) * axis
-            lateral = -p.lateral_stiffness_n_per_m * offset
-            size = math.sqrt(float(lateral.dot(lateral)))
+            a = self._anchor
+            ox, oy, oz = tx - a[0], ty - a[1], tz - a[2]
+            along = ox * ax + oy * ay + oz * az
+            ox, oy, oz = ox - along * ax, oy - along * ay, oz - along * az
+            k = p.lateral_stiffness_n_per_m
+            size = k * math.sqrt(ox * ox + oy * oy + oz * oz)
             if size > p.lateral_max_n:
-                lateral *= p.lateral_max_n / size
-            force = force + lateral
-        return force
+                k *= p.lateral_max_n / size
+            fx, fy, fz = fx - k * ox, fy - k * oy, fz - k * oz
+        return fx, fy, fz
 
     def apply(self, data: mujoco.MjData) -> None:
         """Write the tip force (and its moment about the needle's centre of mass) into
         ``xfrc_applied``."""
-        force = self.force_n(data)
-        arm = data.site_xpos[self._tip] - data.xipos[self._needle]
-        frc = data.xfrc_applied[self._needle]
-        frc[:3] = force
-        frc[3:] = np.cross(arm, force)
+        fx, fy, fz = self._force(data)
+        tip, com = data.site_xpos[self._tip], data.xipos[self._needle]
+        rx, ry, rz = float(tip[0] - com[0]), float(tip[1] - com[1]), float(tip[2] - com[2])
+        data.xfrc_applied[self._needle] = (
+            fx,
+            fy,
+            fz,
+            ry * fz - rz * fy,
+            rz * fx - rx * fz,
+            rx * fy - ry * fx,
+        )

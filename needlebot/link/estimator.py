@@ -22,7 +22,6 @@ import numpy as np
 from needlebot.errors import UserError
 from needlebot.link.packets import MeasurementPacket
 
-
 #: Samples added between recomputations of a window's quantile (the delays change slowly; the
 #: partial sort is most of the estimator's cost).
 _REFRESH = 8
