@@ -1,0 +1,61 @@
+"""The delay estimator on hand-made measurement packets (the link-driven cases are in
+test_playout.py)."""
+
+import numpy as np
+import pytest
+
+from needlebot.errors import UserError
+from needlebot.link import DelayEstimator, MeasurementPacket
+
+
+def _packet(seq, sent_s, rx_seq, rx_delay_s, cmd_row=-1, applied_delay_s=0.0):
+    return MeasurementPacket(
+        seq=seq,
+        sent_s=sent_s,
+        blocks_m=np.zeros(4),
+        cmd_seq=rx_seq if cmd_row >= 0 else -1,
+        cmd_row=cmd_row,
+        cmd_sent_s=rx_seq * 0.01,
+        cmd_applied_s=rx_seq * 0.01 + cmd_row * 0.01 + applied_delay_s,
+        rx_seq=rx_seq,
+        rx_sent_s=rx_seq * 0.01,
+        rx_received_s=rx_seq * 0.01 + rx_delay_s,
+    )
+
+
+def test_nothing_before_enough_samples_then_the_quantile():
+    est = DelayEstimator(0.01, window=100, quantile=0.9, min_samples=5)
+    rng = np.random.default_rng(0)
+    delays = rng.uniform(0.1, 0.2, 100)
+    for i, d in enumerate(delays):
+        if i < 4:
+            assert est.uplink_s() is None
+        est.observe(i * 0.01 + 0.002, _packet(i, i * 0.01, i, d))
+    assert est.uplink_s() == pytest.approx(np.quantile(delays, 0.9), abs=0.003)
+    assert est.downlink_s() == pytest.approx(0.002)
+
+
+def test_each_command_packet_counted_once_and_stale_measurements_flagged():
+    est = DelayEstimator(0.01, min_samples=1, quantile=0.5)
+    assert est.observe(0.10, _packet(1, 0.09, 3, 0.05))
+    assert not est.observe(0.11, _packet(0, 0.08, 3, 0.05))  # older measurement, same echo
+    est.observe(0.12, _packet(2, 0.11, 4, 0.02))
+    est.observe(0.13, _packet(3, 0.12, 5, 0.03))
+    # samples 0.05, 0.02, 0.03: median 0.03 (counting packet 3 twice would give 0.05)
+    assert est.uplink_s() == pytest.approx(0.03)
+
+
+def test_command_delay_is_application_minus_meant_time():
+    est = DelayEstimator(0.01, min_samples=1)
+    for i in range(20):
+        est.observe(i * 0.01, _packet(i, i * 0.01, i, 0.1, cmd_row=2, applied_delay_s=0.3))
+    assert est.command_delay_s() == pytest.approx(0.3)
+
+
+@pytest.mark.parametrize(
+    "kwargs, word",
+    [({"period_s": 0.0}, "period_s"), ({"quantile": 1.5}, "quantile"), ({"window": 0}, "window")],
+)
+def test_bad_settings_name_the_field(kwargs, word):
+    with pytest.raises(UserError, match=word):
+        DelayEstimator(**{"period_s": 0.01, **kwargs})
