@@ -23,9 +23,10 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from needlebot.kinematics import Geometry
+from needlebot.resources import model_file
 
-#: The robot's MJCF file.
-MODEL_PATH = Path(__file__).resolve().parent.parent / "models" / "needlebot.xml"
+#: The robot's MJCF file (the checkout's models/, or the wheel's needlebot/_data/models/).
+MODEL_PATH = model_file()
 #: Axis names in the order used everywhere.
 AXES: tuple[str, ...] = ("x_a", "y_a", "x_b", "y_b")
 #: Needle shaft above block a's pivot, and the hub's length (visual only) (m).
