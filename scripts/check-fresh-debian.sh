@@ -91,11 +91,14 @@ for f in /etc/apt/sources.list.d/*.list /etc/apt/sources.list.d/*.sources \
   [ -f "$f" ] && mkdir -p "$ROOTFS$(dirname "$f")" && cp -a "$f" "$ROOTFS$f"
 done
 # keyrings named by Signed-By that the bare root does not have
-grep -hoE 'Signed-By: *[^ ]+|signed-by=[^] ]+' /etc/apt/sources.list.d/* /etc/apt/sources.list \
-  2>/dev/null | sed -E 's/^(Signed-By: *|signed-by=)//' | sort -u | while read -r key; do
-  [ -f "$key" ] && [ ! -e "$ROOTFS$key" ] && mkdir -p "$ROOTFS$(dirname "$key")" &&
-    cp -a "$key" "$ROOTFS$key"
-  true
+for f in /etc/apt/sources.list /etc/apt/sources.list.d/*.list /etc/apt/sources.list.d/*.sources; do
+  [ -f "$f" ] || continue
+  for key in $(grep -hoE 'Signed-By: *[^ ]+|signed-by=[^] ]+' "$f" |
+    sed -E 's/^(Signed-By: *|signed-by=)//'); do
+    if [ -f "$key" ] && [ ! -e "$ROOTFS$key" ]; then
+      mkdir -p "$ROOTFS$(dirname "$key")" && cp -a "$key" "$ROOTFS$key"
+    fi
+  done
 done
 # name resolution and the host's extra CA certificates (a proxy's CA, for instance)
 cp -L /etc/resolv.conf "$ROOTFS/etc/resolv.conf"
