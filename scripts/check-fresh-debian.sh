@@ -65,6 +65,7 @@ fi
 WORK="$(mktemp -d /var/tmp/needlebot-fresh.XXXXXX)"
 ROOTFS="$WORK/root"
 MOUNTS=()
+# shellcheck disable=SC2317  # run by the EXIT trap
 cleanup() {
   local i
   for ((i = ${#MOUNTS[@]} - 1; i >= 0; i--)); do
@@ -242,5 +243,5 @@ fi
 echo
 say "results ($(git -C "$REPO" rev-parse --short "$SHA"), Debian $(cat "$ROOTFS/etc/debian_version"), $(nproc) CPUs)"
 printf '  %s\n' "${RESULTS[@]}"
-[ "$FAILED" = 0 ] && say PASS || say FAIL
+if [ "$FAILED" = 0 ]; then say PASS; else say FAIL; fi
 exit "$FAILED"

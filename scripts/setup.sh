@@ -108,6 +108,6 @@ fi
 
 # --- 3. the package ---------------------------------------------------------------------------
 step "pip: installing needlebot (editable) with its dev extra into .venv" \
-  as_user .venv/bin/python -m pip install --disable-pip-version-check -q -e "$ROOT[dev]"
+  as_user .venv/bin/python -m pip install --disable-pip-version-check -q -e "${ROOT}[dev]"
 echo "setup: done: .venv/bin/needlebot ($(.venv/bin/python -c \
   'import importlib.metadata as m; print("needlebot", m.version("needlebot"))'))"
