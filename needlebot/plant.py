@@ -24,10 +24,11 @@ from numpy.typing import ArrayLike
 
 from needlebot.drive import DriveParams, apply_drive_limits, finish_drive_limits, nut_qpos_addresses
 from needlebot.kinematics import Geometry
+from needlebot.resources import model_file
 from needlebot.tissue import TissueForce, TissueParams
 
-#: The robot's MJCF file.
-MODEL_PATH = Path(__file__).resolve().parent.parent / "models" / "needlebot.xml"
+#: The robot's MJCF file (the checkout's models/, or the wheel's needlebot/_data/models/).
+MODEL_PATH = model_file()
 #: Axis names in the order used everywhere.
 AXES: tuple[str, ...] = ("x_a", "y_a", "x_b", "y_b")
 #: Needle shaft above block a's pivot, and the hub's length (visual only) (m).
