@@ -51,8 +51,8 @@
     <material name="marker" rgba="0.95 0.8 0.1 1"/>
     <material name="tip" rgba="0.9 0.05 0.05 1" emission="0.4"/>
     <material name="hub" rgba="0.1 0.65 0.35 1"/>
-    <material name="phantom" rgba="0.95 0.6 0.62 0.35" specular="0.2"/>
-    <mesh name="thread" file="thread.stl"/>
+    <mesh name="thread_x" file="thread_x.stl"/>
+    <mesh name="thread_y" file="thread_y.stl"/>
     <mesh name="gimbal_ring" file="gimbal_ring.stl"/>
     <mesh name="socket_ring" file="socket_ring.stl"/>
     <mesh name="needle_tip" file="needle_tip.stl"/>
@@ -92,9 +92,12 @@
            castshadow="true" diffuse="0.75 0.75 0.75" specular="0.3 0.3 0.3"/>
     <light name="fill" pos="-0.5 0.4 0.6" dir="0.5 -0.4 -0.6" directional="true"
            castshadow="false" diffuse="0.3 0.3 0.32" specular="0 0 0"/>
-    <geom name="floor" type="plane" pos="0 0 -0.065" size="0.8 0.8 0.01" material="floor"/>
-    <geom name="phantom" type="box" pos="0 0 -0.05" size="0.06 0.06 0.015" material="phantom"/>
+    <geom name="floor" type="plane" pos="0 0 -0.065" size="0.8 0.8 0.1" material="floor"/>
 
+    <!-- robot (the default, first camera): 3/4 view from above framing the whole robot, both
+         blocks, the four lead screws and the needle through both pivots. -->
+    <camera name="robot" pos="0.1195 -0.2563 0.3371"
+            xyaxes="0.9063 0.4226 0 -0.3237 0.6943 0.6428" fovy="45"/>
     <!-- overview: 3/4 view from above of the whole robot; closeup: from below block b, the
          needle, its tip and both blocks; front: level view along +y; needle: the tip workspace. -->
     <camera name="overview" pos="0.25 -0.34 0.38"
@@ -132,10 +135,7 @@
       <body name="rotor_x_b" pos="0 0.125 0">
         <inertial pos="0 0 0" mass="0.02" diaginertia="1e-10 1e-10 1e-10"/>
         <joint name="rotor_x_b" class="rotor" axis="1 0 0"/>
-        <geom type="mesh" mesh="thread" pos="-0.09 0 0" euler="0 1.5708 0" material="thread"/>
-        <geom type="mesh" mesh="thread" pos="-0.03 0 0" euler="0 1.5708 0" material="thread"/>
-        <geom type="mesh" mesh="thread" pos="0.03 0 0" euler="0 1.5708 0" material="thread"/>
-        <geom type="mesh" mesh="thread" pos="0.09 0 0" euler="0 1.5708 0" material="thread"/>
+        <geom type="mesh" mesh="thread_x" euler="0 1.5708 0" material="thread"/>
         <geom type="cylinder" fromto="-0.126 0 0 -0.12 0 0" size="0.007" material="steel"/>
         <geom type="box" pos="-0.123 0 0.006" size="0.0032 0.002 0.002" material="marker"/>
       </body>
@@ -154,9 +154,7 @@
         <body name="rotor_y_b" pos="0.034 0 0.009">
           <inertial pos="0 0 0" mass="0.02" diaginertia="1e-10 1e-10 1e-10"/>
           <joint name="rotor_y_b" class="rotor" axis="0 1 0"/>
-          <geom type="mesh" mesh="thread" pos="0 -0.06 0" euler="-1.5708 0 0" material="thread"/>
-          <geom type="mesh" mesh="thread" pos="0 0 0" euler="-1.5708 0 0" material="thread"/>
-          <geom type="mesh" mesh="thread" pos="0 0.06 0" euler="-1.5708 0 0" material="thread"/>
+          <geom type="mesh" mesh="thread_y" euler="-1.5708 0 0" material="thread"/>
           <geom type="cylinder" fromto="0 -0.105 0 0 -0.095 0" size="0.006" material="steel"/>
           <geom type="box" pos="0 -0.1 0.005" size="0.002 0.004 0.0018" material="marker"/>
         </body>
@@ -213,10 +211,7 @@
       <body name="rotor_x_a" pos="0 -0.125 0">
         <inertial pos="0 0 0" mass="0.02" diaginertia="1e-10 1e-10 1e-10"/>
         <joint name="rotor_x_a" class="rotor" axis="1 0 0"/>
-        <geom type="mesh" mesh="thread" pos="-0.09 0 0" euler="0 1.5708 0" material="thread"/>
-        <geom type="mesh" mesh="thread" pos="-0.03 0 0" euler="0 1.5708 0" material="thread"/>
-        <geom type="mesh" mesh="thread" pos="0.03 0 0" euler="0 1.5708 0" material="thread"/>
-        <geom type="mesh" mesh="thread" pos="0.09 0 0" euler="0 1.5708 0" material="thread"/>
+        <geom type="mesh" mesh="thread_x" euler="0 1.5708 0" material="thread"/>
         <geom type="cylinder" fromto="0.12 0 0 0.126 0 0" size="0.007" material="steel"/>
         <geom type="box" pos="0.123 0 0.006" size="0.0032 0.002 0.002" material="marker"/>
       </body>
@@ -235,9 +230,7 @@
         <body name="rotor_y_a" pos="-0.034 0 0.009">
           <inertial pos="0 0 0" mass="0.02" diaginertia="1e-10 1e-10 1e-10"/>
           <joint name="rotor_y_a" class="rotor" axis="0 1 0"/>
-          <geom type="mesh" mesh="thread" pos="0 -0.06 0" euler="-1.5708 0 0" material="thread"/>
-          <geom type="mesh" mesh="thread" pos="0 0 0" euler="-1.5708 0 0" material="thread"/>
-          <geom type="mesh" mesh="thread" pos="0 0.06 0" euler="-1.5708 0 0" material="thread"/>
+          <geom type="mesh" mesh="thread_y" euler="-1.5708 0 0" material="thread"/>
           <geom type="cylinder" fromto="0 0.095 0 0 0.105 0" size="0.006" material="steel"/>
           <geom type="box" pos="0 0.1 0.005" size="0.002 0.004 0.0018" material="marker"/>
         </body>

@@ -16,6 +16,8 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
+from needlebot.atomic import atomic_path
+
 #: Default output directory: ``models/meshes`` next to the package.
 MESH_DIR = Path(__file__).resolve().parent.parent / "models" / "meshes"
 
@@ -25,21 +27,24 @@ class MeshParams:
     """Dimensions of the visual meshes (m). Visual only: they do not change the physics.
 
     Attributes:
-        thread_length: length of one threaded-rod segment (the screws tile it) (m).
+        thread_x_length, thread_y_length: length of the x and y lead screws' threaded rods (m).
         thread_root_radius, thread_crest_radius: radii of the thread's root and crest (m).
         thread_pitch: visual pitch of the thread (m); a coarse pitch reads better on screen.
-        thread_angular_segments, thread_rows_per_pitch: mesh resolution.
+        thread_angular_segments, thread_rows_per_pitch: mesh resolution; coarse on purpose (the
+            screws are a few pixels wide in a frame of the whole robot, and every triangle costs
+            render time on a software rasteriser).
         gimbal_ring_*: ring of block b's gimbal (inner/outer radius, height) (m).
         socket_ring_*: ring of block a's sleeve socket (m).
         tip_length, tip_radius: the needle's conical tip (m).
     """
 
-    thread_length: float = 0.06
+    thread_x_length: float = 0.24
+    thread_y_length: float = 0.18
     thread_root_radius: float = 0.0032
     thread_crest_radius: float = 0.0042
-    thread_pitch: float = 0.004
-    thread_angular_segments: int = 12
-    thread_rows_per_pitch: int = 6
+    thread_pitch: float = 0.006
+    thread_angular_segments: int = 10
+    thread_rows_per_pitch: int = 4
     gimbal_ring_inner: float = 0.0065
     gimbal_ring_outer: float = 0.0085
     gimbal_ring_height: float = 0.004
@@ -50,12 +55,13 @@ class MeshParams:
     tip_radius: float = 0.0006
 
 
-def threaded_rod(p: MeshParams) -> trimesh.Trimesh:
-    """A closed threaded rod along z, centred on the origin; its radius is a helical wave."""
+def threaded_rod(p: MeshParams, length: float) -> trimesh.Trimesh:
+    """A closed threaded rod of ``length`` (m) along z, centred on the origin; its radius is a
+    helical wave."""
     n_theta = p.thread_angular_segments
-    n_rows = int(round(p.thread_length / p.thread_pitch * p.thread_rows_per_pitch)) + 1
+    n_rows = int(round(length / p.thread_pitch * p.thread_rows_per_pitch)) + 1
     theta = np.linspace(0.0, 2 * np.pi, n_theta, endpoint=False)
-    z = np.linspace(-p.thread_length / 2, p.thread_length / 2, n_rows)
+    z = np.linspace(-length / 2, length / 2, n_rows)
     tt, zz = np.meshgrid(theta, z)  # (rows, n_theta)
     phase = np.mod(zz / p.thread_pitch - tt / (2 * np.pi), 1.0)
     wave = 1.0 - 2.0 * np.abs(phase - 0.5)  # triangle wave in [0, 1]
@@ -100,7 +106,8 @@ def generate(out_dir: Path = MESH_DIR, params: MeshParams = MeshParams()) -> lis
     """Write every mesh as binary STL into ``out_dir``; returns the paths written."""
     out_dir.mkdir(parents=True, exist_ok=True)
     meshes = {
-        "thread.stl": threaded_rod(params),
+        "thread_x.stl": threaded_rod(params, params.thread_x_length),
+        "thread_y.stl": threaded_rod(params, params.thread_y_length),
         "gimbal_ring.stl": ring(
             params.gimbal_ring_inner, params.gimbal_ring_outer, params.gimbal_ring_height
         ),
@@ -112,7 +119,8 @@ def generate(out_dir: Path = MESH_DIR, params: MeshParams = MeshParams()) -> lis
     paths = []
     for name, mesh in meshes.items():
         path = out_dir / name
-        mesh.export(path)
+        with atomic_path(path) as tmp:
+            mesh.export(tmp, file_type="stl")
         paths.append(path)
     return paths
 

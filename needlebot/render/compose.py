@@ -1,0 +1,165 @@
+"""The experiment video's frame, built from the primitives: per case a main view with a caption,
+a legend and an inset close-up of the tip (target, recent trail, scale bar), the cases side by
+side, and below them a strip plot of each case's error over time."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from needlebot.errors import UserError
+from needlebot.render.frames import CaptionStyle, FrameRenderer, LookAt, Marker, draw_caption
+from needlebot.render.overlay import (
+    RGB,
+    LegendEntry,
+    Series,
+    draw_legend,
+    draw_polyline,
+    draw_scale_bar,
+    paste,
+    side_by_side,
+    stack,
+    strip_plot,
+)
+
+if TYPE_CHECKING:  # pragma: no cover
+    import mujoco
+
+#: Colours of what the video marks (RGB 0-255); the tip's is the model's ``tip`` material.
+TIP_RGB: RGB = (230, 13, 13)
+TARGET_RGB: RGB = (26, 230, 51)
+TRAIL_RGB: RGB = (255, 210, 40)
+#: Strip-plot colours of the cases, in order (colour-blind safe).
+CASE_RGB: tuple[RGB, ...] = (
+    (0, 114, 178),
+    (213, 94, 0),
+    (0, 158, 115),
+    (204, 121, 167),
+    (86, 180, 233),
+    (230, 159, 0),
+)
+
+
+def target_marker(target_m: np.ndarray, radius_m: float = 0.0015) -> Marker:
+    """The target as a translucent green sphere (radius in m)."""
+    return Marker(
+        tuple(float(v) for v in target_m), radius_m, (*(c / 255 for c in TARGET_RGB), 0.6)
+    )
+
+
+def legend_entries(trail_s: float) -> tuple[LegendEntry, ...]:
+    """Legend of every mark in the video; ``trail_s`` is the trail's length (s)."""
+    return (
+        LegendEntry("needle tip", TIP_RGB),
+        LegendEntry("target", TARGET_RGB),
+        LegendEntry(f"tip trail, last {trail_s:g} s (inset)", TRAIL_RGB, "line"),
+        LegendEntry("block a (upper)", (38, 107, 217)),
+        LegendEntry("block b (lower)", (230, 115, 26)),
+    )
+
+
+def tip_inset(
+    renderer: FrameRenderer,
+    data: mujoco.MjData,
+    target_m: np.ndarray,
+    trail_m: np.ndarray,
+    distance_m: float = 0.02,
+    azimuth_deg: float = 90.0,
+    elevation_deg: float = -5.0,
+) -> np.ndarray:
+    """A close-up of the tip from ``renderer`` (sized for the inset): centred on the target
+    (green sphere), with the tip's recent positions ``trail_m`` (K, 3) (m, oldest first) as a
+    line and a scale bar in mm."""
+    target = np.asarray(target_m, float)
+    view = LookAt(tuple(target), distance_m, azimuth_deg, elevation_deg)
+    frame = renderer.render(data, markers=(target_marker(target, 0.0004),), view=view)
+    if len(trail_m) >= 2:
+        frame = draw_polyline(frame, renderer.project(np.asarray(trail_m, float)), TRAIL_RGB, 2)
+    frame = draw_scale_bar(frame, renderer.px_per_m(target) * 1e-3)
+    return draw_caption(frame, "tip close-up", CaptionStyle(font_px=12, margin_px=4, padding_px=3))
+
+
+@dataclass(frozen=True)
+class Panel:
+    """One case's view at one instant.
+
+    Attributes:
+        label: the case's name (legend of the strip plot).
+        main: (H, W, 3) uint8 frame of the whole robot.
+        inset: (h, w, 3) uint8 close-up (smaller than ``main``), or None.
+        caption: lines drawn at the main frame's top left.
+        error_t_s: (N,) times of the error history so far (s).
+        error_mm: (N,) the error plotted in the strip (mm).
+    """
+
+    label: str
+    main: np.ndarray
+    inset: np.ndarray | None = None
+    caption: Sequence[str] = ()
+    error_t_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    error_mm: np.ndarray = field(default_factory=lambda: np.zeros(0))
+
+
+@dataclass(frozen=True)
+class Layout:
+    """How :func:`compose_frame` arranges panels.
+
+    Attributes:
+        t_range_s: time axis of the strip plot (s).
+        strip_height_px: height of the strip plot (px; 0: no strip).
+        error_label: y label of the strip plot.
+        error_max_mm: top of its y axis (mm); None follows the data.
+        trail_s: trail length named in the legend (s).
+        legend: draw the marker legend on the first panel.
+        gap_px: space between panels (px).
+    """
+
+    t_range_s: tuple[float, float] = (0.0, 10.0)
+    strip_height_px: int = 150
+    error_label: str = "y_a error (mm)"
+    error_max_mm: float | None = None
+    trail_s: float = 1.0
+    legend: bool = True
+    gap_px: int = 4
+
+
+def compose_frame(panels: Sequence[Panel], t_now_s: float, layout: Layout = Layout()) -> np.ndarray:
+    """One video frame: the panels side by side, each main view with its caption and inset
+    (bottom right), the legend on the first one, and the strip plot of every panel's error
+    below. The result has even width and height."""
+    if not panels:
+        raise UserError("compose_frame needs at least one panel")
+    views = []
+    for i, p in enumerate(panels):
+        frame = p.main
+        if p.inset is not None:
+            h, w = p.inset.shape[:2]
+            frame = paste(frame, p.inset, (frame.shape[1] - w - 6, frame.shape[0] - h - 6))
+        if p.caption:
+            frame = draw_caption(frame, p.caption)
+        if layout.legend and i == 0:
+            frame = draw_legend(frame, legend_entries(layout.trail_s), "bottom-left")
+        views.append(frame)
+    row = side_by_side(views, gap_px=layout.gap_px)
+    parts = [row]
+    if layout.strip_height_px:
+        series = [
+            Series(p.label, p.error_t_s, p.error_mm, CASE_RGB[i % len(CASE_RGB)])
+            for i, p in enumerate(panels)
+        ]
+        parts.append(
+            strip_plot(
+                series,
+                row.shape[1],
+                layout.strip_height_px,
+                layout.t_range_s,
+                layout.error_label,
+                t_now_s=t_now_s,
+                y_max=layout.error_max_mm,
+            )
+        )
+    out = stack(parts)
+    return np.ascontiguousarray(out[: out.shape[0] // 2 * 2, : out.shape[1] // 2 * 2])
