@@ -17,6 +17,7 @@ from needlebot.render.overlay import (
     LegendEntry,
     Series,
     draw_legend,
+    draw_marks,
     draw_polyline,
     draw_scale_bar,
     paste,
@@ -45,9 +46,9 @@ CASE_RGB: tuple[RGB, ...] = (
 
 def target_marker(target_m: np.ndarray, radius_m: float = 0.0015) -> Marker:
     """The target as a translucent green sphere (radius in m)."""
-    return Marker(
-        tuple(float(v) for v in target_m), radius_m, (*(c / 255 for c in TARGET_RGB), 0.6)
-    )
+    x, y, z = (float(v) for v in target_m)
+    r, g, b = (c / 255 for c in TARGET_RGB)
+    return Marker((x, y, z), radius_m, (r, g, b, 0.6))
 
 
 def legend_entries(trail_s: float) -> tuple[LegendEntry, ...]:
@@ -64,20 +65,29 @@ def legend_entries(trail_s: float) -> tuple[LegendEntry, ...]:
 def tip_inset(
     renderer: FrameRenderer,
     data: mujoco.MjData,
+    tip_m: np.ndarray,
     target_m: np.ndarray,
     trail_m: np.ndarray,
-    distance_m: float = 0.02,
+    distance_m: float = 0.03,
     azimuth_deg: float = 90.0,
-    elevation_deg: float = -5.0,
+    elevation_deg: float = -40.0,
 ) -> np.ndarray:
-    """A close-up of the tip from ``renderer`` (sized for the inset): centred on the target
-    (green sphere), with the tip's recent positions ``trail_m`` (K, 3) (m, oldest first) as a
-    line and a scale bar in mm."""
+    """A close-up of the tip from ``renderer`` (sized for the inset; best with
+    ``show_sites=False``), centred on the target: the target as a green ring, the tip as a red
+    dot, its recent positions ``trail_m`` (K, 3) (m, oldest first) as a fading line, and a scale
+    bar in mm."""
     target = np.asarray(target_m, float)
-    view = LookAt(tuple(target), distance_m, azimuth_deg, elevation_deg)
-    frame = renderer.render(data, markers=(target_marker(target, 0.0004),), view=view)
+    view = LookAt(
+        (float(target[0]), float(target[1]), float(target[2])),
+        distance_m,
+        azimuth_deg,
+        elevation_deg,
+    )
+    frame = renderer.render(data, view=view)
     if len(trail_m) >= 2:
         frame = draw_polyline(frame, renderer.project(np.asarray(trail_m, float)), TRAIL_RGB, 2)
+    (tx, ty), (px, py) = renderer.project(np.vstack([target, np.asarray(tip_m, float)]))
+    frame = draw_marks(frame, [(tx, ty, 7, TARGET_RGB, "ring"), (px, py, 4, TIP_RGB, "dot")])
     frame = draw_scale_bar(frame, renderer.px_per_m(target) * 1e-3)
     return draw_caption(frame, "tip close-up", CaptionStyle(font_px=12, margin_px=4, padding_px=3))
 

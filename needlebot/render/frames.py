@@ -33,6 +33,8 @@ class RenderSettings:
             power of two not above the frame's longer side).
         reflections: reflections of reflective materials.
         multisamples: anti-aliasing samples per pixel (0: off; each sample costs fill rate).
+        show_sites: draw the model's sites (e.g. the red tip ball); a close-up that marks the
+            tip itself turns them off.
     """
 
     width: int = 640
@@ -42,6 +44,7 @@ class RenderSettings:
     shadow_size_px: int = 0
     reflections: bool = False
     multisamples: int = 0
+    show_sites: bool = True
 
     def __post_init__(self) -> None:
         for name in ("width", "height"):
@@ -231,6 +234,8 @@ class FrameRenderer:
         self._scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = int(settings.shadows)
         self._scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = int(settings.reflections)
         self._option = mujoco.MjvOption()
+        if not settings.show_sites:
+            self._option.sitegroup[:] = 0
         self._camera = mujoco.MjvCamera()
         self._rect = mujoco.MjrRect(0, 0, settings.width, settings.height)
         self._pixels = np.empty((settings.height, settings.width, 3), np.uint8)

@@ -126,6 +126,24 @@ def draw_polyline(
     return np.asarray(image).copy()
 
 
+def draw_marks(
+    frame: np.ndarray, marks: Sequence[tuple[float, float, float, RGB, Literal["dot", "ring"]]]
+) -> np.ndarray:
+    """``frame`` with marks (x px, y px, radius px, RGB, ``"dot"`` or ``"ring"``); marks with a
+    NaN position are skipped."""
+    check_frame(frame)
+    image, draw = _draw(frame)
+    for x, y, r, rgb, kind in marks:
+        if not (math.isfinite(x) and math.isfinite(y)):
+            continue
+        box = [x - r, y - r, x + r, y + r]
+        if kind == "dot":
+            draw.ellipse(box, fill=rgb, outline=(0, 0, 0))
+        else:
+            draw.ellipse(box, outline=rgb, width=2)
+    return np.asarray(image).copy()
+
+
 def draw_legend(
     frame: np.ndarray,
     entries: Sequence[LegendEntry],
@@ -226,7 +244,7 @@ def strip_plot(
     image = Image.new("RGB", (width, height), background_rgb)
     draw = ImageDraw.Draw(image)
     f = font(11, mono=False)
-    left, right, top, bottom = 46, 8, 8, 18
+    left, right, top, bottom = 46, 34, 22, 18
     pw, ph = width - left - right, height - top - bottom
 
     def to_px(t: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -235,30 +253,30 @@ def strip_plot(
         return np.column_stack([x, y])
 
     draw.rectangle([left, top, left + pw, top + ph], outline=(120, 120, 120))
-    for v in (lo, 0.5 * (lo + hi), hi):
-        ((_, y),) = to_px(np.array([t0]), np.array([v]))
+    for level in (lo, 0.5 * (lo + hi), hi):
+        ((_, y),) = to_px(np.array([t0]), np.array([level]))
         draw.line([(left - 3, y), (left + pw, y)], fill=(215, 215, 215))
-        draw.text((left - 5, y), f"{v:.3g}", font=f, fill=(60, 60, 60), anchor="rm")
+        draw.text((left - 5, y), f"{level:.3g}", font=f, fill=(60, 60, 60), anchor="rm")
     step = nice_length((t1 - t0) / 4)
-    for t in np.arange(math.ceil(t0 / step) * step, t1 + 1e-9, step):
-        ((x, _),) = to_px(np.array([t]), np.array([lo]))
+    for tick in np.arange(math.ceil(t0 / step) * step, t1 + 1e-9, step):
+        ((x, _),) = to_px(np.array([tick]), np.array([lo]))
         draw.line([(x, top + ph), (x, top + ph + 3)], fill=(120, 120, 120))
-        draw.text((x, top + ph + 4), f"{t:g}", font=f, fill=(60, 60, 60), anchor="mt")
-    draw.text((left + pw, top + ph + 4), "t (s)", font=f, fill=(60, 60, 60), anchor="rt")
-    draw.text((4, top), y_label, font=f, fill=(60, 60, 60), anchor="lt")
+        draw.text((x, top + ph + 4), f"{tick:g}", font=f, fill=(60, 60, 60), anchor="mt")
+    draw.text((left + pw + 6, top + ph + 4), "t (s)", font=f, fill=(60, 60, 60), anchor="lt")
+    draw.text((4, 4), y_label, font=f, fill=(30, 30, 30), anchor="lt")
     for s in series:
-        t, v = np.asarray(s.t_s, float), np.asarray(s.values, float)
-        keep = (t >= t0) & (t <= t1) & np.isfinite(v)
+        ts, v = np.asarray(s.t_s, float), np.asarray(s.values, float)
+        keep = (ts >= t0) & (ts <= t1) & np.isfinite(v)
         if keep.sum() >= 2:
-            pts = to_px(t[keep], v[keep])
+            pts = to_px(ts[keep], v[keep])
             draw.line([tuple(p) for p in pts], fill=s.rgb, width=s.width_px, joint="curve")
     if t_now_s is not None and t0 <= t_now_s <= t1:
         ((x, _),) = to_px(np.array([t_now_s]), np.array([lo]))
         draw.line([(x, top), (x, top + ph)], fill=(90, 90, 90), width=1)
-    x = left + 8
+    x = 16 + int(f.getlength(y_label))
     for s in series:
-        draw.line([(x, top + 8), (x + 16, top + 8)], fill=s.rgb, width=3)
-        draw.text((x + 20, top + 8), s.label, font=f, fill=(30, 30, 30), anchor="lm")
+        draw.line([(x, 10), (x + 16, 10)], fill=s.rgb, width=3)
+        draw.text((x + 20, 10), s.label, font=f, fill=(30, 30, 30), anchor="lm")
         x += 32 + int(f.getlength(s.label))
     return np.asarray(image).copy()
 

@@ -162,7 +162,7 @@ class Recorder:
 
     def __init__(
         self,
-        renderer: FrameRenderer | Callable[[], np.ndarray] | None,
+        renderer: FrameRenderer | None,
         sink: FrameSink,
         fps: float = VideoSettings.fps,
         start_time_s: float = 0.0,
@@ -202,7 +202,7 @@ class Recorder:
         start = time.perf_counter()
         if make_frame is not None:
             frame = make_frame()
-        elif isinstance(self.renderer, FrameRenderer):
+        elif self.renderer is not None:
             text = caption() if callable(caption) else caption
             frame = self.renderer.render(data, caption=text, markers=markers)
         else:
