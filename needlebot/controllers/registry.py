@@ -32,7 +32,6 @@ Factory = Callable[..., Controller]
 T = TypeVar("T")
 
 
-
 @dataclass(frozen=True)
 class SearchParam:
     """One tunable setting's search range.

@@ -6,58 +6,90 @@ from __future__ import annotations
 from pathlib import Path
 
 import matplotlib
+import numpy as np
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
+from needlebot.atomic import atomic_path  # noqa: E402
 from needlebot.identification.pipeline import IdentificationResult  # noqa: E402
 
 #: Figure resolution (dots per inch).
 DPI: int = 110
-#: Display scales: block positions in mm, errors in um, b coefficients in mm/rad.
+#: Display scales: block positions in mm, errors in µm, b coefficients in mm/rad.
 _MM, _UM = 1e3, 1e6
+#: Line styles of the parameter curves, so that curves lying on top of each other stay visible:
+#: (line style, width, marker); later curves are drawn thinner, over the earlier ones.
+_STYLES = (("-", 2.4, None), ("--", 1.8, "o"), ("-.", 1.4, "s"), (":", 1.2, "^"), ("-", 0.9, "v"))
+
+
+def _legend_outside(ax: plt.Axes) -> None:
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7, frameon=False)
+
+
+def _save(fig: plt.Figure, path: str | Path) -> Path:
+    target = Path(path)
+    with atomic_path(target) as tmp:
+        fig.savefig(tmp, dpi=DPI)
+    plt.close(fig)
+    return target
+
+
+def _curve(ax: plt.Axes, t: np.ndarray, y: np.ndarray, i: int, label: str, ls_value: float) -> None:
+    """One estimate over time in style ``i``, with its least-squares value dotted."""
+    style, width, marker = _STYLES[i % len(_STYLES)]
+    every = max(1, len(t) // 8)
+    (line,) = ax.plot(
+        t,
+        y,
+        ls=style,
+        lw=width,
+        marker=marker,
+        markevery=(every // 2 + i * every // 8, every),
+        ms=4,
+        label=label,
+        zorder=2 + i,
+    )
+    ax.axhline(ls_value, color=line.get_color(), ls=(0, (1, 2)), lw=0.8, alpha=0.8, zorder=1)
 
 
 def plot_convergence(result: IdentificationResult, path: str | Path) -> Path:
     """Kalman-filter parameter estimates over the estimation data, per axis (paper Fig. 6);
-    dashed lines are the batch least-squares values. Returns the PNG path."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    dotted lines are the batch least-squares values; each coefficient has its own line style
+    and marker, so that coincident curves stay visible. Returns the PNG path (written
+    atomically)."""
     t = result.data.t_s[: result.split]
     fig, grid = plt.subplots(
-        len(result.axes), 2, figsize=(11, 2.3 * len(result.axes)), sharex=True, squeeze=False
+        len(result.axes), 2, figsize=(12, 2.3 * len(result.axes)), sharex=True, squeeze=False
     )
     for row, ax_id in zip(grid, result.axes, strict=True):
         hist, na = ax_id.kalman.history, ax_id.na
+        assert hist is not None, "fit_arx_kalman records the estimate history"
         for i in range(na):
-            (line,) = row[0].plot(t, hist[:, i], lw=1.0, label=f"$a_{i + 1}$")
-            row[0].axhline(ax_id.least_squares.a[i], color=line.get_color(), ls="--", lw=0.8)
+            _curve(row[0], t, hist[:, i], i, f"$a_{i + 1}$", ax_id.least_squares.a[i])
         for j in range(ax_id.nb):
-            (line,) = row[1].plot(t, hist[:, na + j] * _MM, lw=1.0, label=f"$b_{j}$")
-            row[1].axhline(ax_id.least_squares.b[j] * _MM, color=line.get_color(), ls="--", lw=0.8)
+            b_ls = ax_id.least_squares.b[j] * _MM
+            _curve(row[1], t, hist[:, na + j] * _MM, j, f"$b_{j}$", b_ls)
         row[0].set_ylabel(f"{ax_id.name}\n$a_i$")
         row[1].set_ylabel("$b_j$ (mm/rad)")
         for a in row:
             a.grid(alpha=0.3)
-            a.legend(loc="upper right", fontsize=7, ncol=3)
+            _legend_outside(a)
         row[0].set_title(f"{ax_id.name}: na={ax_id.na}, nb={ax_id.nb}, nk={ax_id.nk}", fontsize=9)
     for a in grid[-1]:
         a.set_xlabel("time (s)")
-    fig.suptitle("Kalman-filter parameter estimates (dashed: batch least squares)")
+    fig.suptitle("Kalman-filter parameter estimates (dotted: batch least squares)")
     fig.tight_layout()
-    fig.savefig(path, dpi=DPI)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def plot_validation(result: IdentificationResult, path: str | Path) -> Path:
     """Measured block position vs the identified model's free-run simulation on the held-out
-    data, and their difference, per axis (paper Fig. 7). Returns the PNG path."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    data, and their difference, per axis (paper Fig. 7). Returns the PNG path (written
+    atomically)."""
     t = result.data.t_s[result.split :]
     fig, grid = plt.subplots(
-        len(result.axes), 2, figsize=(11, 2.3 * len(result.axes)), sharex=True, squeeze=False
+        len(result.axes), 2, figsize=(12, 2.3 * len(result.axes)), sharex=True, squeeze=False
     )
     for i, (row, ax_id) in enumerate(zip(grid, result.axes, strict=True)):
         y = result.data.y[result.split :, i]
@@ -66,16 +98,14 @@ def plot_validation(result: IdentificationResult, path: str | Path) -> Path:
         row[0].plot(t, y_sim * _MM, lw=0.9, ls="--", label="model (simulated)")
         row[0].set_ylabel(f"{ax_id.name} (mm)")
         row[0].set_title(f"{ax_id.name}: fit {ax_id.validation.fit_percent:.2f} %", fontsize=9)
-        row[0].legend(loc="upper right", fontsize=7)
+        _legend_outside(row[0])
         row[1].plot(t, (y - y_sim) * _UM, lw=0.8, color="tab:red")
         row[1].axhline(0.0, color="k", lw=0.5)
-        row[1].set_ylabel("error (um)")
+        row[1].set_ylabel("error (µm)")
         for a in row:
             a.grid(alpha=0.3)
     for a in grid[-1]:
         a.set_xlabel("time (s)")
     fig.suptitle("Held-out validation: measured vs identified model, and the error")
     fig.tight_layout()
-    fig.savefig(path, dpi=DPI)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
