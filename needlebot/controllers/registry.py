@@ -32,6 +32,7 @@ Factory = Callable[..., Controller]
 T = TypeVar("T")
 
 
+
 @dataclass(frozen=True)
 class SearchParam:
     """One tunable setting's search range.
