@@ -37,9 +37,8 @@
   <asset>
     <texture name="sky" type="skybox" builtin="gradient" rgb1="0.86 0.9 0.95" rgb2="0.32 0.38 0.46"
              width="256" height="256"/>
-    <texture name="grid" type="2d" builtin="checker" rgb1="0.78 0.8 0.82" rgb2="0.7 0.72 0.75"
-             width="256" height="256" mark="edge" markrgb="0.6 0.62 0.65"/>
-    <material name="floor" texture="grid" texrepeat="12 12" reflectance="0"/>
+    <!-- plain floor: a textured one costs a quarter of the frame time on a software renderer -->
+    <material name="floor" rgba="0.42 0.45 0.5 1" specular="0" shininess="0" reflectance="0"/>
     <material name="alu" rgba="0.72 0.74 0.77 1" specular="0.6" shininess="0.6"/>
     <material name="frame" rgba="0.45 0.48 0.52 1" specular="0.4" shininess="0.4"/>
     <material name="steel" rgba="0.82 0.83 0.85 1" specular="1" shininess="0.9"/>

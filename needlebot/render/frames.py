@@ -29,8 +29,8 @@ class RenderSettings:
         camera: a camera of the model; ``""`` the model's first camera (the free camera when it
             has none); ``"free"`` the free camera looking at the whole model.
         shadows: shadows of the lights that cast them (a second render pass; slower).
-        shadow_size_px: side of the shadow map (px); 0 sizes it for the frame (the largest
-            power of two not above the frame's longer side).
+        shadow_size_px: side of the shadow map (px); 0 sizes it for the frame (the smallest
+            power of two not below the frame's longer side; a smaller map shows blocky edges).
         reflections: reflections of reflective materials.
         multisamples: anti-aliasing samples per pixel (0: off; each sample costs fill rate).
         show_sites: draw the model's sites (e.g. the red tip ball); a close-up that marks the
@@ -64,7 +64,7 @@ class RenderSettings:
         """The shadow map's side (px) actually used."""
         if self.shadow_size_px:
             return self.shadow_size_px
-        return 1 << int(math.floor(math.log2(max(self.width, self.height))))
+        return 1 << int(math.ceil(math.log2(max(self.width, self.height))))
 
 
 @dataclass(frozen=True)

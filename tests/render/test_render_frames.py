@@ -80,13 +80,13 @@ def test_settings_and_camera_errors(backend, scene) -> None:
         render.FrameRenderer(model, render.RenderSettings(camera="top"))
     with pytest.raises(UserError, match="width"):
         render.RenderSettings(width=0)
-    assert render.RenderSettings(width=640, height=480).shadow_map_px == 512
+    assert render.RenderSettings(width=640, height=480).shadow_map_px == 1024
     assert model.vis.global_.offwidth < 800
     shadows = render.RenderSettings(width=800, height=600, shadows=True)
     with render.FrameRenderer(model, shadows) as r:
         assert r.render(data).shape == (600, 800, 3)
     # the model is left as it was
-    assert model.vis.global_.offwidth < 800 and model.vis.quality.shadowsize != 512
+    assert model.vis.global_.offwidth < 800 and model.vis.quality.shadowsize != 1024
 
 
 def test_robot_camera_frames_both_blocks_and_the_needle(backend, plant) -> None:
