@@ -13,7 +13,6 @@ from __future__ import annotations
 import argparse
 import math
 import time
-from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -22,16 +21,13 @@ import numpy as np
 from needlebot.errors import UserError
 from needlebot.kinematics import Geometry
 from needlebot.render import (
-    FrameRenderer,
+    CaseView,
     Layout,
-    Panel,
     Recorder,
     RenderSettings,
     VideoSettings,
     VideoWriter,
     compose_frame,
-    target_marker,
-    tip_inset,
     write_png,
 )
 
@@ -191,9 +187,6 @@ def run(args: argparse.Namespace) -> int:
     )
     controller = create("open-loop", context)
     settings = RenderSettings(width=args.width, height=args.height, camera=args.camera)
-    inset_settings = RenderSettings(
-        width=_even(args.width * 3 // 8), height=_even(args.height * 3 // 8), show_sites=False
-    )
     layout = Layout(
         t_range_s=(0.0, float(t[-1])),
         strip_height_px=max(60, _even(args.height // 4)),
@@ -201,31 +194,21 @@ def run(args: argparse.Namespace) -> int:
         trail_s=TRAIL_S,
     )
     video = VideoSettings(fps=args.fps)
-    trail: deque[np.ndarray] = deque(maxlen=max(2, int(round(TRAIL_S / TS_S))))
-    errors_mm = np.zeros(len(t))
     middle: list[np.ndarray] = []
     wall0 = time.perf_counter()
     with (
-        FrameRenderer(plant.model, settings) as main_view,
-        FrameRenderer(plant.model, inset_settings) as inset_view,
+        CaseView(plant.model, settings, trail_s=TRAIL_S, ts_s=TS_S) as view,
         VideoWriter(out, video) as writer,
     ):
-        recorder = Recorder(main_view, writer, fps=video.fps)
+        recorder = Recorder(None, writer, fps=video.fps)
 
         def observer(plant: Plant, k: int, t_s: float) -> None:
             tip = plant.tip_m()
-            trail.append(tip)
-            errors_mm[k] = float(np.linalg.norm(tip - tips[k])) * 1e3
+            view.observe(t_s, tip, float(np.linalg.norm(tip - tips[k])) * 1e3)
 
             def frame() -> np.ndarray:
-                panel = Panel(
-                    label="open loop",
-                    main=main_view.render(plant.data, markers=(target_marker(tips[k]),)),
-                    inset=tip_inset(inset_view, plant.data, tip, tips[k], np.array(trail)),
-                    caption=_caption(t_s, tip, tips[k]),
-                    error_t_s=t[: k + 1],
-                    error_mm=errors_mm[: k + 1],
-                )
+                caption = _caption(t_s, tip, tips[k])
+                panel = view.panel("open loop", plant.data, tip, tips[k], caption)
                 composed = compose_frame([panel], t_s, layout)
                 if not middle and t_s >= t[-1] / 2 - 1e-9:
                     middle.append(composed)
@@ -233,19 +216,20 @@ def run(args: argparse.Namespace) -> int:
 
             recorder.record(plant.data, t_s, make_frame=frame)
 
-        run_loop(plant, controller, q_plan, loop, observer=observer)
+        log = run_loop(plant, controller, q_plan, loop, observer=observer)
         if recorder.last_frame is not None:
             write_png(png, middle[0] if middle else recorder.last_frame)
     wall = time.perf_counter() - wall0
     size = recorder.last_frame.shape if recorder.last_frame is not None else (0, 0)
     print(
         f"wrote {out} ({recorder.frames_written} frames, {video.fps:g} fps, "
-        f"{size[1]}x{size[0]} px, camera {main_view.camera_name!r}, MUJOCO_GL={main_view.backend})"
+        f"{size[1]}x{size[0]} px, camera {view.main.camera_name!r}, MUJOCO_GL={view.main.backend})"
     )
     print(f"wrote {png} (frame at t = {t[-1] / 2:.2f} s)")
     print(
         f"render: {recorder.render_fps:.1f} composed frames/s ({recorder.frames_rendered} frames "
         f"in {recorder.render_wall_s:.2f} s); whole run {wall:.2f} s wall for {t[-1]:g} s "
-        f"simulated; largest tip lag behind the open-loop target {errors_mm.max():.2f} mm"
+        f"simulated; largest tip lag behind the open-loop target "
+        f"{np.linalg.norm(log.tip_m - tips, axis=1).max() * 1e3:.2f} mm"
     )
     return 0

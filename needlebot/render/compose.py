@@ -4,6 +4,7 @@ side, and below them a strip plot of each case's error over time."""
 
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
@@ -11,7 +12,14 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from needlebot.errors import UserError
-from needlebot.render.frames import CaptionStyle, FrameRenderer, LookAt, Marker, draw_caption
+from needlebot.render.frames import (
+    CaptionStyle,
+    FrameRenderer,
+    LookAt,
+    Marker,
+    RenderSettings,
+    draw_caption,
+)
 from needlebot.render.overlay import (
     RGB,
     LegendEntry,
@@ -173,3 +181,69 @@ def compose_frame(panels: Sequence[Panel], t_now_s: float, layout: Layout = Layo
         )
     out = stack(parts)
     return np.ascontiguousarray(out[: out.shape[0] // 2 * 2, : out.shape[1] // 2 * 2])
+
+
+class CaseView:
+    """What one case needs for its panels: a main renderer, an inset renderer, the tip's trail
+    and the error history. Call :meth:`observe` at every control instant and :meth:`panel` when
+    a video frame is due; a context manager that closes both renderers.
+
+    Args:
+        model: the plant's MuJoCo model.
+        main: settings of the main view (default: ``RenderSettings()``).
+        inset: settings of the tip inset (default: 3/8 of the main view's size, sites hidden).
+        trail_s: length of the tip trail (s); ts_s: control period (s), to size the trail.
+    """
+
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        main: RenderSettings | None = None,
+        inset: RenderSettings | None = None,
+        trail_s: float = 1.0,
+        ts_s: float = 0.01,
+    ) -> None:
+        main = RenderSettings() if main is None else main
+        if inset is None:
+            w, h = max(2, main.width * 3 // 16 * 2), max(2, main.height * 3 // 16 * 2)
+            inset = RenderSettings(width=w, height=h, show_sites=False)
+        self.trail_s = trail_s
+        self.main = FrameRenderer(model, main)
+        try:
+            self.inset = FrameRenderer(model, inset)
+        except BaseException:
+            self.main.close()
+            raise
+        self._trail: deque[np.ndarray] = deque(maxlen=max(2, int(round(trail_s / ts_s))))
+        self._t: list[float] = []
+        self._err: list[float] = []
+
+    def observe(self, t_s: float, tip_m: np.ndarray, error_mm: float) -> None:
+        """Record the tip (3,) (m) and the plotted error (mm) at control instant ``t_s`` (s)."""
+        self._trail.append(np.asarray(tip_m, float).copy())
+        self._t.append(float(t_s))
+        self._err.append(float(error_mm))
+
+    def panel(
+        self,
+        label: str,
+        data: mujoco.MjData,
+        tip_m: np.ndarray,
+        target_m: np.ndarray,
+        caption: Sequence[str],
+    ) -> Panel:
+        """The case's :class:`Panel` now: main view with the target, tip inset, history."""
+        main = self.main.render(data, markers=(target_marker(np.asarray(target_m, float)),))
+        inset = tip_inset(self.inset, data, tip_m, target_m, np.array(self._trail))
+        return Panel(label, main, inset, tuple(caption), np.array(self._t), np.array(self._err))
+
+    def close(self) -> None:
+        """Close both renderers."""
+        self.main.close()
+        self.inset.close()
+
+    def __enter__(self) -> CaseView:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

@@ -70,3 +70,15 @@ def test_clip_shows_both_blocks_and_the_tip_inset(backend, plant, tmp_path) -> N
 def test_compose_needs_panels() -> None:
     with pytest.raises(UserError, match="at least one panel"):
         render.compose_frame([], 0.0)
+
+
+def test_case_view_keeps_history_and_makes_panels(backend, plant) -> None:
+    target = plant.tip_m()
+    with render.CaseView(plant.model, render.RenderSettings(width=160, height=120)) as view:
+        assert view.inset.settings.width == 60 and not view.inset.settings.show_sites
+        for k in range(3):
+            plant.step(10)
+            view.observe(0.01 * k, plant.tip_m(), 0.1 * k)
+        panel = view.panel("case", plant.data, plant.tip_m(), target, ["case"])
+    assert panel.main.shape == (120, 160, 3) and panel.inset.shape == (44, 60, 3)
+    assert list(panel.error_mm) == [0.0, 0.1, 0.2] and list(panel.error_t_s) == [0.0, 0.01, 0.02]
