@@ -18,6 +18,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy.linalg import block_diag
 
+from needlebot.errors import UserError
 from needlebot.kinematics import AXIS_NAMES
 
 
@@ -37,7 +38,7 @@ class StateSpace:
     def __post_init__(self) -> None:
         n, m = self.B.shape
         if self.A.shape != (n, n) or self.C.shape[1] != n or self.D.shape != (self.C.shape[0], m):
-            raise ValueError(
+            raise UserError(
                 f"inconsistent state-space shapes A{self.A.shape} B{self.B.shape} "
                 f"C{self.C.shape} D{self.D.shape}"
             )
@@ -52,7 +53,7 @@ class StateSpace:
         if u.ndim == 1:
             u = u[:, None]
         if u.shape[1] != self.B.shape[1]:
-            raise ValueError(f"u must have shape (N, {self.B.shape[1]}), got {u.shape}")
+            raise UserError(f"u must have shape (N, {self.B.shape[1]}), got {u.shape}")
         x = np.zeros(self.n_states) if x0 is None else np.asarray(x0, dtype=float).copy()
         y = np.empty((len(u), self.C.shape[0]))
         for k, uk in enumerate(u):
@@ -85,11 +86,11 @@ class ARXModel:
         object.__setattr__(self, "a", np.atleast_1d(np.asarray(self.a, dtype=float)))
         object.__setattr__(self, "b", np.atleast_1d(np.asarray(self.b, dtype=float)))
         if self.a.ndim != 1 or self.b.ndim != 1 or len(self.b) < 1:
-            raise ValueError("ARX coefficients a and b must be 1-D, with at least one b")
+            raise UserError("ARX coefficients a and b must be 1-D, with at least one b")
         if self.nk < 0:
-            raise ValueError(f"input delay nk must be >= 0, got {self.nk}")
+            raise UserError(f"input delay nk must be >= 0, got {self.nk}")
         if not (np.all(np.isfinite(self.a)) and np.all(np.isfinite(self.b))):
-            raise ValueError("ARX coefficients must be finite")
+            raise UserError("ARX coefficients must be finite")
 
     @property
     def na(self) -> int:
@@ -108,11 +109,6 @@ class ARXModel:
     def static_gain(self) -> float:
         """DC gain sum(b) / (1 + sum(a)) (m/rad)."""
         return float(self.b.sum() / (1.0 + self.a.sum()))
-
-    @property
-    def n_past_inputs(self) -> int:
-        """How many past inputs u(k-1), u(k-2), ... the output equation needs."""
-        return max(self.nk + self.nb - 1, 0)
 
     # ------------------------------------------------------------------ prediction
     def predict(self, u: ArrayLike, y: ArrayLike) -> np.ndarray:
@@ -151,51 +147,21 @@ class ARXModel:
 
     # ------------------------------------------------------------------ state space
     def state_space(self) -> StateSpace:
-        """A realisation whose state is measurable from past data:
-        x(k) = [y(k-1), ..., y(k-na), u(k-1), ..., u(k-m)] with m = ``n_past_inputs``.
+        """The realisation of :func:`realisation`, with state
+        ``x(k) = [y(k), ..., y(k-na+1), u(k-1), ..., u(k-M)]`` and ``y(k) = C x(k)`` (D = 0).
 
-        y(k) = C x(k) + D u(k), with D = b_0 when nk = 0 (the paper's feedthrough) and 0 otherwise.
+        A model with ``nk = 0`` is read with an input delay of one sample (the encoder at t_k
+        is the output one sample after the command took effect), as the MPC reads it.
         """
-        na, m = self.na, self.n_past_inputs
-        n = na + m
-        # Row vector of the output equation over [y past, u past] and the current input.
-        c = np.zeros(n)
-        c[:na] = -self.a
-        d = 0.0
-        for j, bj in enumerate(self.b):
-            lag = self.nk + j  # u(k - lag)
-            if lag == 0:
-                d = bj
-            else:
-                c[na + lag - 1] = bj
-        A = np.zeros((n, n))
-        B = np.zeros((n, 1))
-        if na:
-            A[0] = c
-            B[0, 0] = d
-            A[1:na, 0 : na - 1] = np.eye(na - 1)
-        if m:
-            B[na, 0] = 1.0
-            A[na + 1 : n, na : n - 1] = np.eye(m - 1)
-        return StateSpace(A, B, c[None, :], np.array([[d]]), self.ts_s)
-
-    def state_from_history(self, y_past: ArrayLike, u_past: ArrayLike) -> np.ndarray:
-        """State of :meth:`state_space` from ``y_past`` = [y(k-1), y(k-2), ...] (>= na values)
-        and ``u_past`` = [u(k-1), u(k-2), ...] (>= n_past_inputs values), newest first."""
-        y_past = np.asarray(y_past, dtype=float)
-        u_past = np.asarray(u_past, dtype=float)
-        if len(y_past) < self.na or len(u_past) < self.n_past_inputs:
-            raise ValueError(
-                f"need {self.na} past outputs and {self.n_past_inputs} past inputs, "
-                f"got {len(y_past)} and {len(u_past)}"
-            )
-        return np.concatenate([y_past[: self.na], u_past[: self.n_past_inputs]])
+        a = self.a if self.na else np.zeros(1)
+        A, B, C = realisation(a, self.b, max(self.nk, 1))
+        return StateSpace(A, B, C, np.zeros((1, 1)), self.ts_s)
 
     def companion(self) -> StateSpace:
         """The paper's companion form (eqs. 28–30) for nb = 1: A companion of a, B = [0..0 b_0]^T,
         C = [0..0 1]. In the paper's reading C x(k+1) = y(k) (the state holds past outputs)."""
         if self.nb != 1:
-            raise ValueError("the paper's companion form (eqs. 28-30) has one input term, nb = 1")
+            raise UserError("the paper's companion form (eqs. 28-30) has one input term, nb = 1")
         n = self.na
         A = np.zeros((n, n))
         A[:-1, 1:] = np.eye(n - 1)
@@ -239,10 +205,10 @@ class PlantModel:
 
     def __post_init__(self) -> None:
         if len(self.axes) != 4:
-            raise ValueError(f"a PlantModel has 4 axes {AXIS_NAMES}, got {len(self.axes)}")
+            raise UserError(f"a PlantModel has 4 axes {AXIS_NAMES}, got {len(self.axes)}")
         for name, axis in zip(AXIS_NAMES, self.axes, strict=True):
             if abs(axis.ts_s - self.ts_s) > 1e-12:
-                raise ValueError(f"axis {name} has Ts = {axis.ts_s} s, the model {self.ts_s} s")
+                raise UserError(f"axis {name} has Ts = {axis.ts_s} s, the model {self.ts_s} s")
 
     def state_space(self) -> StateSpace:
         """Block-diagonal MIMO realisation of the axes' :meth:`ARXModel.state_space`."""
@@ -267,7 +233,7 @@ class PlantModel:
             axes = tuple(ARXModel.from_dict(data["axes"][name]) for name in AXIS_NAMES)
             return cls(axes=axes, ts_s=float(data["ts_s"]), meta=dict(data.get("meta", {})))
         except KeyError as exc:
-            raise ValueError(f"model data lacks {exc}") from None
+            raise UserError(f"model data lacks {exc}") from None
 
     def to_json(self, path: str | Path) -> None:
         Path(path).write_text(json.dumps(self.to_dict(), indent=2) + "\n")
@@ -275,6 +241,34 @@ class PlantModel:
     @classmethod
     def from_json(cls, path: str | Path) -> PlantModel:
         return cls.from_dict(json.loads(Path(path).read_text()))
+
+
+def realisation(a: ArrayLike, b: ArrayLike, nk: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """State space (A (n, n), B (n, 1), C (1, n)) of ``y(k) + Σ a_i y(k-i) = Σ b_j u(k-nk-j)``,
+    nk >= 1, with the measurable state ``s(k) = [y(k..k-na+1), u(k-1..k-M)]``,
+    ``M = max(nk + nb - 2, 1)``: ``s(k+1) = A s(k) + B u(k)``, ``y(k) = C s(k)``."""
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    if nk < 1:
+        raise UserError(f"realisation needs an input delay nk >= 1, got {nk}")
+    na, nb = len(a), len(b)
+    m = max(nk + nb - 2, 1)
+    n = na + m
+    A = np.zeros((n, n))
+    B = np.zeros((n, 1))
+    A[0, :na] = -a
+    for j, bj in enumerate(b):
+        lag = nk + j - 1  # y(k+1) needs u(k - lag)
+        if lag == 0:
+            B[0, 0] += bj
+        else:
+            A[0, na + lag - 1] += bj
+    A[1:na, : na - 1] = np.eye(na - 1)
+    B[na, 0] = 1.0
+    A[na + 1 :, na : n - 1] = np.eye(m - 1)
+    C = np.zeros((1, n))
+    C[0, 0] = 1.0
+    return A, B, C
 
 
 def _block_diagonal(parts: list[StateSpace], ts_s: float) -> StateSpace:

@@ -35,6 +35,7 @@ from needlebot.arx import PlantModel
 from needlebot.controllers import registry
 from needlebot.controllers.mpc import MPCSettings
 from needlebot.controllers.qp import available_backends
+from needlebot.errors import UserError
 from needlebot.experiment import (
     ControllerSpec,
     ExperimentConfig,
@@ -57,7 +58,7 @@ MPC_CONTROLLER = "mpc"
 PID_CONTROLLER = "pid"
 
 
-class BenchError(ValueError):
+class BenchError(UserError):
     """Bad benchmark parameters."""
 
 

@@ -19,13 +19,14 @@ from pathlib import Path
 import numpy as np
 
 from needlebot.controllers.base import Controller, Measurement
+from needlebot.errors import RunError, UserError
 from needlebot.plant import Plant
 
 #: Longest transport delay accepted (ms).
 MAX_DELAY_MS = 1000
 
 
-class LoopError(RuntimeError):
+class LoopError(RunError):
     """The run could not go on (a non-finite command, a diverging plant); ``log`` holds the
     samples recorded up to the failure, so no result is lost."""
 
@@ -81,13 +82,13 @@ class LoopParams:
         for name in ("command_delay_ms", "measurement_delay_ms", "measurement_jitter_ms"):
             value = getattr(self, name)
             if not np.isfinite(value) or value < 0:
-                raise ValueError(f"{name} must be a non-negative number of ms, got {value!r}")
+                raise UserError(f"{name} must be a non-negative number of ms, got {value!r}")
             if value > MAX_DELAY_MS:
-                raise ValueError(f"{name} = {value} ms is beyond the {MAX_DELAY_MS} ms limit")
+                raise UserError(f"{name} = {value} ms is beyond the {MAX_DELAY_MS} ms limit")
         if self.ts_s <= 0 or self.duration_s <= 0:
-            raise ValueError("ts_s and duration_s must be positive")
+            raise UserError("ts_s and duration_s must be positive")
         if not (np.isfinite(self.lead_in_s) and self.lead_in_s >= 0):
-            raise ValueError(f"lead_in_s must be >= 0 s, got {self.lead_in_s!r}")
+            raise UserError(f"lead_in_s must be >= 0 s, got {self.lead_in_s!r}")
 
 
 @dataclass(eq=False)
@@ -229,9 +230,9 @@ def run_loop(
     )
     reference_m = np.asarray(reference_m, dtype=float)
     if reference_m.ndim != 2 or reference_m.shape[1] != 4 or len(reference_m) == 0:
-        raise ValueError(f"reference must have shape (N, 4), got {reference_m.shape}")
+        raise UserError(f"reference must have shape (N, 4), got {reference_m.shape}")
     if not np.all(np.isfinite(reference_m)):
-        raise ValueError("reference contains NaN or inf")
+        raise UserError("reference contains NaN or inf")
 
     n_lead = int(round(params.lead_in_s / params.ts_s))
     n = int(round(params.duration_s / params.ts_s)) + 1 + n_lead
@@ -400,10 +401,10 @@ def _whole_steps(duration_s: float, dt: float, what: str, allow_zero: bool = Fal
     steps = duration_s / dt
     n = int(round(steps))
     if abs(steps - n) > 1e-6:
-        raise ValueError(
+        raise UserError(
             f"{what} = {duration_s * 1e3:g} ms is not a whole number of physics steps "
             f"({dt * 1e3:g} ms)"
         )
     if n == 0 and not allow_zero:
-        raise ValueError(f"{what} must be at least one physics step ({dt * 1e3:g} ms)")
+        raise UserError(f"{what} must be at least one physics step ({dt * 1e3:g} ms)")
     return n

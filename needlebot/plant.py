@@ -22,6 +22,7 @@ import mujoco
 import numpy as np
 from numpy.typing import ArrayLike
 
+from needlebot.errors import UserError
 from needlebot.kinematics import Geometry
 
 #: The robot's MJCF file.
@@ -132,28 +133,28 @@ class PlantParams:
         for f in fields(self):
             value = getattr(self, f.name)
             if f.name in positive and not (math.isfinite(value) and value > 0):
-                raise ValueError(f"PlantParams.{f.name} must be positive and finite, got {value!r}")
+                raise UserError(f"PlantParams.{f.name} must be positive and finite, got {value!r}")
             if f.name in non_negative and not (math.isfinite(value) and value >= 0):
-                raise ValueError(f"PlantParams.{f.name} must be >= 0 and finite, got {value!r}")
+                raise UserError(f"PlantParams.{f.name} must be >= 0 and finite, got {value!r}")
         if self.integrator not in _INTEGRATORS:
-            raise ValueError(
+            raise UserError(
                 f"PlantParams.integrator {self.integrator!r} unknown; choose one of "
                 f"{', '.join(_INTEGRATORS)}"
             )
         if int(self.solver_iterations) != self.solver_iterations or self.solver_iterations < 1:
-            raise ValueError(
+            raise UserError(
                 f"PlantParams.solver_iterations must be a positive integer, got "
                 f"{self.solver_iterations!r}"
             )
         if self.constraint_timeconst_s < 2 * self.timestep_s:
-            raise ValueError(
+            raise UserError(
                 f"PlantParams.constraint_timeconst_s = {self.constraint_timeconst_s} s must be at "
                 f"least 2 * timestep_s = {2 * self.timestep_s} s (MuJoCo's stability limit)"
             )
         for name in ("screw_solimp", "stop_solimp", "friction_solimp"):
             imp = tuple(getattr(self, name))
             if len(imp) != 3 or not (0 < imp[0] < 1 and 0 < imp[1] < 1 and imp[2] > 0):
-                raise ValueError(
+                raise UserError(
                     f"PlantParams.{name} must be (dmin, dmax, width) with 0 < d < 1 and width > 0, "
                     f"got {imp!r}"
                 )
@@ -161,7 +162,7 @@ class PlantParams:
             # Euler treats the servo's velocity gain explicitly: kv * dt / J must stay well below 2.
             ratio = self.servo_kv_n_m_s_per_rad * self.timestep_s / self.rotor_inertia_kg_m2
             if ratio > 1.0:
-                raise ValueError(
+                raise UserError(
                     f"servo_kv * timestep / rotor_inertia = {ratio:.2f} > 1: the explicit Euler "
                     f"integrator would be unstable; use integrator='implicitfast' or a smaller "
                     f"timestep"
@@ -189,7 +190,7 @@ class SensorParams:
         for name in ("encoder_resolution_m", "encoder_noise_m"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
-                raise ValueError(f"SensorParams.{name} must be >= 0 and finite, got {value!r}")
+                raise UserError(f"SensorParams.{name} must be >= 0 and finite, got {value!r}")
 
 
 def build_spec(
@@ -365,14 +366,14 @@ class Plant:
         """
         q = np.zeros(4) if q_m is None else np.asarray(q_m, dtype=float)
         if q.shape != (4,):
-            raise ValueError(
+            raise UserError(
                 f"reset: q_m must have shape (4,) (x_a, y_a, x_b, y_b) in m, got {q.shape}"
             )
         if not np.all(np.isfinite(q)):
-            raise ValueError(f"reset: q_m must be finite, got {q.tolist()}")
+            raise UserError(f"reset: q_m must be finite, got {q.tolist()}")
         violation = self.geometry.travel_violation(q, tol=_TRAVEL_TOL_M)
         if violation:
-            raise ValueError(f"reset: {violation}")
+            raise UserError(f"reset: {violation}")
         m, d = self.model, self.data
         mujoco.mj_resetData(m, d)
         beta = q / self.m_per_rad
@@ -411,17 +412,15 @@ class Plant:
         """
         beta = np.asarray(beta_rad, dtype=float)
         if beta.shape != (4,):
-            raise ValueError(f"set_command: beta_rad must have shape (4,), got {beta.shape}")
+            raise UserError(f"set_command: beta_rad must have shape (4,), got {beta.shape}")
         if not np.isfinite(beta).all():
-            raise ValueError(
-                f"set_command: motor-angle command must be finite, got {beta.tolist()}"
-            )
+            raise UserError(f"set_command: motor-angle command must be finite, got {beta.tolist()}")
         self.data.ctrl[self._act] = beta
 
     def step(self, n: int = 1) -> None:
         """Advance ``n`` >= 1 physics steps."""
         if int(n) != n or n < 1:
-            raise ValueError(f"step: n must be a positive integer, got {n!r}")
+            raise UserError(f"step: n must be a positive integer, got {n!r}")
         mujoco.mj_step(self.model, self.data, nstep=int(n))
 
     # ------------------------------------------------------------------ readings

@@ -9,15 +9,16 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
+from needlebot.errors import UserError
 from needlebot.kinematics import Geometry
 
 
 def sample_times(duration_s: float, ts_s: float) -> np.ndarray:
     """Sample instants 0, Ts, ..., duration (inclusive): ``round(duration / Ts) + 1`` of them."""
     if ts_s <= 0 or not np.isfinite(ts_s):
-        raise ValueError(f"control period must be positive, got {ts_s} s")
+        raise UserError(f"control period must be positive, got {ts_s} s")
     if duration_s <= 0 or not np.isfinite(duration_s):
-        raise ValueError(f"duration must be positive, got {duration_s} s")
+        raise UserError(f"duration must be positive, got {duration_s} s")
     n = int(round(duration_s / ts_s)) + 1
     return np.arange(n) * ts_s
 
@@ -40,31 +41,22 @@ def hold(q_m: ArrayLike, n: int) -> np.ndarray:
     """A constant reference: ``q_m`` (4,) repeated ``n`` times -> (n, 4)."""
     q = np.asarray(q_m, dtype=float)
     if q.shape != (4,):
-        raise ValueError(f"block coordinates must have 4 values, got shape {q.shape}")
+        raise UserError(f"block coordinates must have 4 values, got shape {q.shape}")
     return np.tile(q, (n, 1))
-
-
-def tip_step(geometry: Geometry, tip_m: ArrayLike, n: int) -> tuple[np.ndarray, np.ndarray]:
-    """A step to the joint position that puts the tip at ``tip_m`` (3,) (``Geometry.inverse``).
-
-    Returns (reference (n, 4), q_target (4,)). Raises UnreachableError for an unreachable tip.
-    """
-    q = geometry.inverse(tip_m)
-    return hold(q, n), q
 
 
 def check_reference(ref: np.ndarray, geometry: Geometry) -> np.ndarray:
     """Validate a reference array: shape (N, 4), finite, within travel. Returns it as float."""
     ref = np.asarray(ref, dtype=float)
     if ref.ndim != 2 or ref.shape[1] != 4:
-        raise ValueError(f"reference must have shape (N, 4), got {ref.shape}")
+        raise UserError(f"reference must have shape (N, 4), got {ref.shape}")
     if not np.all(np.isfinite(ref)):
         k = int(np.flatnonzero(~np.all(np.isfinite(ref), axis=1))[0])
-        raise ValueError(f"reference is not finite at sample {k}")
+        raise UserError(f"reference is not finite at sample {k}")
     over = np.abs(ref) > geometry.q_max + 1e-12
     if over.any():
         k, i = map(int, np.argwhere(over)[0])
-        raise ValueError(
+        raise UserError(
             f"reference exceeds travel at sample {k}: {geometry.travel_violation(ref[k])}"
         )
     return ref

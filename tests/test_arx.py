@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from needlebot.arx import ARXModel, PlantModel
+from needlebot.arx import ARXModel, PlantModel, realisation
 
 
 @pytest.mark.parametrize(("nk", "nb"), [(0, 1), (1, 1), (1, 2), (0, 2), (2, 3)])
@@ -12,12 +12,23 @@ def test_state_space_reproduces_the_difference_equation(nk, nb):
     u = rng.standard_normal(80)
     m = ARXModel(a=[-1.2, 0.4], b=np.arange(1, nb + 1) * 0.1, nk=nk)
     y = m.simulate(u)
-    np.testing.assert_allclose(m.state_space().simulate(u)[:, 0], y, atol=1e-12)
-    # the state is measurable: rebuilt from past data it predicts the next output exactly
-    k = 40
-    x = m.state_from_history(y[k - 1 :: -1], u[k - 1 :: -1])
     ss = m.state_space()
-    np.testing.assert_allclose((ss.C @ x + ss.D[:, 0] * u[k])[0], y[k], atol=1e-12)
+    y_ss = ss.simulate(u)[:, 0]
+    if nk >= 1:
+        np.testing.assert_allclose(y_ss, y, atol=1e-12)
+    else:  # nk = 0 is read with one sample of input delay: the same outputs, one sample later
+        np.testing.assert_allclose(y_ss[1:], y[:-1], atol=1e-12)
+        assert y_ss[0] == 0.0
+    # the state is measurable: [y(k), y(k-1), u(k-1), ...] predicts y(k+1) exactly
+    k = 40
+    y_d = y_ss
+    x = np.concatenate([y_d[k : k - 2 : -1], u[k - 1 :: -1][: ss.A.shape[0] - 2]])
+    np.testing.assert_allclose((ss.C @ (ss.A @ x + ss.B[:, 0] * u[k]))[0], y_d[k + 1], atol=1e-12)
+
+
+def test_realisation_needs_an_input_delay():
+    with pytest.raises(ValueError, match="nk >= 1"):
+        realisation([-0.5], [0.1], 0)
 
 
 def test_companion_form_reads_the_output_one_step_later():
@@ -51,7 +62,9 @@ def test_plant_model_json_round_trip_and_block_diagonal(tmp_path):
         assert a.nk == b.nk
     ss = pm.state_space()
     assert ss.A.shape == (8, 8) and ss.B.shape == (8, 4) and ss.C.shape == (4, 8)
-    assert np.count_nonzero(ss.B) == 4  # each input drives only its own axis
+    for i in range(4):  # each input drives only its own axis's two states
+        rows = np.flatnonzero(ss.B[:, i])
+        assert rows.min() >= 2 * i and rows.max() < 2 * i + 2
 
 
 @pytest.mark.parametrize(

@@ -164,7 +164,7 @@ def test_open_loop_clips_to_travel():
     ctrl = make_open_loop(ctx)
     u = ctrl.step(Measurement(0.0, np.zeros(4)), np.array([[0.01, -0.01, 0.002, 0.0]]))
     np.testing.assert_allclose(u, [5.0, -5.0, 2.0, 0.0])
-    with pytest.raises(ValueError, match="no settings"):
+    with pytest.raises(ValueError, match="unknown key .gain."):
         make_open_loop(ctx, gain=2)
 
 

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from needlebot.kinematics import Geometry, UnreachableError
+from needlebot.kinematics import Geometry
 from needlebot.metrics import settling_time_s, step_metrics, tracking_metrics
-from needlebot.reference import check_reference, hold, paper_sines, sample_times, tip_step
+from needlebot.reference import check_reference, hold, paper_sines, sample_times
 
 
 class FakeLog:
@@ -61,7 +61,5 @@ def test_reference_checks():
         check_reference(np.vstack([np.zeros((2, 4)), [[np.nan, 0, 0, 0]]]), g)
     with pytest.raises(ValueError, match="travel"):
         check_reference(hold([0.03, 0, 0, 0], 3), g)
-    with pytest.raises(UnreachableError):
-        tip_step(g, [0.01, -0.005, -0.04], 10)
     with pytest.raises(ValueError, match="positive"):
         sample_times(-1.0, 0.01)

@@ -9,6 +9,8 @@ import json
 import os
 import sys
 
+from needlebot.errors import UserError
+
 
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     from needlebot.bench import BenchParams
@@ -56,7 +58,7 @@ def run(args: argparse.Namespace) -> int:
     backends = tuple(b.strip() for b in args.backends.split(",") if b.strip())
     unknown = [b for b in backends if b not in available_backends()]
     if unknown:
-        raise ValueError(
+        raise UserError(
             f"unknown QP back end(s) {', '.join(unknown)}; installed: "
             f"{', '.join(available_backends())}"
         )

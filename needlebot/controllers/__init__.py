@@ -5,14 +5,17 @@
 >>> ctrl = create("mpc", context)          # or "mpc-paper", "pid", "pid-paper", a plug-in name
 """
 
+from needlebot.controllers import builtins  # noqa: F401 - registers the built-ins
 from needlebot.controllers.base import ControlContext, Controller, Measurement
 from needlebot.controllers.registry import (
     ENTRY_POINT_GROUP,
-    ControllerSettingsError,
+    ControllerInfo,
+    SearchParam,
     UnknownControllerError,
     available,
     create,
     get_factory,
+    info,
     register,
     settings_from_kwargs,
     unregister,
@@ -22,12 +25,14 @@ __all__ = [
     "ENTRY_POINT_GROUP",
     "ControlContext",
     "Controller",
-    "ControllerSettingsError",
+    "ControllerInfo",
     "Measurement",
+    "SearchParam",
     "UnknownControllerError",
     "available",
     "create",
     "get_factory",
+    "info",
     "register",
     "settings_from_kwargs",
     "unregister",

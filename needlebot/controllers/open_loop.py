@@ -4,9 +4,11 @@ drivers as motor angles, beta = r / (lead / 2 pi), with no feedback."""
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
+from needlebot.config import build
 from needlebot.controllers.base import ControlContext, Measurement
 
 
@@ -36,8 +38,6 @@ class OpenLoop:
         return {}
 
 
-def make_open_loop(context: ControlContext, **settings) -> OpenLoop:
-    """Factory for the registry; takes no settings."""
-    if settings:
-        raise ValueError(f"the open loop takes no settings, got {sorted(settings)}")
-    return OpenLoop(context)
+def make_open_loop(context: ControlContext, **settings: Any) -> OpenLoop:
+    """Factory for the registry; takes no settings (any key is an error naming it)."""
+    return OpenLoop(context, build(OpenLoopSettings, settings, source="controller 'open-loop'"))

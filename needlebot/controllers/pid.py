@@ -27,10 +27,13 @@ import dataclasses
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any, Literal
 
 import numpy as np
 
+from needlebot.config import build
 from needlebot.controllers.base import ControlContext, Measurement
+from needlebot.errors import RunError, UserError
 
 #: The paper's gains (§5.2): Kp = 13, Ki = 2, Kd = 0; the paper's PID has no feed-forward.
 PAPER_PID_GAINS: dict[str, object] = {
@@ -44,7 +47,7 @@ PAPER_PID_GAINS: dict[str, object] = {
 }
 
 
-class PIDConfigError(ValueError):
+class PIDConfigError(UserError):
     """Bad PID settings."""
 
 
@@ -52,14 +55,9 @@ class PIDConfigError(ValueError):
 class PIDSettings:
     """PID settings (SI; gains' units depend on ``form``, see the module docstring).
 
-    The defaults are the preset chosen on the MuJoCo plant by a grid over kp, ki and the
-    integral band (tip steps of 31 mm and the SPEC §6 sines at 0, 50 and 150 ms of command
-    delay): feed-forward of the reference, a small proportional term, and integral action only
-    within 1 mm of the reference, so that large moves do not wind the integrator up. Measured
-    then: a 31 mm tip step settles into 0.05 mm in 0.25 s with 3 % overshoot at 0 ms (0.42 s at
-    50 ms); y_a error std on the sines 0.015 cm at 0 ms, 0.064 cm at 50 ms; at 150 ms it ends in
-    a limit cycle. Faster integral gains track the sines better at 0 ms but lose stability at a
-    few tens of ms of delay (``experiments/paper_table1.toml`` tunes one such preset).
+    The defaults are the preset chosen on the MuJoCo plant (feed-forward of the reference, a
+    small proportional term, integral action only near the reference); how it was chosen is in
+    ``docs/controllers.md``.
 
     Attributes:
         kp: proportional gain.
@@ -84,10 +82,10 @@ class PIDSettings:
     ki: float = 8.0
     kd: float = 0.0
     derivative_tau_s: float = 0.02
-    derivative_on: str = "measurement"
+    derivative_on: Literal["measurement", "error"] = "measurement"
     feedforward: bool = True
-    form: str = "position"
-    anti_windup: str = "clamp"
+    form: Literal["position", "velocity"] = "position"
+    anti_windup: Literal["clamp", "back-calculation", "none"] = "clamp"
     tracking_gain_per_s: float = 20.0
     travel_limits: bool = True
     integral_band_m: float = 1.0e-3
@@ -101,17 +99,6 @@ class PIDSettings:
                 raise PIDConfigError(f"PID gain {name} must be finite and >= 0, got {v}")
         if not self.derivative_tau_s > 0:
             raise PIDConfigError(f"derivative_tau_s must be > 0 s, got {self.derivative_tau_s}")
-        if self.derivative_on not in ("measurement", "error"):
-            raise PIDConfigError(
-                f"derivative_on must be 'measurement' or 'error', got {self.derivative_on!r}"
-            )
-        if self.form not in ("position", "velocity"):
-            raise PIDConfigError(f"form must be 'position' or 'velocity', got {self.form!r}")
-        if self.anti_windup not in ("clamp", "back-calculation", "none"):
-            raise PIDConfigError(
-                "anti_windup must be 'clamp', 'back-calculation' or 'none', "
-                f"got {self.anti_windup!r}"
-            )
         if not self.tracking_gain_per_s >= 0:
             raise PIDConfigError("tracking_gain_per_s must be >= 0")
         if not self.integral_band_m > 0:
@@ -169,7 +156,7 @@ class PID:
     def step(self, measurement: Measurement, reference_m: np.ndarray) -> np.ndarray:
         """(4,) motor-angle command (rad) from the block measurement and reference row 0."""
         if not self._ready:
-            raise RuntimeError("PID.step called before reset")
+            raise RunError(f"{self.name}: step() called before reset()")
         s, ts = self.settings, self._ts
         ref = np.asarray(reference_m, dtype=float)
         r = ref.reshape(-1, 4)[0] if ref.ndim > 1 else ref.reshape(4)
@@ -228,11 +215,10 @@ class PID:
         return {"steps": float(self._steps), "saturated_steps": float(self._saturated_steps)}
 
 
-def make_pid(context: ControlContext, name: str = "pid", **settings) -> PID:
-    """A :class:`PID` from keyword settings (names of :class:`PIDSettings` fields)."""
-    from needlebot.controllers.registry import settings_from_kwargs
-
-    return PID(context, settings_from_kwargs(PIDSettings, settings, name), name=name)
+def make_pid(context: ControlContext, name: str = "pid", **settings: Any) -> PID:
+    """A :class:`PID` from keyword settings (names of :class:`PIDSettings` fields), checked by
+    the package's one settings validator."""
+    return PID(context, build(PIDSettings, settings, source=f"controller {name!r}"), name=name)
 
 
 @dataclass
@@ -262,7 +248,7 @@ def tune_pid(
     probed at ``zero_probe[name]`` (default: kp 0.1, ki 1 1/s, kd 1e-3 s).
     """
     if factor <= 1 or min_factor <= 1:
-        raise ValueError("factor and min_factor must be > 1")
+        raise PIDConfigError(f"factor and min_factor must be > 1, got {factor} and {min_factor}")
     probes = {"kp": 0.1, "ki": 1.0, "kd": 1e-3, **(zero_probe or {})}
     best = start or PIDSettings()
     history: list[tuple[dict[str, float], float]] = []

@@ -7,20 +7,22 @@ one without touching needlebot, in its ``pyproject.toml``::
     [project.entry-points."needlebot.controllers"]
     my-ctrl = "my_pkg.my_module:make_controller"
 
-or at run time with :func:`register`. Built-ins: ``mpc`` (offset-free, delay-aware; the best),
-``mpc-delay-aware`` (the same), ``mpc-paper`` (the paper's formulation, no delay compensation, no
-disturbance model), ``pid`` (the preset tuned for this plant), ``pid-paper`` (Kp=13, Ki=2, Kd=0).
+or at run time with :func:`register`. The built-ins are registered by
+:mod:`needlebot.controllers.builtins` when the package is imported: ``mpc`` (offset-free,
+delay-aware; the best), ``mpc-delay-aware`` (the same), ``mpc-paper`` (the paper's formulation,
+no delay compensation, no disturbance model), ``pid`` (the preset tuned for this plant),
+``pid-paper`` (the paper's gains) and ``open-loop``.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import importlib.metadata
 import logging
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any, TypeVar
 
+from needlebot.config import build
 from needlebot.controllers.base import ControlContext, Controller
 from needlebot.errors import UserError
 
@@ -30,7 +32,6 @@ ENTRY_POINT_GROUP = "needlebot.controllers"
 
 Factory = Callable[..., Controller]
 T = TypeVar("T")
-
 
 
 @dataclass(frozen=True)
@@ -91,10 +92,6 @@ class UnknownControllerError(UserError):
     """No controller of that name; the message lists the available ones."""
 
 
-class ControllerSettingsError(UserError):
-    """A setting that the controller does not have, or a bad value."""
-
-
 def register(
     name: str,
     factory: Factory,
@@ -137,7 +134,6 @@ def _entry_points() -> dict[str, importlib.metadata.EntryPoint]:
 
 def available() -> list[str]:
     """Sorted names of the registered and entry-point controllers."""
-    _ensure_builtins()
     return sorted(set(_REGISTRY) | set(_entry_points()))
 
 
@@ -145,7 +141,6 @@ def info(name: str) -> ControllerInfo:
     """The registration of ``name``: a built-in, one made with :func:`register`, or an entry
     point. An entry point may name a factory (no declared capabilities) or a
     :class:`ControllerInfo`."""
-    _ensure_builtins()
     if name in _REGISTRY:
         return _REGISTRY[name]
     eps = _entry_points()
@@ -183,65 +178,15 @@ def create(name: str, context: ControlContext, **settings: Any) -> Controller:
         if not hasattr(ctrl, attr)
     ]
     if missing:
-        raise ValueError(
+        raise UserError(
             f"controller {name!r} lacks {', '.join(missing)} (see controllers.base.Controller)"
         )
     if int(ctrl.preview_steps) < 1:
-        raise ValueError(f"controller {name!r} has preview_steps = {ctrl.preview_steps}, need >= 1")
+        raise UserError(f"controller {name!r} has preview_steps = {ctrl.preview_steps}, need >= 1")
     return ctrl
 
 
 def settings_from_kwargs(cls: type[T], settings: Mapping[str, Any], controller: str = "") -> T:
-    """Build the frozen settings dataclass ``cls`` from ``settings``; an unknown key is an error
-    naming it (and the valid ones). Lists are turned into tuples (TOML arrays)."""
-    fields = {f.name for f in dataclasses.fields(cls)}
-    unknown = sorted(set(settings) - fields)
-    who = f"controller {controller!r}" if controller else cls.__name__
-    if unknown:
-        raise ControllerSettingsError(
-            f"unknown setting(s) {', '.join(unknown)} for {who}; valid: {', '.join(sorted(fields))}"
-        )
-    clean = {k: tuple(v) if isinstance(v, list) else v for k, v in settings.items()}
-    try:
-        return cls(**clean)
-    except (TypeError, ValueError) as exc:
-        raise ControllerSettingsError(f"bad settings for {who}: {exc}") from exc
-
-
-# ---------------------------------------------------------------------------------- built-ins
-_BUILTINS_DONE = False
-
-
-def _ensure_builtins() -> None:
-    global _BUILTINS_DONE
-    if _BUILTINS_DONE:
-        return
-    _BUILTINS_DONE = True
-    from needlebot.controllers import mpc, open_loop, pid
-
-    def mpc_best(context: ControlContext, **settings: Any) -> Controller:
-        return mpc.make_mpc(context, name="mpc", **settings)
-
-    def mpc_delay_aware(context: ControlContext, **settings: Any) -> Controller:
-        return mpc.make_mpc(context, name="mpc-delay-aware", **settings)
-
-    def mpc_paper(context: ControlContext, **settings: Any) -> Controller:
-        return mpc.make_mpc(context, name="mpc-paper", **{**mpc.PAPER_MPC_SETTINGS, **settings})
-
-    def pid_tuned(context: ControlContext, **settings: Any) -> Controller:
-        return pid.make_pid(context, name="pid", **settings)
-
-    def pid_paper(context: ControlContext, **settings: Any) -> Controller:
-        return pid.make_pid(context, name="pid-paper", **{**pid.PAPER_PID_GAINS, **settings})
-
-    for name, factory in (
-        ("mpc", mpc_best),
-        ("mpc-delay-aware", mpc_delay_aware),
-        ("mpc-paper", mpc_paper),
-        ("pid", pid_tuned),
-        ("pid-tuned", pid_tuned),
-        ("pid-paper", pid_paper),
-        ("open-loop", open_loop.make_open_loop),
-    ):
-        if name not in _REGISTRY:
-            register(name, factory, needs_model=name.startswith("mpc"))
+    """The settings dataclass ``cls`` from ``settings`` through the package's one validator,
+    :func:`needlebot.config.build` (kept for callers of the old name)."""
+    return build(cls, settings, source=f"controller {controller!r}" if controller else cls.__name__)

@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from needlebot.arx import AXIS_NAMES
+from needlebot.errors import UserError
 from needlebot.identification.estimation import IdentificationDataError
 
 
@@ -43,7 +44,7 @@ class IdentificationData:
     def split(self, validation_fraction: float) -> int:
         """Index of the first held-out sample when the last ``validation_fraction`` is held out."""
         if not 0 < validation_fraction < 1:
-            raise ValueError(f"validation_fraction must be in (0, 1), got {validation_fraction!r}")
+            raise UserError(f"validation_fraction must be in (0, 1), got {validation_fraction!r}")
         return int(round(self.n_samples * (1.0 - validation_fraction)))
 
 
@@ -51,7 +52,7 @@ def plant_limits(plant: Any) -> tuple[np.ndarray, np.ndarray]:
     """(u_min, u_max) (4,) motor-angle limits (rad) of ``plant`` (its blocks' travel)."""
     lo, hi = (np.asarray(v, dtype=float).reshape(4) for v in plant.u_limits_rad())
     if np.any(hi <= lo):
-        raise ValueError(f"plant motor-angle limits are empty: {lo} .. {hi}")
+        raise UserError(f"plant motor-angle limits are empty: {lo} .. {hi}")
     return lo, hi
 
 
@@ -60,7 +61,7 @@ def steps_per_sample(plant: Any, ts_s: float) -> int:
     dt = float(plant.timestep_s)
     n = int(round(ts_s / dt))
     if n < 1 or abs(n * dt - ts_s) > 1e-9 * max(ts_s, 1.0):
-        raise ValueError(f"control period {ts_s} s is not a multiple of the physics step {dt} s")
+        raise UserError(f"control period {ts_s} s is not a multiple of the physics step {dt} s")
     return n
 
 
@@ -76,7 +77,7 @@ def collect(
     """
     u = np.asarray(u, dtype=float)
     if u.ndim != 2 or u.shape[1] != 4:
-        raise ValueError(f"u must have shape (N, 4), got {u.shape}")
+        raise UserError(f"u must have shape (N, 4), got {u.shape}")
     if not np.all(np.isfinite(u)):
         raise IdentificationDataError("u contains NaN or inf")
     lo, hi = plant_limits(plant)

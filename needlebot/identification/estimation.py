@@ -16,6 +16,7 @@ from filterpy.kalman import KalmanFilter
 from numpy.typing import ArrayLike
 
 from needlebot.arx import ARXModel
+from needlebot.errors import UserError
 
 #: Default Kalman settings, in normalised units (u, y divided by their RMS). The parameter
 #: random walk (eq. 26) has variance KALMAN_Q per sample; P0 is a vague prior.
@@ -29,7 +30,7 @@ PE_COND_LIMIT: float = 1e8
 _LOG_CAP: float = 700.0
 
 
-class IdentificationDataError(ValueError):
+class IdentificationDataError(UserError):
     """Input/output data that cannot be used for identification; the message says why."""
 
 
@@ -71,7 +72,7 @@ def check_data(
 def _check_orders(na: int, nb: int, nk: int) -> None:
     for name, value, low in (("na", na, 0), ("nb", nb, 1), ("nk", nk, 0)):
         if int(value) != value or value < low:
-            raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
+            raise UserError(f"{name} must be an integer >= {low}, got {value!r}")
 
 
 def first_sample(na: int, nb: int, nk: int) -> int:
@@ -177,9 +178,9 @@ def determinant_ratio_test(
     A singular H*(n) (a noise-free sine) gives DR = inf or nan; ``cond`` and ``input_cond`` show it.
     """
     if int(max_order) != max_order or max_order < 1:
-        raise ValueError(f"max_order must be an integer >= 1, got {max_order!r}")
+        raise UserError(f"max_order must be an integer >= 1, got {max_order!r}")
     if not growth_threshold > 1:
-        raise ValueError(f"growth_threshold must be > 1, got {growth_threshold!r}")
+        raise UserError(f"growth_threshold must be > 1, got {growth_threshold!r}")
     m = int(max_order)
     u, y = check_data(u, y, n_params=2 * (m + 1), first=m)
     un, yn, _, _ = _normalised(u, y)
@@ -277,7 +278,7 @@ def fit_arx_kalman(
     _check_orders(na, nb, nk)
     for name, value in (("q", q), ("p0", p0)):
         if not (np.isfinite(value) and value >= 0):
-            raise ValueError(f"Kalman {name} must be finite and >= 0, got {value!r}")
+            raise UserError(f"Kalman {name} must be finite and >= 0, got {value!r}")
     k0 = first_sample(na, nb, nk)
     u, y = check_data(u, y, n_params=na + nb, first=k0)
     un, yn, su, sy = _normalised(u, y)
@@ -286,7 +287,7 @@ def fit_arx_kalman(
         theta_ls, *_ = np.linalg.lstsq(phi, target, rcond=None)
         r = max(float(np.mean((target - phi @ theta_ls) ** 2)), np.finfo(float).eps)
     if not (np.isfinite(r) and r > 0):
-        raise ValueError(f"Kalman r must be finite and > 0, got {r!r}")
+        raise UserError(f"Kalman r must be finite and > 0, got {r!r}")
     d = na + nb
     kf = KalmanFilter(dim_x=d, dim_z=1)
     kf.x = np.zeros((d, 1))
@@ -356,7 +357,7 @@ def information_criteria(
 ) -> InformationCriteria:
     """AIC and FPE of least-squares ARX fits of na = 1..``max_order`` on the same equations."""
     if int(max_order) != max_order or max_order < 1:
-        raise ValueError(f"max_order must be an integer >= 1, got {max_order!r}")
+        raise UserError(f"max_order must be an integer >= 1, got {max_order!r}")
     _check_orders(max_order, nb, nk)
     k0 = first_sample(max_order, nb, nk)
     u, y = check_data(u, y, n_params=max_order + nb, first=k0)

@@ -13,12 +13,12 @@ import numpy as np
 
 from needlebot import excitation
 from needlebot.arx import AXIS_NAMES, ARXModel, PlantModel
+from needlebot.errors import RunError, UserError
 from needlebot.identification.collect import IdentificationData, collect, plant_limits
 from needlebot.identification.estimation import (
     DeterminantRatioTest,
     InformationCriteria,
     determinant_ratio_test,
-    first_sample,
     fit_arx_kalman,
     fit_arx_least_squares,
     information_criteria,
@@ -100,35 +100,33 @@ class IdentificationParams:
 
     def __post_init__(self) -> None:
         if self.signal not in excitation.SIGNAL_KINDS:
-            raise ValueError(
-                f"signal must be one of {excitation.SIGNAL_KINDS}, got {self.signal!r}"
-            )
+            raise UserError(f"signal must be one of {excitation.SIGNAL_KINDS}, got {self.signal!r}")
         if self.order_method not in ORDER_METHODS:
-            raise ValueError(
+            raise UserError(
                 f"order_method must be one of {ORDER_METHODS}, got {self.order_method!r}"
             )
         if not 0 < self.amplitude_fraction < 1:
-            raise ValueError(
+            raise UserError(
                 f"amplitude_fraction must be in (0, 1), got {self.amplitude_fraction!r}"
             )
         for name in ("validation_fraction", "selection_fraction"):
             if not 0 < getattr(self, name) < 1:
-                raise ValueError(f"{name} must be in (0, 1), got {getattr(self, name)!r}")
+                raise UserError(f"{name} must be in (0, 1), got {getattr(self, name)!r}")
         for name in ("duration_s", "ts_s", "sine_check_duration_s", "sine_freq_hz"):
             if not getattr(self, name) > 0:
-                raise ValueError(f"{name} must be positive, got {getattr(self, name)!r}")
+                raise UserError(f"{name} must be positive, got {getattr(self, name)!r}")
         if self.max_order < 1 or self.max_nb < 1 or self.max_nk < 0:
-            raise ValueError("need max_order >= 1, max_nb >= 1, max_nk >= 0")
+            raise UserError("need max_order >= 1, max_nb >= 1, max_nk >= 0")
         if not (0 <= self.na <= self.max_order):
-            raise ValueError(
+            raise UserError(
                 f"na must be 0 (choose) or 1..max_order={self.max_order}, got {self.na}"
             )
         if not (0 <= self.nb <= self.max_nb):
-            raise ValueError(f"nb must be 0 (choose) or 1..max_nb={self.max_nb}, got {self.nb}")
+            raise UserError(f"nb must be 0 (choose) or 1..max_nb={self.max_nb}, got {self.nb}")
         if not (-1 <= self.nk <= self.max_nk):
-            raise ValueError(f"nk must be -1 (choose) or 0..max_nk={self.max_nk}, got {self.nk}")
+            raise UserError(f"nk must be -1 (choose) or 0..max_nk={self.max_nk}, got {self.nk}")
         if self.kalman_q < 0 or self.kalman_r < 0 or self.kalman_p0 <= 0:
-            raise ValueError("need kalman_q >= 0, kalman_r >= 0 (0 = estimate), kalman_p0 > 0")
+            raise UserError("need kalman_q >= 0, kalman_r >= 0 (0 = estimate), kalman_p0 > 0")
 
     @property
     def n_samples(self) -> int:
@@ -315,7 +313,7 @@ def _choose_structure(
             fits.append((nb, nk, f))
     best = max(f for _, _, f in fits)
     if not np.isfinite(best):
-        raise RuntimeError(f"every ARX structure with na = {na} is unstable in simulation")
+        raise RunError(f"every ARX structure with na = {na} is unstable in simulation")
     # fewest parameters within tolerance of the best, then the best fit among those
     ok = [c for c in fits if c[2] >= best - params.selection_tolerance_percent]
     nb, nk, _ = max(ok, key=lambda c: (-c[0], c[2]))
@@ -447,8 +445,3 @@ def identify_plant(
         sine_data=sine_data,
         wall_time_s={"collect": t1 - t0, "estimate": t2 - t1, "total": t2 - t0},
     )
-
-
-def first_valid_sample(model: ARXModel) -> int:
-    """First sample of a segment that a simulation of ``model`` does not seed from measurements."""
-    return first_sample(model.na, model.nb, model.nk)

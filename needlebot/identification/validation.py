@@ -9,6 +9,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from needlebot.arx import ARXModel
+from needlebot.errors import UserError
 from needlebot.identification.estimation import check_data, first_sample
 
 #: Residual autocorrelation lags checked for whiteness.
@@ -21,10 +22,10 @@ def fit_percent(y: ArrayLike, y_model: ArrayLike) -> float:
     """Normalised fit 100 (1 - ||y - y_model|| / ||y - mean(y)||) in %, 100 = perfect."""
     y, y_model = np.asarray(y, dtype=float), np.asarray(y_model, dtype=float)
     if y.shape != y_model.shape:
-        raise ValueError(f"y and y_model have different shapes {y.shape} and {y_model.shape}")
+        raise UserError(f"y and y_model have different shapes {y.shape} and {y_model.shape}")
     spread = np.linalg.norm(y - y.mean())
     if spread == 0:
-        raise ValueError("y is constant: the fit is undefined")
+        raise UserError("y is constant: the fit is undefined")
     return float(100.0 * (1.0 - np.linalg.norm(y - y_model) / spread))
 
 

@@ -18,12 +18,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from needlebot.errors import RunError, UserError
 
-class QPError(ValueError):
+
+class QPError(UserError):
     """A QP that is malformed (shapes, NaN) or a backend that cannot be used."""
 
 
-class QPSolveError(RuntimeError):
+class QPSolveError(RunError):
     """A backend failed to return an optimal solution (infeasible, iteration limit, crash)."""
 
 

@@ -45,7 +45,7 @@ class QpsolversSolver(QPSolver):
         self.solver = solver
         self.name = f"qpsolvers:{solver}"
         self._x_prev: np.ndarray | None = None
-        self._kwargs = _tolerance_kwargs(solver, self.settings)
+        self._kwargs = solver_tolerances(solver, self.settings)
         import qpsolvers
 
         self._sparse = solver in qpsolvers.sparse_solvers
@@ -84,7 +84,7 @@ class QpsolversSolver(QPSolver):
         )
 
 
-def _tolerance_kwargs(solver: str, s: QPSettings) -> dict:
+def solver_tolerances(solver: str, s: QPSettings) -> dict:
     """Map the common tolerances to the solver's own keyword names (where known)."""
     if solver == "osqp":
         return {

@@ -1,0 +1,69 @@
+"""Registers the built-in controllers with their declared capabilities (imported once by the
+``needlebot.controllers`` package, so the registry itself imports no controller)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+from needlebot.controllers import mpc, open_loop, pid
+from needlebot.controllers.base import ControlContext, Controller
+from needlebot.controllers.registry import SearchParam, register
+
+#: PID tuning's default space: the gains the coordinate search of ``tune_pid`` reaches from the
+#: preset within its evaluation budget, on a log scale.
+PID_SEARCH_SPACE: dict[str, SearchParam] = {
+    "kp": SearchParam(low=0.01, high=10.0, log=True),
+    "ki": SearchParam(low=0.1, high=200.0, log=True),
+}
+
+
+def _preset(make: Callable[..., Controller], name: str, preset: dict[str, object]) -> Any:
+    """A factory building ``make(context, name=name, **preset, **settings)``."""
+
+    def factory(context: ControlContext, **settings: Any) -> Controller:
+        return make(context, name=name, **{**preset, **settings})
+
+    factory.__name__ = f"make_{name.replace('-', '_')}"
+    return factory
+
+
+def register_builtins() -> None:
+    """Register mpc, mpc-delay-aware, mpc-paper, pid, pid-tuned, pid-paper and open-loop
+    (``replace=True``: calling it again is harmless)."""
+    for name, preset, row in (
+        ("mpc", {}, None),
+        ("mpc-delay-aware", {}, None),
+        ("mpc-paper", mpc.PAPER_MPC_SETTINGS, "MPC"),
+    ):
+        register(
+            name,
+            _preset(mpc.make_mpc, name, preset),
+            needs_model=True,
+            settings_type=mpc.MPCSettings,
+            paper_row=row,
+            replace=True,
+        )
+    for name, preset, row in (
+        ("pid", {}, None),
+        ("pid-tuned", {}, None),
+        ("pid-paper", pid.PAPER_PID_GAINS, "pid"),
+    ):
+        register(
+            name,
+            _preset(pid.make_pid, name, preset),
+            settings_type=pid.PIDSettings,
+            search_space=PID_SEARCH_SPACE,
+            paper_row=row,
+            replace=True,
+        )
+    register(
+        "open-loop",
+        open_loop.make_open_loop,
+        settings_type=open_loop.OpenLoopSettings,
+        paper_row="reality",
+        replace=True,
+    )
+
+
+register_builtins()

@@ -1,0 +1,33 @@
+"""Model predictive control of the four axes: :mod:`.settings` (``MPCSettings``),
+:mod:`.prediction` (the per-axis prediction matrices), :mod:`.controller` (``MPC``, its fast
+path and QP groups) and :mod:`.naive` (the rebuild-every-step path of the benchmark). The
+formulation is in ``docs/controllers.md``."""
+
+from needlebot.controllers.mpc.controller import MPC, make_mpc
+from needlebot.controllers.mpc.prediction import (
+    AxisPrediction,
+    build_axis,
+    condensed_prediction,
+    effective_arx,
+    tail_response,
+)
+from needlebot.controllers.mpc.settings import (
+    MAX_HORIZON_STEPS,
+    PAPER_MPC_SETTINGS,
+    MPCConfigError,
+    MPCSettings,
+)
+
+__all__ = [
+    "MAX_HORIZON_STEPS",
+    "MPC",
+    "PAPER_MPC_SETTINGS",
+    "AxisPrediction",
+    "MPCConfigError",
+    "MPCSettings",
+    "build_axis",
+    "condensed_prediction",
+    "effective_arx",
+    "make_mpc",
+    "tail_response",
+]

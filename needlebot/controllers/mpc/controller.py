@@ -1,0 +1,418 @@
+"""The MPC of the four axes: offset-free, delay-aware, with a fast path that calls the QP back
+end only when the unconstrained optimum breaks a bound (the formulation is in
+``docs/controllers.md``)."""
+
+from __future__ import annotations
+
+import logging
+import time
+from typing import Any
+
+import numpy as np
+import scipy.linalg as sla
+
+from needlebot.config import build
+from needlebot.controllers.base import ControlContext, Measurement
+from needlebot.controllers.mpc.naive import naive_moves
+from needlebot.controllers.mpc.prediction import build_axis, error_matrix
+from needlebot.controllers.mpc.settings import MPCConfigError, MPCSettings
+from needlebot.controllers.qp import QPProblem, QPSettings, QPSolveError, QPSolver, make_solver
+from needlebot.errors import RunError
+
+log = logging.getLogger(__name__)
+
+#: Fallback warnings: the first few are all logged, then one in this many.
+_WARN_FIRST = 5
+_WARN_EVERY = 100
+#: Relative change of the tip Jacobian that makes the tip-mode Hessian be rebuilt.
+_JAC_REBUILD_RTOL = 1e-3
+
+
+# ---------------------------------------------------------------------------------- controller
+class MPC:
+    """Offset-free, delay-aware MPC of the four axes (see the module docstring).
+
+    Build with :func:`make_mpc` or directly: ``MPC(context, MPCSettings(...), name="mpc")``.
+    """
+
+    def __init__(
+        self, context: ControlContext, settings: MPCSettings | None = None, name: str = "mpc"
+    ):
+        self.name = name
+        self.settings = s = settings or MPCSettings()
+        if context.model is None:
+            raise MPCConfigError(
+                "the MPC needs an identified plant model (ControlContext.model); "
+                "run identification first"
+            )
+        model = context.model
+        if abs(model.ts_s - context.ts_s) > 1e-12:
+            raise MPCConfigError(
+                f"model Ts = {model.ts_s} s differs from the control period {context.ts_s} s"
+            )
+        if not context.m_per_rad > 0:
+            raise MPCConfigError(f"m_per_rad must be > 0, got {context.m_per_rad}")
+        self.context = context
+        self.rho = float(context.m_per_rad)
+        nc, npred = s.nc_steps, s.np_steps
+        self.axes = [build_axis(ax, context.delay_s, context.ts_s, s) for ax in model.axes]
+        self.preview_steps = max(ax.j0 for ax in self.axes) + npred
+
+        # Stacked layout: xi = [s_0, s_1, s_2, s_3, u_prev (4)].
+        sizes = [ax.A.shape[0] for ax in self.axes]
+        self._s_off = np.concatenate([[0], np.cumsum(sizes)]).astype(int)
+        ns = int(self._s_off[-1])
+        self._ns = ns
+        self._A_all = sla.block_diag(*[ax.A for ax in self.axes])
+        self._B_all = sla.block_diag(*[ax.B for ax in self.axes])
+        self._y_slot = self._s_off[:4].copy()  # index of y(k) of each axis in s
+        # Slots of the measured outputs y(k..k-na+1) and past inputs in s, per axis.
+        self._y_slots = [
+            np.arange(o, o + ax.na) for o, ax in zip(self._s_off[:4], self.axes, strict=True)
+        ]
+        self._u_slots = [
+            np.arange(o + ax.na, o + sz)
+            for o, ax, sz in zip(self._s_off[:4], self.axes, sizes, strict=True)
+        ]
+
+        # Scaled (rad-equivalent) prediction: outputs / rho.
+        self._psi_all = np.zeros((4 * npred, ns + 4))
+        self._theta = np.stack([ax.theta / self.rho for ax in self.axes])  # (4, Np, Nc)
+        for i, ax in enumerate(self.axes):
+            rows = slice(i * npred, (i + 1) * npred)
+            self._psi_all[rows, self._s_off[i] : self._s_off[i + 1]] = ax.psi[:, :-1] / self.rho
+            self._psi_all[rows, ns + i] = ax.psi[:, -1] / self.rho
+        # Reference gather: row j0_i + t of axis i, flattened axis-major.
+        self._ref_idx = np.concatenate(
+            [(ax.j0 + np.arange(npred)) * 4 + i for i, ax in enumerate(self.axes)]
+        )
+        # Scaled error of the free response, e = D d + E r_g (4 Np): the disturbance, minus the
+        # reference, plus the tail moves' response (module doc), all / rho.
+        self._E = error_matrix(self.axes, s, self.rho)
+        self._D = np.kron(np.eye(4), np.ones((npred, 1))) / self.rho
+        self._r_diag = s.du_weight * np.eye(nc)  # (rho du)^2 / rho^2 = du^2 in rad units
+        self._L = np.tril(np.ones((nc, nc)))
+
+        # Bounds.
+        self._du_max = s.max_motor_speed_rad_s * context.ts_s
+        if s.travel_bounds:
+            self._u_min = np.asarray(context.u_min_rad, dtype=float).copy()
+            self._u_max = np.asarray(context.u_max_rad, dtype=float).copy()
+        else:
+            self._u_min = np.full(4, -np.inf)
+            self._u_max = np.full(4, np.inf)
+        if (
+            self._u_min.shape != (4,)
+            or self._u_max.shape != (4,)
+            or np.any(self._u_min > self._u_max)
+        ):
+            raise MPCConfigError("u_min_rad/u_max_rad must be (4,) with u_min <= u_max")
+        self._qp_settings = QPSettings(eps_abs=s.eps_abs, eps_rel=s.eps_abs, max_iter=s.max_iter)
+        self._groups: list[_Group] = []
+        self._jw: np.ndarray | None = None
+        if s.naive:
+            pass
+        elif s.track == "blocks":
+            self._build_block_groups()
+        else:
+            self._build_tip_group()
+        self._fallbacks = 0
+        self._qp_calls = 0
+        self._times: list[float] = []
+        self._last_time = 0.0
+        self._active_steps = 0
+        self._initialised = False
+
+    # ------------------------------------------------------------------ set-up
+    def _build_block_groups(self) -> None:
+        s, nc, npred = self.settings, self.settings.nc_steps, self.settings.np_steps
+        ns = self._ns
+        self._K_xi = np.zeros((4 * nc, ns + 4))
+        self._K_e = np.zeros((4 * nc, 4 * npred))
+        for i in range(4):
+            th = self._theta[i]
+            H = s.output_weight * th.T @ th + self._r_diag
+            M_e = s.output_weight * th.T  # g = M_e (Psi xi + d - r)
+            cho = sla.cho_factor(H)
+            K = -sla.cho_solve(cho, M_e)  # (Nc, Np)
+            rows = slice(i * nc, (i + 1) * nc)
+            cols = slice(i * npred, (i + 1) * npred)
+            self._K_e[rows, cols] = K
+            self._K_xi[rows] = K @ self._psi_all[cols]
+            self._groups.append(_Group(self, axes=(i,), H=H))
+        # dU = K [xi; d; r_g]: one matrix-vector product per step.
+        self._K = np.hstack([self._K_xi, self._K_e @ self._D, self._K_e @ self._E])
+
+    def _build_tip_group(self) -> None:
+        nc = self.settings.nc_steps
+        # T[a, b] = Theta_a^T Theta_b (Nc, Nc): the Hessian's blocks before the Jacobian weights.
+        self._T = np.einsum("anc,bnd->abcd", self._theta, self._theta)
+        H = np.kron(np.eye(4), np.eye(nc))  # replaced at the first step
+        self._groups.append(_Group(self, axes=(0, 1, 2, 3), H=H))
+
+    def _tip_weights(self, q_ref: np.ndarray) -> np.ndarray:
+        s = self.settings
+        J = self.context.geometry.jacobian(q_ref)
+        return s.output_weight * (J.T @ J) + s.tip_block_weight * s.output_weight * np.eye(4)
+
+    # ------------------------------------------------------------------ protocol
+    def reset(self, measurement: Measurement, u0_rad: np.ndarray) -> None:
+        """Start at rest: outputs ``measurement.blocks_m`` (4,) m, command ``u0_rad`` (4,) held
+        (and in flight) since long ago."""
+        y = _vec4(measurement.blocks_m, "measurement.blocks_m")
+        u0 = _vec4(u0_rad, "u0_rad")
+        self._s = np.zeros(self._ns)
+        self._u_prev = u0.copy()
+        self._d = np.zeros(4)
+        for i, ax in enumerate(self.axes):
+            self._s[self._u_slots[i]] = u0[i]
+            if self.settings.offset_free:
+                # The model at its own equilibrium for u0; the disturbance takes the rest.
+                y_model = ax.gain * u0[i]
+                self._s[self._y_slots[i]] = y_model
+                self._d[i] = y[i] - y_model
+            else:
+                self._s[self._y_slots[i]] = y[i]
+        for g in self._groups:
+            g.reset()
+        self._times.clear()
+        self._fallbacks = 0
+        self._qp_calls = 0
+        self._active_steps = 0
+        self._jw = None
+        self._initialised = True
+
+    def step(self, measurement: Measurement, reference_m: np.ndarray) -> np.ndarray:
+        """The (4,) motor-angle command (rad) for this period; ``reference_m`` is
+        (preview_steps, 4) desired block positions (m), row i at t_k + i Ts."""
+        t0 = time.perf_counter()
+        if not self._initialised:
+            raise RunError(f"{self.name}: step() called before reset()")
+        ref = np.asarray(reference_m, dtype=float)
+        if ref.ndim != 2 or ref.shape[1] != 4 or ref.shape[0] < self.preview_steps:
+            raise RunError(
+                f"{self.name}: reference_m must have shape ({self.preview_steps}, 4), "
+                f"got {ref.shape}"
+            )
+        y = np.asarray(measurement.blocks_m, dtype=float)
+        s = self._s
+        if self.settings.offset_free:
+            self._d += self.settings.disturbance_gain * (y - s[self._y_slot] - self._d)
+        else:
+            s[self._y_slot] = y
+        xi = np.concatenate([s, self._u_prev])
+        r_g = ref.ravel()[self._ref_idx]  # the tracked reference rows, axis-major (4 Np)
+        if self.settings.naive:
+            du0 = self._naive_step(xi, r_g, ref)
+        else:
+            du0 = self._moves(xi, r_g, ref)
+        u = self._apply(du0)
+        self._s = self._A_all @ s + self._B_all @ u
+        dt = time.perf_counter() - t0
+        self._last_time = dt
+        self._times.append(dt)
+        return u
+
+    def stats(self) -> dict[str, float]:
+        """Counters and step times (s) of the run so far."""
+        t = np.asarray(self._times) if self._times else np.zeros(1)
+        return {
+            "steps": float(len(self._times)),
+            "fallbacks": float(self._fallbacks),
+            "qp_solves": float(self._qp_calls),
+            "constrained_steps": float(self._active_steps),
+            "solve_time_median_s": float(np.median(t)),
+            "solve_time_p99_s": float(np.percentile(t, 99)),
+            "solve_time_max_s": float(t.max()),
+            "last_solve_time_s": float(self._last_time),
+        }
+
+    @property
+    def step_times_s(self) -> np.ndarray:
+        """Wall time (s) of every step of the run so far."""
+        return np.asarray(self._times)
+
+    # ------------------------------------------------------------------ per step
+    def _moves(self, xi: np.ndarray, r_g: np.ndarray, ref: np.ndarray) -> np.ndarray:
+        s, nc = self.settings, self.settings.nc_steps
+        if s.track == "blocks":
+            dU = self._K @ np.concatenate([xi, self._d, r_g])
+            g_all = None
+        else:
+            group = self._groups[0]
+            q_ref = ref[max(ax.j0 for ax in self.axes)]
+            jw = self._tip_weights(q_ref)
+            if self._jw is None or np.max(np.abs(jw - self._jw)) > _JAC_REBUILD_RTOL * np.max(
+                np.abs(jw)
+            ):
+                self._jw = jw
+                H = np.einsum("ab,abcd->acbd", jw, self._T).reshape(4 * nc, 4 * nc)
+                H += np.kron(np.eye(4), self._r_diag)
+                group.set_hessian(H)
+            err = (self._psi_all @ xi + self._D @ self._d + self._E @ r_g).reshape(4, s.np_steps)
+            g_all = np.einsum("anc,an->ac", self._theta, self._jw @ err).ravel()
+            dU = -sla.cho_solve(group.cho, g_all)
+        dU = dU.reshape(4, nc)
+        bad = self._violations(dU) if s.fast_path else np.ones(4, dtype=bool)
+        if not bad.any():
+            return dU[:, 0]
+        self._active_steps += 1
+        for group in self._groups:
+            ax = group.idx
+            if not bad[ax].any():
+                continue
+            g = g_all if g_all is not None else -group.H @ dU[ax[0]]
+            sol = group.solve(g, self._u_prev[ax])
+            if sol is None:
+                dU[ax] = 0.0  # fallback: hold the previous command (clipped in _apply)
+            else:
+                dU[ax] = sol.reshape(len(ax), nc)
+        return dU[:, 0]
+
+    def _violations(self, dU: np.ndarray) -> np.ndarray:
+        """(4,) True for the axes whose planned moves dU (4, Nc) break a Δu or u bound."""
+        # Array methods, not np.any/np.clip: these run every step on tiny arrays.
+        up = self._u_prev
+        travel = dU.cumsum(axis=1)  # u - u_prev over the control horizon
+        bad = abs(dU).max(axis=1) > self._du_max
+        bad |= travel.min(axis=1) < self._u_min - up
+        bad |= travel.max(axis=1) > self._u_max - up
+        return bad
+
+    def _apply(self, du0: np.ndarray) -> np.ndarray:
+        """Project the first move onto {|Δu| <= du_max} ∩ {u_min <= u_prev + Δu <= u_max}; when
+        the previous command lies outside the travel, move towards it at the Δu limit."""
+        up = self._u_prev
+        lo = np.maximum(self._u_min - up, -self._du_max)
+        hi = np.minimum(self._u_max - up, self._du_max)
+        empty = lo > hi
+        if empty.any():
+            toward = np.clip(
+                np.clip(up, self._u_min, self._u_max) - up, -self._du_max, self._du_max
+            )
+            lo = np.where(empty, toward, lo)
+            hi = np.where(empty, toward, hi)
+        u = up + np.minimum(np.maximum(du0, lo), hi)
+        self._u_prev = u
+        return u.copy()
+
+    def _naive_step(self, xi: np.ndarray, r_g: np.ndarray, ref: np.ndarray) -> np.ndarray:
+        """The first moves of the naive path (:func:`naive_moves`); zero on a solver failure."""
+        s = self.settings
+        jw = (
+            s.output_weight * np.eye(4)
+            if s.track == "blocks"
+            else self._tip_weights(ref[max(ax.j0 for ax in self.axes)])
+        )
+        self._qp_calls += 1
+        try:
+            return naive_moves(
+                self.context,
+                s,
+                xi,
+                self._d,
+                r_g,
+                jw,
+                self._u_prev,
+                self._u_min,
+                self._u_max,
+                self._du_max,
+            )
+        except Exception as exc:  # noqa: BLE001 - any back-end failure falls back
+            self._fallback(exc)
+            return np.zeros(4)
+
+    def _fallback(self, exc: Exception) -> None:
+        self._fallbacks += 1
+        n = self._fallbacks
+        if n <= _WARN_FIRST or n % _WARN_EVERY == 0:
+            log.warning(
+                "%s: QP back end %r failed (%s); holding the previous command (fallback #%d)",
+                self.name,
+                self.settings.backend,
+                exc,
+                n,
+            )
+
+
+class _Group:
+    """One QP: the axes it covers, its Hessian and its back end (built lazily, warm-started)."""
+
+    def __init__(self, mpc: MPC, axes: tuple[int, ...], H: np.ndarray) -> None:
+        self.mpc = mpc
+        self.axes = axes
+        self.idx = np.asarray(axes, dtype=int)  # index array, built once (used every step)
+        nc = mpc.settings.nc_steps
+        k = len(axes)
+        self._u_min = mpc._u_min[self.idx]
+        self._u_max = mpc._u_max[self.idx]
+        self.H = H
+        self.cho = sla.cho_factor(H)
+        self._G = np.kron(np.eye(k), mpc._L)
+        du = mpc._du_max
+        self._lb = np.full(k * nc, -du)
+        self._ub = np.full(k * nc, du)
+        self._lg = np.empty(k * nc)
+        self._ug = np.empty(k * nc)
+        self._solver: QPSolver | None = None
+        self._new_hessian = False
+        self._make_solver(np.zeros(k * nc), np.zeros(k))  # set-up cost outside the steps
+
+    def _make_solver(self, g: np.ndarray, u_prev: np.ndarray) -> None:
+        mpc = self.mpc
+        nc = mpc.settings.nc_steps
+        ax = list(self.axes)
+        self._lg[:] = np.repeat(mpc._u_min[ax] - u_prev, nc)
+        self._ug[:] = np.repeat(mpc._u_max[ax] - u_prev, nc)
+        problem = QPProblem(
+            self.H, g, lb=self._lb, ub=self._ub, G=self._G, lg=self._lg, ug=self._ug
+        )
+        self._solver = make_solver(mpc.settings.backend, problem, mpc._qp_settings)
+        self._new_hessian = False
+
+    def reset(self) -> None:
+        """Nothing to clear: the solver's warm start from a previous run is harmless."""
+
+    def set_hessian(self, H: np.ndarray) -> None:
+        self.H = H
+        self.cho = sla.cho_factor(H)
+        self._new_hessian = True
+
+    def solve(self, g: np.ndarray, u_prev: np.ndarray) -> np.ndarray | None:
+        """Solve for ΔU (k Nc,) given the linear term and the previous commands; None on failure."""
+        mpc = self.mpc
+        nc = mpc.settings.nc_steps
+        k = len(self.axes)
+        self._lg.reshape(k, nc)[:] = (self._u_min - u_prev)[:, None]
+        self._ug.reshape(k, nc)[:] = (self._u_max - u_prev)[:, None]
+        mpc._qp_calls += 1
+        try:
+            if self._solver is None:
+                self._make_solver(g, u_prev)
+            assert self._solver is not None
+            P = None
+            if self._new_hessian:
+                P, self._new_hessian = self.H, False
+            sol = self._solver.solve(g, self._lb, self._ub, self._lg, self._ug, P=P)
+            x = None if sol.x is None else np.asarray(sol.x, dtype=float).reshape(-1)
+            if x is None or x.shape != (k * nc,) or not np.isfinite(x).all():
+                got = "no vector" if x is None else f"{x.shape[0]} values"
+                raise QPSolveError(f"back end returned {got}, need {k * nc} finite values")
+            return x
+        except Exception as exc:  # noqa: BLE001 - any back-end failure must not crash the run
+            mpc._fallback(exc)
+            self._solver = None  # rebuild next time (the workspace may be corrupt)
+            return None
+
+
+def _vec4(x: Any, what: str) -> np.ndarray:
+    v = np.asarray(x, dtype=float).reshape(-1)
+    if v.shape != (4,) or not np.all(np.isfinite(v)):
+        raise RunError(f"{what} must be 4 finite values, got {np.asarray(x)!r}")
+    return v.copy()
+
+
+def make_mpc(context: ControlContext, name: str = "mpc", **settings: Any) -> MPC:
+    """An :class:`MPC` from keyword settings (names of :class:`MPCSettings` fields), checked by
+    the package's one settings validator."""
+    return MPC(context, build(MPCSettings, settings, source=f"controller {name!r}"), name=name)

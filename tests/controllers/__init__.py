@@ -1,0 +1,1 @@
+"""Tests of needlebot.controllers, on the linear surrogate of :mod:`.surrogate`."""

@@ -1,0 +1,29 @@
+"""The QP back ends agree on one problem."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from needlebot.controllers.qp import QPProblem, make_solver
+
+
+def test_qp_backends_agree():
+    rng = np.random.default_rng(3)
+    n = 12
+    M = rng.normal(size=(n, n))
+    prob = QPProblem(
+        M @ M.T + np.eye(n),
+        rng.normal(size=n) * 5,
+        lb=-0.3 * np.ones(n),
+        ub=0.3 * np.ones(n),
+        G=np.tril(np.ones((n, n))),
+        lg=-np.ones(n),
+        ug=np.ones(n),
+    )
+    xs = [
+        make_solver(b, prob).solve(prob.q, prob.lb, prob.ub, prob.lg, prob.ug).x
+        for b in ("daqp", "osqp", "qpsolvers:daqp")
+    ]
+    for x in xs:
+        assert prob.violation(x) < 1e-8
+        np.testing.assert_allclose(x, xs[0], atol=1e-6)
