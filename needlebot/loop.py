@@ -24,13 +24,19 @@ from needlebot.plant import Plant
 
 #: Longest transport delay accepted (ms).
 MAX_DELAY_MS = 1000
+#: A command beyond this many times the largest travel command (rad) is refused as absurd.
+ABSURD_COMMAND_FACTOR = 10.0
+#: Consecutive non-finite encoder samples after which the run gives up (the last good reading
+#: is held until then, as a drive would).
+MAX_BAD_MEASUREMENTS = 10
 
 
 class LoopError(RunError):
-    """The run could not go on (a non-finite command, a diverging plant); ``log`` holds the
-    samples recorded up to the failure, so no result is lost."""
+    """The run could not go on (a failing controller, a bad or absurd command, an unstable
+    plant, a sensor that stays broken); ``log`` holds the samples recorded up to the failure,
+    so no result is lost."""
 
-    def __init__(self, message: str, log: LoopLog):
+    def __init__(self, message: str, log: LoopLog) -> None:
         super().__init__(message)
         self.log = log
 
@@ -279,11 +285,26 @@ def run_loop(
         return applied
 
     enc_at_instants = np.empty((n, 4))
+    u_absurd = ABSURD_COMMAND_FACTOR * float(np.max(np.abs(plant.u_limits_rad())))
+    last_good = plant.blocks_m()
+    bad = {"total": 0, "consecutive": 0}
     wall0 = time.perf_counter()
     step = 0
     for k in range(n):
         t_k = (k - n_lead) * params.ts_s
         enc_now = plant.encoders_m()
+        if not np.isfinite(enc_now).all():
+            enc_now = _hold_last_good(enc_now, last_good, bad)
+            if bad["consecutive"] > MAX_BAD_MEASUREMENTS:
+                raise LoopError(
+                    f"the encoders gave {bad['consecutive']} non-finite readings in a row at "
+                    f"t = {t_k:.3f} s (limit {MAX_BAD_MEASUREMENTS}); the last good reading "
+                    "was held until then",
+                    _finish(log, n_lead, k, change_steps, change_values, controller, wall0, bad),
+                )
+        else:
+            bad["consecutive"] = 0
+            last_good = enc_now
         enc_at_instants[k] = enc_now
         if fine_history:
             fine_enc.append(enc_now)
@@ -308,7 +329,7 @@ def run_loop(
         if not np.isfinite(blocks).all():
             raise LoopError(
                 f"physics diverged at t = {t_k:.3f} s (non-finite block positions)",
-                _finish(log, n_lead, k, change_steps, change_values, controller, wall0),
+                _finish(log, n_lead, k, change_steps, change_values, controller, wall0, bad),
             )
         log.t_s[k] = t_k
         log.reference_m[k] = reference_m[k]
@@ -316,17 +337,24 @@ def run_loop(
         log.blocks_m[k] = blocks
         log.tip_m[k] = tip_true
 
-        if k == 0:
-            controller.reset(meas, u0.copy())
         t0 = time.perf_counter()
-        u = np.asarray(controller.step(meas, reference_m[k : k + preview]), dtype=float)
-        log.solve_time_s[k] = time.perf_counter() - t0
-        if u.shape != (4,) or not np.isfinite(u).all():
+        try:
+            if k == 0:
+                controller.reset(meas, u0.copy())
+            u = np.asarray(controller.step(meas, reference_m[k : k + preview]), dtype=float)
+        except Exception as exc:  # noqa: BLE001 - a failing controller ends the case, log kept
             log.command_sent_rad[k] = np.nan
             raise LoopError(
-                f"controller {log.controller!r} returned a bad command at t = {t_k:.3f} s: "
-                f"{np.array2string(np.atleast_1d(u), precision=4)} (need 4 finite motor angles)",
-                _finish(log, n_lead, k + 1, change_steps, change_values, controller, wall0),
+                f"controller {log.controller!r} failed at t = {t_k:.3f} s: "
+                f"{type(exc).__name__}: {exc}",
+                _finish(log, n_lead, k + 1, change_steps, change_values, controller, wall0, bad),
+            ) from exc
+        log.solve_time_s[k] = time.perf_counter() - t0
+        if u.shape != (4,) or not np.isfinite(u).all() or abs(u).max() > u_absurd:
+            log.command_sent_rad[k] = np.nan
+            raise LoopError(
+                _bad_command(log.controller, t_k, u, u_absurd),
+                _finish(log, n_lead, k + 1, change_steps, change_values, controller, wall0, bad),
             )
         log.command_sent_rad[k] = u
         pending.append((step + delay_steps, u.copy()))
@@ -353,17 +381,52 @@ def run_loop(
             else:
                 plant.step(chunk)
             step += chunk
-    return _finish(log, n_lead, n, change_steps, change_values, controller, wall0, completed=True)
+        unstable = plant.instability()
+        if unstable is not None:
+            raise LoopError(
+                f"the physics went unstable before t = {t_k + params.ts_s:.3f} s: MuJoCo "
+                f"reported {unstable} and reset its state; check the plant parameters (servo "
+                "gains, armature, timestep)",
+                _finish(log, n_lead, k + 1, change_steps, change_values, controller, wall0, bad),
+            )
+    return _finish(
+        log, n_lead, n, change_steps, change_values, controller, wall0, bad, completed=True
+    )
+
+
+def _hold_last_good(enc: np.ndarray, last_good: np.ndarray, bad: dict[str, int]) -> np.ndarray:
+    """The reading with its non-finite axes replaced by the last good values; counts it."""
+    bad["total"] += 1
+    bad["consecutive"] += 1
+    return np.where(np.isfinite(enc), enc, last_good)
+
+
+def _bad_command(controller: str, t_s: float, u: np.ndarray, limit_rad: float) -> str:
+    """The message for a command that is not 4 finite motor angles within the absurd limit."""
+    if u.shape != (4,):
+        return (
+            f"controller {controller!r} returned a command of shape {u.shape} at t = {t_s:.3f} s "
+            "(need 4 motor angles)"
+        )
+    if not np.isfinite(u).all():
+        return f"controller {controller!r} returned a non-finite command at t = {t_s:.3f} s: {u}"
+    i = int(np.argmax(np.abs(u)))
+    return (
+        f"controller {controller!r} commanded {u[i]:.6g} rad on axis {i} at t = {t_s:.3f} s, "
+        f"beyond {ABSURD_COMMAND_FACTOR:g} x the travel's largest command ({limit_rad:.6g} rad "
+        "in all)"
+    )
 
 
 def _finish(
     log: LoopLog,
     start: int,
     stop: int,
-    change_steps,
-    change_values,
-    controller,
-    wall0,
+    change_steps: list[int],
+    change_values: list[np.ndarray],
+    controller: Controller,
+    wall0: float,
+    bad: dict[str, int],
     completed: bool = False,
 ) -> LoopLog:
     """Fill in the log's summary fields and keep samples ``start:stop`` (the lead-in dropped)."""
@@ -374,6 +437,8 @@ def _finish(
         log.stats = dict(controller.stats())
     except Exception as exc:  # a plug-in's stats() must not lose the run
         warnings.warn(f"controller stats() failed: {exc}", stacklevel=2)
+    if bad["total"]:
+        log.stats["bad_measurements"] = float(bad["total"])
     if completed and start == 0:
         return log
     return log.window(start, max(stop, start), completed)

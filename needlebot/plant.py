@@ -14,6 +14,7 @@ Both are applied by editing a :class:`mujoco.MjSpec` of the XML before compiling
 
 from __future__ import annotations
 
+import logging
 import math
 from dataclasses import dataclass, fields
 from pathlib import Path
@@ -295,6 +296,24 @@ def _reflect_slide_invweights(model: mujoco.MjModel, params: PlantParams) -> Non
         model.dof_invweight0[dof] = 1.0 / (own + reflected_mass)
 
 
+#: MuJoCo's warnings that mean the simulation went unstable (it then resets the state).
+_UNSTABLE_WARNINGS: tuple[str, ...] = ("mjWARN_BADQACC", "mjWARN_BADQPOS", "mjWARN_BADQVEL")
+
+log = logging.getLogger(__name__)
+
+
+def _mujoco_warning(message: str) -> None:
+    """MuJoCo's warning callback: into the log, not into MUJOCO_LOG.TXT in the current folder.
+    Instability is read from ``MjData.warning`` by :meth:`Plant.instability`."""
+    log.debug("MuJoCo: %s", message)
+
+
+def install_warning_handler() -> None:
+    """Route MuJoCo's warnings to the logging module (idempotent)."""
+    if mujoco.get_mju_user_warning() is not _mujoco_warning:
+        mujoco.set_mju_user_warning(_mujoco_warning)
+
+
 class Plant:
     """The robot's physics: a compiled MuJoCo model, its data, and a small driver API.
 
@@ -318,6 +337,7 @@ class Plant:
         self.geometry = geometry if geometry is not None else Geometry()
         self.sensors = sensors if sensors is not None else SensorParams()
         self.rng = np.random.default_rng(seed)
+        install_warning_handler()
         self.spec = build_spec(self.params, self.geometry, model_path)
         self.model: mujoco.MjModel = self.spec.compile()
         self.data: mujoco.MjData = mujoco.MjData(self.model)
@@ -331,6 +351,7 @@ class Plant:
         self._gimbal_y_q = m.joint("gimbal_y").qposadr[0]
         self._sleeve_q = m.joint("sleeve_slide").qposadr[0]
         self._tip_site = m.site("tip").id
+        self._unstable = [(n, int(getattr(mujoco.mjtWarning, n))) for n in _UNSTABLE_WARNINGS]
         self.reset()
 
     # ------------------------------------------------------------------ properties
@@ -422,6 +443,16 @@ class Plant:
         if int(n) != n or n < 1:
             raise UserError(f"step: n must be a positive integer, got {n!r}")
         mujoco.mj_step(self.model, self.data, nstep=int(n))
+
+    def instability(self) -> str | None:
+        """None while the physics is sound; otherwise which of MuJoCo's instability warnings
+        (bad accelerations, positions or velocities: MuJoCo then resets the state) fired since
+        the last :meth:`reset`, and how often."""
+        w = self.data.warning
+        for name, i in self._unstable:
+            if w[i].number:
+                return f"{name} x{w[i].number} (in DoF {w[i].lastinfo})"
+        return None
 
     # ------------------------------------------------------------------ readings
     def blocks_m(self) -> np.ndarray:

@@ -5,9 +5,10 @@ import pytest
 
 from needlebot.controllers.base import ControlContext, Measurement
 from needlebot.controllers.open_loop import make_open_loop
+from needlebot.errors import RunError
 from needlebot.kinematics import Geometry
-from needlebot.loop import LoopError, LoopParams, run_loop
-from needlebot.plant import Plant, SensorParams
+from needlebot.loop import MAX_BAD_MEASUREMENTS, LoopError, LoopParams, run_loop
+from needlebot.plant import Plant, PlantParams, SensorParams
 from needlebot.reference import hold, paper_sines, sample_times
 
 
@@ -71,11 +72,88 @@ def test_applied_command_is_sent_command_shifted_by_exactly_the_delay(plant):
 
 def test_bad_commands_stop_the_run_and_keep_the_samples(plant):
     ctrl = Ramp(plant.m_per_rad, nan_at=7)
-    with pytest.raises(LoopError, match="bad command at t = 0.070") as info:
+    with pytest.raises(LoopError, match="non-finite command at t = 0.070") as info:
         run_loop(plant, ctrl, hold(np.zeros(4), 10), LoopParams(duration_s=0.5))
     log = info.value.log
     assert len(log.t_s) == 8 and not log.completed
     assert np.all(np.isfinite(log.command_sent_rad[:7]))
+
+
+class Raises(Ramp):
+    """A controller that fails at its 6th step."""
+
+    def step(self, measurement, reference_m):
+        if self.k == 5:
+            raise ZeroDivisionError("simulated controller bug")
+        return super().step(measurement, reference_m)
+
+
+def test_a_failing_controller_ends_the_case_with_its_log(plant):
+    with pytest.raises(LoopError, match="failed at t = 0.050 s: ZeroDivisionError") as info:
+        run_loop(plant, Raises(plant.m_per_rad), hold(np.zeros(4), 10), LoopParams(duration_s=0.5))
+    assert isinstance(info.value, RunError)
+    log = info.value.log
+    assert len(log.t_s) == 6 and not log.completed
+    np.testing.assert_allclose(log.command_sent_rad[4], 5e-5 / plant.m_per_rad)
+    assert np.isnan(log.command_sent_rad[5]).all()
+
+
+class Absurd(Ramp):
+    def step(self, measurement, reference_m):
+        super().step(measurement, reference_m)
+        return np.array([0.0, 1e12 if self.k == 3 else 0.0, 0.0, 0.0])
+
+
+def test_an_absurd_command_is_refused_naming_value_and_limit(plant):
+    limit = 10 * np.max(np.abs(plant.u_limits_rad()))
+    with pytest.raises(LoopError, match=rf"1e\+12 rad on axis 1 .*{limit:.6g} rad") as info:
+        run_loop(plant, Absurd(plant.m_per_rad), hold(np.zeros(4), 10), LoopParams(duration_s=0.5))
+    assert len(info.value.log.t_s) == 3
+
+
+class Flaky:
+    """Wraps a plant; its encoders read NaN on axis 1 at the control instants listed."""
+
+    def __init__(self, plant, bad_instants):
+        self._plant, self._bad, self._calls = plant, set(bad_instants), 0
+
+    def __getattr__(self, name):
+        return getattr(self._plant, name)
+
+    def encoders_m(self):
+        y = self._plant.encoders_m()
+        self._calls += 1
+        if self._calls - 1 in self._bad:
+            y[1] = np.nan
+        return y
+
+
+def test_nan_measurements_hold_the_last_good_reading_and_are_counted(plant):
+    ref = hold(np.array([0.0, 0.002, 0.0, 0.0]), 10)
+    log = run_loop(Flaky(plant, {3, 4, 20}), Ramp(plant.m_per_rad), ref, LoopParams(duration_s=0.3))
+    assert log.completed and log.stats["bad_measurements"] == 3
+    np.testing.assert_array_equal(log.measured_m[3, 1], log.measured_m[2, 1])
+    np.testing.assert_array_equal(log.measured_m[4, 1], log.measured_m[2, 1])
+    assert np.isfinite(log.measured_m).all()
+
+
+def test_a_sensor_that_stays_broken_ends_the_case(plant):
+    bad = range(5, 100)
+    with pytest.raises(LoopError, match=f"{MAX_BAD_MEASUREMENTS + 1} non-finite readings"):
+        run_loop(
+            Flaky(plant, bad), Ramp(plant.m_per_rad), hold(np.zeros(4), 10), LoopParams(0.01, 0.5)
+        )
+
+
+def test_an_unstable_plant_ends_the_case_without_a_log_file(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    unstable = Plant(PlantParams(servo_kp_n_m_per_rad=1e9, servo_torque_limit_n_m=1e9))
+    with pytest.raises(LoopError, match="unstable.*mjWARN_BAD") as info:
+        run_loop(
+            unstable, Ramp(unstable.m_per_rad), hold(np.zeros(4), 10), LoopParams(duration_s=1.0)
+        )
+    assert not info.value.log.completed
+    assert not (tmp_path / "MUJOCO_LOG.TXT").exists()
 
 
 @pytest.mark.parametrize(
