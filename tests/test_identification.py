@@ -11,6 +11,7 @@ import pytest
 from needlebot import excitation
 from needlebot import identification as ident
 from needlebot.arx import ARXModel, PlantModel
+from needlebot.identification.figures import FIGURE_FILES
 
 N_SYNTH = 3000
 #: Synthetic systems (a, b, nk): orders 1-3, paper form and with a delay, one in SI scale
@@ -227,7 +228,8 @@ def test_identify_command(tmp_path, capsys):
     assert main(["identify", "--out", str(out), "--json", "--duration", "8"]) == 0
     report = json.loads(capsys.readouterr().out)
     assert set(report["axes"]) == {"x_a", "y_a", "x_b", "y_b"}
-    for name in ("model.json", "identification.json", "convergence.png", "validation.png"):
+    names = ("model.json", "identification.json", *FIGURE_FILES.values())
+    for name in names:
         assert (out / name).stat().st_size > 0
     model = PlantModel.from_json(out / "model.json")
     assert [ax.na for ax in model.axes] == [report["axes"][n]["na"] for n in report["axes"]]

@@ -13,7 +13,7 @@ import numpy as np
 
 from needlebot.excitation import SIGNAL_KINDS
 from needlebot.identification import IdentificationParams, IdentificationResult, identify_plant
-from needlebot.identification.figures import plot_convergence, plot_validation
+from needlebot.identification.figures import FIGURE_FILES, plot_convergence, plot_validation
 
 DEFAULT_OUT = "results/identify"
 
@@ -96,8 +96,8 @@ def run(args: argparse.Namespace) -> int:
     files = {
         "model": out / "model.json",
         "details": out / "identification.json",
-        "convergence": out / "convergence.png",
-        "validation": out / "validation.png",
+        "convergence": out / FIGURE_FILES["convergence"],
+        "validation": out / FIGURE_FILES["validation"],
     }
     result.model.to_json(files["model"])
     files["details"].write_text(json.dumps(result.to_dict(), indent=1) + "\n")

@@ -24,7 +24,7 @@ import numpy as np
 from needlebot.kinematics import Geometry
 
 if TYPE_CHECKING:  # pragma: no cover
-    from needlebot.identification import PlantModel
+    from needlebot.arx import PlantModel
 
 
 @dataclass(frozen=True)
@@ -51,7 +51,7 @@ class ControlContext:
         ts_s: control period Ts (s).
         geometry: the robot's kinematics.
         m_per_rad: lead-screw ratio, block travel per motor radian (m/rad).
-        model: the identified 4-axis model (``needlebot.identification.PlantModel``), or None.
+        model: the identified 4-axis model (``needlebot.arx.PlantModel``), or None.
         delay_s: the command transport delay that the loop injects (s); a controller that does
             not compensate delay ignores it.
         u_min_rad, u_max_rad: (4,) motor-angle command limits (rad), the blocks' travel.

@@ -1,5 +1,6 @@
-"""Identification experiments on the physics plant: drive the motor-angle commands, record the
-encoders at the control period.
+"""Identification experiments on the physics plant: drive the motor-angle commands through the
+closed loop's one stepping path (:func:`needlebot.loop.run_loop`, with the commands as a
+:class:`CommandSchedule` controller) and record the encoders at the control period.
 
 Timing: at t_k the encoders are read (y(k)), then the command u(k) is applied and held for one
 control period Ts (``Ts / timestep`` physics steps). So u(k) first shows in y(k+1): nk >= 1.
@@ -13,8 +14,10 @@ from typing import Any
 import numpy as np
 
 from needlebot.arx import AXIS_NAMES
+from needlebot.controllers.base import Measurement
 from needlebot.errors import UserError
 from needlebot.identification.estimation import IdentificationDataError
+from needlebot.loop import LoopParams, run_loop
 
 
 @dataclass(frozen=True, eq=False)
@@ -48,6 +51,28 @@ class IdentificationData:
         return int(round(self.n_samples * (1.0 - validation_fraction)))
 
 
+class CommandSchedule:
+    """An open-loop "controller" that sends row k of ``u_rad`` (N, 4) at control instant k."""
+
+    name = "excitation"
+    preview_steps = 1
+
+    def __init__(self, u_rad: np.ndarray) -> None:
+        self._u = u_rad
+        self._k = 0
+
+    def reset(self, measurement: Measurement, u0_rad: np.ndarray) -> None:
+        self._k = 0
+
+    def step(self, measurement: Measurement, reference_m: np.ndarray) -> np.ndarray:
+        u = self._u[self._k]
+        self._k += 1
+        return u
+
+    def stats(self) -> dict[str, float]:
+        return {}
+
+
 def plant_limits(plant: Any) -> tuple[np.ndarray, np.ndarray]:
     """(u_min, u_max) (4,) motor-angle limits (rad) of ``plant`` (its blocks' travel)."""
     lo, hi = (np.asarray(v, dtype=float).reshape(4) for v in plant.u_limits_rad())
@@ -76,8 +101,8 @@ def collect(
     data must not contain end-stop contacts.
     """
     u = np.asarray(u, dtype=float)
-    if u.ndim != 2 or u.shape[1] != 4:
-        raise UserError(f"u must have shape (N, 4), got {u.shape}")
+    if u.ndim != 2 or u.shape[1] != 4 or len(u) < 2:
+        raise UserError(f"u must have shape (N, 4) with N >= 2, got {u.shape}")
     if not np.all(np.isfinite(u)):
         raise IdentificationDataError("u contains NaN or inf")
     lo, hi = plant_limits(plant)
@@ -87,21 +112,14 @@ def collect(
                 f"excitation of {name} spans {u[:, i].min():.2f}..{u[:, i].max():.2f} rad, beyond "
                 f"the plant's limits {lo[i]:.2f}..{hi[i]:.2f} rad"
             )
-    k_steps = steps_per_sample(plant, ts_s)
+    steps_per_sample(plant, ts_s)
     m_per_rad = float(plant.m_per_rad)
     centre_m = 0.5 * (lo + hi) * m_per_rad
     travel_m = 0.5 * (hi - lo) * m_per_rad
-    plant.reset(centre_m)
     n = len(u)
-    y = np.empty((n, 4))
-    y_true = np.empty((n, 4))
-    t = np.empty(n)
-    for k in range(n):
-        t[k] = plant.time_s
-        y[k] = plant.encoders_m()
-        y_true[k] = plant.blocks_m()
-        plant.set_command(u[k])
-        plant.step(k_steps)
+    loop = LoopParams(ts_s=ts_s, duration_s=(n - 1) * ts_s)
+    log = run_loop(plant, CommandSchedule(u), np.tile(centre_m, (n, 1)), loop, q0_m=centre_m)
+    t, y, y_true = log.t_s[:n], log.measured_m[:n], log.blocks_m[:n]
     excursion = np.max(np.abs(y_true - centre_m), axis=0)
     for i, name in enumerate(AXIS_NAMES):
         if excursion[i] > (1.0 - travel_margin) * travel_m[i]:

@@ -10,10 +10,16 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
+from needlebot.atomic import atomic_path  # noqa: E402
 from needlebot.identification.pipeline import IdentificationResult  # noqa: E402
 
 #: Figure resolution (dots per inch).
 DPI: int = 110
+#: File names of the two figures, the same wherever they are written (paper Figs. 6 and 7).
+FIGURE_FILES: dict[str, str] = {
+    "convergence": "fig6_parameter_convergence.png",
+    "validation": "fig7_validation.png",
+}
 #: Display scales: block positions in mm, errors in um, b coefficients in mm/rad.
 _MM, _UM = 1e3, 1e6
 
@@ -45,7 +51,8 @@ def plot_convergence(result: IdentificationResult, path: str | Path) -> Path:
         a.set_xlabel("time (s)")
     fig.suptitle("Kalman-filter parameter estimates (dashed: batch least squares)")
     fig.tight_layout()
-    fig.savefig(path, dpi=DPI)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=DPI)
     plt.close(fig)
     return path
 
@@ -76,6 +83,16 @@ def plot_validation(result: IdentificationResult, path: str | Path) -> Path:
         a.set_xlabel("time (s)")
     fig.suptitle("Held-out validation: measured vs identified model, and the error")
     fig.tight_layout()
-    fig.savefig(path, dpi=DPI)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=DPI)
     plt.close(fig)
     return path
+
+
+def save_figures(result: IdentificationResult, folder: str | Path) -> dict[str, Path]:
+    """Both figures into ``folder`` under :data:`FIGURE_FILES`; returns {kind: path}."""
+    folder = Path(folder)
+    return {
+        "convergence": plot_convergence(result, folder / FIGURE_FILES["convergence"]),
+        "validation": plot_validation(result, folder / FIGURE_FILES["validation"]),
+    }
