@@ -12,14 +12,15 @@ from __future__ import annotations
 
 import time
 import warnings
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
 from needlebot.controllers.base import Controller, Measurement
-from needlebot.errors import RunError, UserError
+from needlebot.errors import UserError
+from needlebot.loop_log import LoopError, LoopLog
 from needlebot.plant import Plant
 
 #: Longest transport delay accepted (ms).
@@ -29,16 +30,6 @@ ABSURD_COMMAND_FACTOR = 10.0
 #: Consecutive non-finite encoder samples after which the run gives up (the last good reading
 #: is held until then, as a drive would).
 MAX_BAD_MEASUREMENTS = 10
-
-
-class LoopError(RunError):
-    """The run could not go on (a failing controller, a bad or absurd command, an unstable
-    plant, a sensor that stays broken); ``log`` holds the samples recorded up to the failure,
-    so no result is lost."""
-
-    def __init__(self, message: str, log: LoopLog) -> None:
-        super().__init__(message)
-        self.log = log
 
 
 @dataclass(frozen=True)
@@ -95,109 +86,6 @@ class LoopParams:
             raise UserError("ts_s and duration_s must be positive")
         if not (np.isfinite(self.lead_in_s) and self.lead_in_s >= 0):
             raise UserError(f"lead_in_s must be >= 0 s, got {self.lead_in_s!r}")
-
-
-@dataclass(eq=False)
-class LoopLog:
-    """Every signal of a run, one row per control instant (SI units; shapes in brackets).
-
-    t_s [N], reference_m [N, 4], command_sent_rad [N, 4] (what the controller returned at t_k),
-    command_applied_rad [N, 4] (what the motor drivers held at t_k), measured_m [N, 4] (what the
-    controller saw), blocks_m [N, 4] (true block positions), tip_m [N, 3] (true physics tip),
-    solve_time_s [N] (wall time of ``controller.step``), and ``applied_changes``: the physics-step
-    index and value of every change of the applied command, to check the delay to 1 ms.
-    """
-
-    t_s: np.ndarray
-    reference_m: np.ndarray
-    command_sent_rad: np.ndarray
-    command_applied_rad: np.ndarray
-    measured_m: np.ndarray
-    blocks_m: np.ndarray
-    tip_m: np.ndarray
-    solve_time_s: np.ndarray
-    applied_change_step: np.ndarray
-    applied_change_value_rad: np.ndarray
-    physics_dt_s: float
-    controller: str = ""
-    command_delay_ms: float = 0.0
-    stats: dict = field(default_factory=dict)
-    wall_time_s: float = 0.0
-    completed: bool = True
-
-    def window(self, start: int, stop: int, completed: bool = False) -> LoopLog:
-        """Samples ``start:stop`` (drops a lead-in, or keeps what was recorded before a
-        failure). Applied-command changes are re-based to the window's first physics step."""
-        sps = self._steps_per_sample()
-        steps, values = self.applied_change_step, self.applied_change_value_rad
-        s0, s1 = start * sps, stop * sps
-        if start > 0:
-            before = np.flatnonzero(steps <= s0)
-            first = before[-1] if len(before) else 0
-            keep = (steps > s0) & (steps <= s1)
-            steps = np.concatenate([[s0], steps[keep]]) - s0
-            values = np.vstack([values[first : first + 1], values[keep]])
-        else:
-            keep = steps <= s1
-            steps, values = steps[keep], values[keep]
-        return LoopLog(
-            **{
-                name: getattr(self, name)[start:stop]
-                for name in (
-                    "t_s",
-                    "reference_m",
-                    "command_sent_rad",
-                    "command_applied_rad",
-                    "measured_m",
-                    "blocks_m",
-                    "tip_m",
-                    "solve_time_s",
-                )
-            },
-            applied_change_step=steps,
-            applied_change_value_rad=values,
-            physics_dt_s=self.physics_dt_s,
-            controller=self.controller,
-            command_delay_ms=self.command_delay_ms,
-            stats=dict(self.stats),
-            wall_time_s=self.wall_time_s,
-            completed=completed,
-        )
-
-    def _steps_per_sample(self) -> int:
-        if len(self.t_s) < 2:
-            return 1
-        return int(round((self.t_s[1] - self.t_s[0]) / self.physics_dt_s))
-
-    def arrays(self) -> dict[str, np.ndarray]:
-        """All array signals by name (for ``np.savez``)."""
-        return {
-            "t_s": self.t_s,
-            "reference_m": self.reference_m,
-            "command_sent_rad": self.command_sent_rad,
-            "command_applied_rad": self.command_applied_rad,
-            "measured_m": self.measured_m,
-            "blocks_m": self.blocks_m,
-            "tip_m": self.tip_m,
-            "solve_time_s": self.solve_time_s,
-            "applied_change_step": self.applied_change_step,
-            "applied_change_value_rad": self.applied_change_value_rad,
-        }
-
-    def save_npz(self, path: str | Path) -> Path:
-        """Write every signal to ``path`` (.npz) atomically; returns the path."""
-        from needlebot.runner import atomic_savez
-
-        path = Path(path)
-        atomic_savez(
-            path,
-            **self.arrays(),
-            physics_dt_s=self.physics_dt_s,
-            controller=np.array(self.controller),
-            command_delay_ms=self.command_delay_ms,
-            completed=self.completed,
-        )
-        return path
 
 
 #: Called after each control instant with (plant, k, t_s); e.g. a video recorder.
@@ -265,7 +153,9 @@ def run_loop(
     fine_enc: list[np.ndarray] = []
 
     log = _empty_log(n, dt, controller, params)
-    pending: list[tuple[int, np.ndarray]] = []  # (physics step at which it applies, command)
+    # (physics step at which it applies, command); with no delay a command applies at once
+    pending: deque[tuple[int, np.ndarray]] = deque()
+    direct = delay_steps == 0
     applied = u0.copy()
     change_steps: list[int] = [0]
     change_values: list[np.ndarray] = [u0.copy()]
@@ -273,27 +163,39 @@ def run_loop(
     img = params.imaging
     img_period = max(int(round(img.period_s / params.ts_s)), 1)
     img_delay = int(round(img.delay_s / params.ts_s))
-    img_queue: list[tuple[int, np.ndarray]] = []
+    img_queue: deque[tuple[int, np.ndarray]] = deque()
 
     def apply_due(step: int, applied: np.ndarray) -> np.ndarray:
         """Send the pending commands due at physics ``step`` to the drivers; the one in force."""
         while pending and pending[0][0] <= step:
-            applied = pending.pop(0)[1]
+            applied = pending.popleft()[1]
             plant.set_command(applied)
             change_steps.append(step)
-            change_values.append(applied.copy())
+            change_values.append(applied)
         return applied
 
+    # the log's arrays, bound once: the loop below writes one row of each per control instant
+    log_t, log_ref, log_meas = log.t_s, log.reference_m, log.measured_m
+    log_blocks, log_tip, log_solve = log.blocks_m, log.tip_m, log.solve_time_s
+    log_sent, log_applied = log.command_sent_rad, log.command_applied_rad
+    ts_s = params.ts_s
     enc_at_instants = np.empty((n, 4))
     u_absurd = ABSURD_COMMAND_FACTOR * float(np.max(np.abs(plant.u_limits_rad())))
     last_good = plant.blocks_m()
     bad = {"total": 0, "consecutive": 0}
-    wall0 = time.perf_counter()
+    isfinite = np.isfinite
+    perf_counter = time.perf_counter
+    wall0 = perf_counter()
     step = 0
     for k in range(n):
-        t_k = (k - n_lead) * params.ts_s
-        enc_now = plant.encoders_m()
-        if not np.isfinite(enc_now).all():
+        t_k = (k - n_lead) * ts_s
+        enc_now, blocks, tip_true = plant.sample()
+        if not isfinite(blocks).all():
+            raise LoopError(
+                f"physics diverged at t = {t_k:.3f} s (non-finite block positions)",
+                _finish(log, n_lead, k, change_steps, change_values, controller, wall0, bad),
+            )
+        if not isfinite(enc_now).all():
             enc_now = _hold_last_good(enc_now, last_good, bad)
             if bad["consecutive"] > MAX_BAD_MEASUREMENTS:
                 raise LoopError(
@@ -302,9 +204,9 @@ def run_loop(
                     "was held until then",
                     _finish(log, n_lead, k, change_steps, change_values, controller, wall0, bad),
                 )
-        else:
+        elif bad["consecutive"]:
             bad["consecutive"] = 0
-            last_good = enc_now
+        last_good = enc_now
         enc_at_instants[k] = enc_now
         if fine_history:
             fine_enc.append(enc_now)
@@ -315,58 +217,59 @@ def run_loop(
             measured = enc_at_instants[max(k - lag // n_sub, 0)]
         else:
             measured = fine_enc[max(len(fine_enc) - 1 - lag, 0)]
-        tip_true = plant.tip_m()
         tip_meas = None
         if img.enabled:
             if k % img_period == 0:
                 noisy = tip_true + rng.normal(0.0, img.noise_m, 3)
                 img_queue.append((k + img_delay, noisy))
             while img_queue and img_queue[0][0] <= k:
-                tip_meas = img_queue.pop(0)[1]
+                tip_meas = img_queue.popleft()[1]
         meas = Measurement(time_s=t_k, blocks_m=measured.copy(), tip_m=tip_meas)
+        log_t[k] = t_k
+        log_ref[k] = reference_m[k]
+        log_meas[k] = measured
+        log_blocks[k] = blocks
+        log_tip[k] = tip_true
 
-        blocks = plant.blocks_m()
-        if not np.isfinite(blocks).all():
-            raise LoopError(
-                f"physics diverged at t = {t_k:.3f} s (non-finite block positions)",
-                _finish(log, n_lead, k, change_steps, change_values, controller, wall0, bad),
-            )
-        log.t_s[k] = t_k
-        log.reference_m[k] = reference_m[k]
-        log.measured_m[k] = measured
-        log.blocks_m[k] = blocks
-        log.tip_m[k] = tip_true
-
-        t0 = time.perf_counter()
+        t0 = perf_counter()
         try:
             if k == 0:
                 controller.reset(meas, u0.copy())
             u = np.asarray(controller.step(meas, reference_m[k : k + preview]), dtype=float)
         except Exception as exc:  # noqa: BLE001 - a failing controller ends the case, log kept
-            log.command_sent_rad[k] = np.nan
+            log_sent[k] = np.nan
             raise LoopError(
                 f"controller {log.controller!r} failed at t = {t_k:.3f} s: "
                 f"{type(exc).__name__}: {exc}",
                 _finish(log, n_lead, k + 1, change_steps, change_values, controller, wall0, bad),
             ) from exc
-        log.solve_time_s[k] = time.perf_counter() - t0
-        if u.shape != (4,) or not np.isfinite(u).all() or abs(u).max() > u_absurd:
-            log.command_sent_rad[k] = np.nan
+        log_solve[k] = perf_counter() - t0
+        if u.shape != (4,) or not isfinite(u).all() or abs(u).max() > u_absurd:
+            log_sent[k] = np.nan
             raise LoopError(
                 _bad_command(log.controller, t_k, u, u_absurd),
                 _finish(log, n_lead, k + 1, change_steps, change_values, controller, wall0, bad),
             )
-        log.command_sent_rad[k] = u
-        pending.append((step + delay_steps, u.copy()))
-        applied = apply_due(step, applied)
-        log.command_applied_rad[k] = applied  # in force over [t_k, t_k + dt)
-        if observer is not None:
-            if k >= n_lead:
-                observer(plant, k - n_lead, t_k)
+        log_sent[k] = u
+        u = u.copy()  # the controller may reuse its array
+        if direct:
+            plant.set_command(u)
+            change_steps.append(step)
+            change_values.append(u)
+            applied = u
+        else:
+            pending.append((step + delay_steps, u))
+            applied = apply_due(step, applied)
+        log_applied[k] = applied  # in force over [t_k, t_k + dt)
+        if observer is not None and k >= n_lead:
+            observer(plant, k - n_lead, t_k)
         if k == n - 1:
             break
 
         end = step + n_sub
+        if direct and not fine_history:
+            plant.step(n_sub)
+            step = end
         # advance the physics to the next control instant, switching the applied command at the
         # exact physics step each pending command comes due
         while step < end:
@@ -384,7 +287,7 @@ def run_loop(
         unstable = plant.instability()
         if unstable is not None:
             raise LoopError(
-                f"the physics went unstable before t = {t_k + params.ts_s:.3f} s: MuJoCo "
+                f"the physics went unstable before t = {t_k + ts_s:.3f} s: MuJoCo "
                 f"reported {unstable} and reset its state; check the plant parameters (servo "
                 "gains, armature, timestep)",
                 _finish(log, n_lead, k + 1, change_steps, change_values, controller, wall0, bad),

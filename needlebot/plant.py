@@ -476,7 +476,18 @@ class Plant:
 
     def encoders_m(self) -> np.ndarray:
         """(4,) encoder readings (m): true block position plus Gaussian noise, then quantised."""
-        y = self.blocks_m()
+        return self._encode(self.data.qpos[self._slide_q])
+
+    def sample(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(encoders (4,), true blocks (4,), physics tip (3,)) at the current state (m), in one
+        call: what the loop records at a control instant. The encoders draw noise as
+        :meth:`encoders_m` does."""
+        blocks = self.data.qpos[self._slide_q]  # fancy indexing: a copy
+        encoders = self._encode(blocks)
+        mujoco.mj_kinematics(self.model, self.data)
+        return encoders, blocks, self.data.site_xpos[self._tip_site].copy()
+
+    def _encode(self, y: np.ndarray) -> np.ndarray:
         s = self.sensors
         if s.encoder_noise_m > 0:
             y = y + self.rng.normal(0.0, s.encoder_noise_m, size=4)

@@ -120,12 +120,13 @@ class Flaky:
     def __getattr__(self, name):
         return getattr(self._plant, name)
 
-    def encoders_m(self):
-        y = self._plant.encoders_m()
+    def sample(self):
+        y, blocks, tip = self._plant.sample()
         self._calls += 1
         if self._calls - 1 in self._bad:
+            y = y.copy()
             y[1] = np.nan
-        return y
+        return y, blocks, tip
 
 
 def test_nan_measurements_hold_the_last_good_reading_and_are_counted(plant):
