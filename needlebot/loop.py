@@ -179,6 +179,10 @@ def run_loop(
     log_blocks, log_tip, log_solve = log.blocks_m, log.tip_m, log.solve_time_s
     log_sent, log_applied = log.command_sent_rad, log.command_applied_rad
     ts_s = params.ts_s
+    # known before the run: the sample times and the reference rows
+    log_t[:] = (np.arange(n) - n_lead) * ts_s
+    log_ref[:] = reference_m[:n]
+    keep_instants = meas_delay_steps > 0 and not fine_history
     enc_at_instants = np.empty((n, 4))
     u_absurd = ABSURD_COMMAND_FACTOR * float(np.max(np.abs(plant.u_limits_rad())))
     last_good = plant.blocks_m()
@@ -190,12 +194,12 @@ def run_loop(
     for k in range(n):
         t_k = (k - n_lead) * ts_s
         enc_now, blocks, tip_true = plant.sample()
-        if not isfinite(blocks).all():
-            raise LoopError(
-                f"physics diverged at t = {t_k:.3f} s (non-finite block positions)",
-                _finish(log, n_lead, k, change_steps, change_values, controller, wall0, bad),
-            )
-        if not isfinite(enc_now).all():
+        if not isfinite(enc_now).all():  # non-finite blocks make the encoders non-finite too
+            if not isfinite(blocks).all():
+                raise LoopError(
+                    f"physics diverged at t = {t_k:.3f} s (non-finite block positions)",
+                    _finish(log, n_lead, k, change_steps, change_values, controller, wall0, bad),
+                )
             enc_now = _hold_last_good(enc_now, last_good, bad)
             if bad["consecutive"] > MAX_BAD_MEASUREMENTS:
                 raise LoopError(
@@ -207,7 +211,8 @@ def run_loop(
         elif bad["consecutive"]:
             bad["consecutive"] = 0
         last_good = enc_now
-        enc_at_instants[k] = enc_now
+        if keep_instants:
+            enc_at_instants[k] = enc_now
         if fine_history:
             fine_enc.append(enc_now)
         lag = meas_delay_steps + (int(rng.integers(0, jitter_steps + 1)) if jitter_steps else 0)
@@ -225,8 +230,6 @@ def run_loop(
             while img_queue and img_queue[0][0] <= k:
                 tip_meas = img_queue.popleft()[1]
         meas = Measurement(time_s=t_k, blocks_m=measured.copy(), tip_m=tip_meas)
-        log_t[k] = t_k
-        log_ref[k] = reference_m[k]
         log_meas[k] = measured
         log_blocks[k] = blocks
         log_tip[k] = tip_true
@@ -244,7 +247,8 @@ def run_loop(
                 _finish(log, n_lead, k + 1, change_steps, change_values, controller, wall0, bad),
             ) from exc
         log_solve[k] = perf_counter() - t0
-        if u.shape != (4,) or not isfinite(u).all() or abs(u).max() > u_absurd:
+        # one test for NaN, inf and the absurd: a NaN maximum compares False
+        if u.shape != (4,) or not abs(u).max() <= u_absurd:
             log_sent[k] = np.nan
             raise LoopError(
                 _bad_command(log.controller, t_k, u, u_absurd),

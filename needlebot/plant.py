@@ -351,7 +351,10 @@ class Plant:
         self._gimbal_y_q = m.joint("gimbal_y").qposadr[0]
         self._sleeve_q = m.joint("sleeve_slide").qposadr[0]
         self._tip_site = m.site("tip").id
-        self._unstable = [(n, int(getattr(mujoco.mjtWarning, n))) for n in _UNSTABLE_WARNINGS]
+        # MuJoCo's warning counters, as views bound once (read after every physics chunk)
+        self._unstable = [
+            (n, self.data.warning[int(getattr(mujoco.mjtWarning, n))]) for n in _UNSTABLE_WARNINGS
+        ]
         self.reset()
 
     # ------------------------------------------------------------------ properties
@@ -448,10 +451,9 @@ class Plant:
         """None while the physics is sound; otherwise which of MuJoCo's instability warnings
         (bad accelerations, positions or velocities: MuJoCo then resets the state) fired since
         the last :meth:`reset`, and how often."""
-        w = self.data.warning
-        for name, i in self._unstable:
-            if w[i].number:
-                return f"{name} x{w[i].number} (in DoF {w[i].lastinfo})"
+        for name, stat in self._unstable:
+            if stat.number:
+                return f"{name} x{stat.number} (in DoF {stat.lastinfo})"
         return None
 
     # ------------------------------------------------------------------ readings
@@ -492,5 +494,6 @@ class Plant:
         if s.encoder_noise_m > 0:
             y = y + self.rng.normal(0.0, s.encoder_noise_m, size=4)
         if s.encoder_resolution_m > 0:
-            y = np.round(y / s.encoder_resolution_m) * s.encoder_resolution_m
+            # rint: the same as np.round(., 0) (half to even), without its Python wrapper
+            y = np.rint(y / s.encoder_resolution_m) * s.encoder_resolution_m
         return y

@@ -116,6 +116,15 @@ class MPC:
             self._build_block_groups()
         else:
             self._build_tip_group()
+        # One buffer z = [s (ns), u_prev (4), d (4), r_g (4 Np)]: the gain K multiplies it as a
+        # whole; xi = [s, u_prev] is its head. The views are written in place, never rebound.
+        self._z = np.zeros(ns + 8 + 4 * npred)
+        self._xi = self._z[: ns + 4]
+        self._s = self._z[:ns]
+        self._u_prev = self._z[ns : ns + 4]
+        self._d = self._z[ns + 4 : ns + 8]
+        self._r_g = self._z[ns + 8 :]
+        self._travel_room = (self._u_min - self._u_prev, self._u_max - self._u_prev)
         self._fallbacks = 0
         self._qp_calls = 0
         self._times: list[float] = []
@@ -161,9 +170,8 @@ class MPC:
         (and in flight) since long ago."""
         y = _vec4(measurement.blocks_m, "measurement.blocks_m")
         u0 = _vec4(u0_rad, "u0_rad")
-        self._s = np.zeros(self._ns)
-        self._u_prev = u0.copy()
-        self._d = np.zeros(4)
+        self._z[:] = 0.0
+        self._u_prev[:] = u0
         for i, ax in enumerate(self.axes):
             self._s[self._u_slots[i]] = u0[i]
             if self.settings.offset_free:
@@ -200,14 +208,16 @@ class MPC:
             self._d += self.settings.disturbance_gain * (y - s[self._y_slot] - self._d)
         else:
             s[self._y_slot] = y
-        xi = np.concatenate([s, self._u_prev])
-        r_g = ref.ravel()[self._ref_idx]  # the tracked reference rows, axis-major (4 Np)
+        # z = [s, u_prev, d, r_g]: s, u_prev and d are views of it; r_g, the tracked reference
+        # rows (axis-major, 4 Np), is gathered into it
+        np.take(ref.ravel(), self._ref_idx, out=self._r_g)
+        self._travel_room = (self._u_min - self._u_prev, self._u_max - self._u_prev)
         if self.settings.naive:
-            du0 = self._naive_step(xi, r_g, ref)
+            du0 = self._naive_step(self._xi, self._r_g, ref)
         else:
-            du0 = self._moves(xi, r_g, ref)
+            du0 = self._moves(self._xi, self._r_g, ref)
         u = self._apply(du0)
-        self._s = self._A_all @ s + self._B_all @ u
+        s[:] = self._A_all @ s + self._B_all @ u
         dt = time.perf_counter() - t0
         self._last_time = dt
         self._times.append(dt)
@@ -236,7 +246,7 @@ class MPC:
     def _moves(self, xi: np.ndarray, r_g: np.ndarray, ref: np.ndarray) -> np.ndarray:
         s, nc = self.settings, self.settings.nc_steps
         if s.track == "blocks":
-            dU = self._K @ np.concatenate([xi, self._d, r_g])
+            dU = self._K @ self._z
             g_all = None
         else:
             group = self._groups[0]
@@ -254,7 +264,7 @@ class MPC:
             dU = -sla.cho_solve(group.cho, g_all)
         dU = dU.reshape(4, nc)
         bad = self._violations(dU) if s.fast_path else np.ones(4, dtype=bool)
-        if not bad.any():
+        if bad is None:
             return dU[:, 0]
         self._active_steps += 1
         for group in self._groups:
@@ -269,22 +279,29 @@ class MPC:
                 dU[ax] = sol.reshape(len(ax), nc)
         return dU[:, 0]
 
-    def _violations(self, dU: np.ndarray) -> np.ndarray:
-        """(4,) True for the axes whose planned moves dU (4, Nc) break a Δu or u bound."""
+    def _violations(self, dU: np.ndarray) -> np.ndarray | None:
+        """(4,) True for the axes whose planned moves dU (4, Nc) break a Δu or u bound, or None
+        when none does."""
         # Array methods, not np.any/np.clip: these run every step on tiny arrays.
-        up = self._u_prev
+        lo, hi = self._travel_room
         travel = dU.cumsum(axis=1)  # u - u_prev over the control horizon
-        bad = abs(dU).max(axis=1) > self._du_max
-        bad |= travel.min(axis=1) < self._u_min - up
-        bad |= travel.max(axis=1) > self._u_max - up
-        return bad
+        step_abs = abs(dU)
+        # The whole-array test first: it decides the common case with a few reductions, and
+        # when it passes, every axis passes its own test below.
+        if step_abs.max() <= self._du_max and travel.min() >= lo.max() and travel.max() <= hi.min():
+            return None
+        bad = step_abs.max(axis=1) > self._du_max
+        bad |= travel.min(axis=1) < lo
+        bad |= travel.max(axis=1) > hi
+        return bad if bad.any() else None
 
     def _apply(self, du0: np.ndarray) -> np.ndarray:
         """Project the first move onto {|Δu| <= du_max} ∩ {u_min <= u_prev + Δu <= u_max}; when
         the previous command lies outside the travel, move towards it at the Δu limit."""
         up = self._u_prev
-        lo = np.maximum(self._u_min - up, -self._du_max)
-        hi = np.minimum(self._u_max - up, self._du_max)
+        room_lo, room_hi = self._travel_room
+        lo = np.maximum(room_lo, -self._du_max)
+        hi = np.minimum(room_hi, self._du_max)
         empty = lo > hi
         if empty.any():
             toward = np.clip(
@@ -293,8 +310,8 @@ class MPC:
             lo = np.where(empty, toward, lo)
             hi = np.where(empty, toward, hi)
         u = up + np.minimum(np.maximum(du0, lo), hi)
-        self._u_prev = u
-        return u.copy()
+        up[:] = u
+        return u
 
     def _naive_step(self, xi: np.ndarray, r_g: np.ndarray, ref: np.ndarray) -> np.ndarray:
         """The first moves of the naive path (:func:`naive_moves`); zero on a solver failure."""
