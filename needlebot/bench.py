@@ -10,8 +10,11 @@ What is measured, on the MuJoCo plant in closed loop (no rendering):
   part of the run;
 - the **naive** approach in the same run conditions: ``MPCSettings(naive=True)`` rebuilds the
   whole 4-axis QP and calls ``qpsolvers.solve_qp`` every step, as the authors' code did;
-- the **real-time factor** of the whole closed loop (simulated s per wall s, ``run_loop`` wall
-  time including the physics) for the MPC (default back end) and the PID.
+- the **real-time factor** (simulated s per wall s) of the physics alone (the same plant, the
+  command held, no controller) and of the whole closed loop (``run_loop`` wall time, physics
+  included) for the MPC (default back end) and the PID, all in the same run;
+- **render_fps**: frames per second of the default look at 640 x 480 (null, with the reason,
+  where no GL back end works).
 
 Every controller is first warmed up on a short run of its own (imports, solver set-up, caches),
 then timed on a fresh plant; the warm-up run's steps are not counted.
@@ -32,6 +35,7 @@ from typing import Any
 import numpy as np
 
 from needlebot.arx import PlantModel
+from needlebot.bench_report import format_report, targets  # noqa: F401 - format_report re-exported
 from needlebot.controllers import registry
 from needlebot.controllers.mpc import MPCSettings
 from needlebot.controllers.qp import available_backends
@@ -46,12 +50,6 @@ from needlebot.experiment import (
 from needlebot.loop import LoopParams, run_loop
 from needlebot.plant import Plant
 from needlebot.reference import paper_sines, sample_times
-
-#: The issue's performance targets.
-TARGET_MEDIAN_US = 200.0
-TARGET_P99_US = 2000.0
-TARGET_SPEEDUP = 20.0
-TARGET_REALTIME_FACTOR = 50.0
 
 #: The MPC controller of the benchmark (registry name) and the PID it is compared with.
 MPC_CONTROLLER = "mpc"
@@ -311,29 +309,46 @@ def kinematics_agreement(n_poses: int = 20, seed: int = 0, settle_s: float = 0.3
     return worst
 
 
-def render_speed(n_frames: int = 30, width: int = 640, height: int = 480) -> dict[str, Any]:
-    """Rendered frames per second at ``width`` x ``height`` with the model's shadows and without
-    shadows and reflections; {"skipped": reason} when no GL backend works."""
-    from needlebot.render import FrameRenderer, GLBackendError, RenderSettings
-
-    plant = Plant()
-    plant.reset(np.array([-0.01, 0.005, 0.005, -0.003]))
-    out: dict[str, Any] = {"width": width, "height": height, "frames": n_frames}
+def render_fps(n_frames: int = 60, width: int = 640, height: int = 480) -> dict[str, Any]:
+    """Frames per second of :class:`needlebot.render.FrameRenderer` with the default look
+    (``RenderSettings()`` at ``width`` x ``height``), one renderer reused; ``{"fps": None,
+    "skipped": reason}`` where no GL back end works."""
+    out: dict[str, Any] = {"fps": None, "width": width, "height": height, "frames": n_frames}
     try:
-        for key, flags in (("fps_shadows", True), ("fps_no_shadows", False)):
-            settings = RenderSettings(
-                width=width, height=height, camera="closeup", shadows=flags, reflections=flags
-            )
-            with FrameRenderer(plant.model, settings) as renderer:
-                renderer.render(plant.data)  # warm-up
-                t0 = time.perf_counter()
-                for _ in range(n_frames):
-                    renderer.render(plant.data)
-                out[key] = n_frames / (time.perf_counter() - t0)
+        from needlebot.render import FrameRenderer, RenderSettings
+
+        plant = Plant()
+        plant.reset(np.array([-0.01, 0.005, 0.005, -0.003]))
+        settings = dataclasses.replace(RenderSettings(), width=width, height=height)
+        with FrameRenderer(plant.model, settings) as renderer:
+            renderer.render(plant.data)  # warm-up
+            t0 = time.perf_counter()
+            for _ in range(n_frames):
+                renderer.render(plant.data)
+            out["fps"] = n_frames / (time.perf_counter() - t0)
             out["backend"] = renderer.backend
-    except GLBackendError as exc:
-        return {"skipped": str(exc)}
+    except Exception as exc:  # noqa: BLE001 - no GL here: the bench reports why and goes on
+        out["fps"] = None
+        out["skipped"] = f"{type(exc).__name__}: {exc}"
     return out
+
+
+def physics_only_factor(cfg: ExperimentConfig, params: BenchParams) -> dict[str, Any]:
+    """Simulated seconds per wall second of the plant alone: the same plant and start as the
+    closed-loop runs, the command held, stepped one control period per call (no controller,
+    no loop); the median of ``params.realtime_repeats`` runs."""
+    plant = make_plant(cfg)
+    _, q0, _ = _reference(params, 2)
+    n_sub = int(round(params.ts_s / plant.timestep_s))
+    periods = int(round(params.realtime_duration_s / params.ts_s))
+    factors = []
+    for _ in range(params.realtime_repeats + 1):  # the first run warms up
+        plant.reset(q0)
+        t0 = time.perf_counter()
+        for _ in range(periods):
+            plant.step(n_sub)
+        factors.append(periods * params.ts_s / (time.perf_counter() - t0))
+    return {"factor": float(np.median(factors[1:])), "factors": factors[1:]}
 
 
 def run_bench(
@@ -404,7 +419,8 @@ def run_bench(
     naive = time_mpc(cfg, model, params, default_backend, n_steps=n_naive, naive=True)
     naive.pop("_commands")
 
-    log(f"bench: real-time factor ({params.realtime_duration_s:g} s, MPC and PID) ...")
+    log(f"bench: real-time factor ({params.realtime_duration_s:g} s: physics only, MPC, PID) ...")
+    rtf_physics = physics_only_factor(cfg, params)
     rtf_mpc = realtime_factor(cfg, model, params, MPC_CONTROLLER, _mpc_settings(params))
     rtf_pid = realtime_factor(cfg, model, params, PID_CONTROLLER)
 
@@ -415,7 +431,7 @@ def run_bench(
     )
     physics = physics_speed()
     physics["tip_vs_kinematics_max_m"] = kinematics_agreement()
-    rendering = render_speed() if render else {"skipped": "--no-render"}
+    rendering = render_fps() if render else {"fps": None, "skipped": "--no-render"}
 
     fastest = min(mpc_us, key=lambda b: mpc_us[b]["median"])
     main = default_backend if default_backend in mpc_us else fastest
@@ -423,7 +439,12 @@ def run_bench(
     result: dict[str, Any] = {
         "mpc_step_us": mpc_us,
         "naive_step_us": {k: naive[k] for k in ("median", "p99", "max")},
-        "realtime_factor": {"mpc": rtf_mpc["factor"], "pid": rtf_pid["factor"]},
+        "realtime_factor": {
+            "physics_only": rtf_physics["factor"],
+            "mpc": rtf_mpc["factor"],
+            "pid": rtf_pid["factor"],
+        },
+        "render_fps": rendering["fps"],
         "machine": machine_description(),
         "default_backend": main,
         "fastest_backend": fastest,
@@ -431,7 +452,13 @@ def run_bench(
         "mpc_details": details,
         "mpc_step_us_qp_heavy": heavy_us,
         "naive_details": {**naive, "solver": f"qpsolvers:{naive_solver}"},
-        "realtime_details": {"mpc": rtf_mpc, "pid": rtf_pid},
+        "realtime_details": {
+            "physics_only": rtf_physics,
+            "mpc": rtf_mpc,
+            "pid": rtf_pid,
+            "mpc_vs_physics_only": rtf_mpc["factor"] / rtf_physics["factor"],
+            "pid_vs_physics_only": rtf_pid["factor"] / rtf_physics["factor"],
+        },
         "skipped_backends": skipped,
         "physics": physics,
         "render": rendering,
@@ -444,103 +471,3 @@ def run_bench(
     }
     result["targets"] = targets(result)
     return result
-
-
-def targets(result: dict[str, Any]) -> dict[str, dict[str, Any]]:
-    """The issue's four targets, each {"met", "value", "target"}, for the default back end."""
-    b = result["default_backend"]
-    m = result["mpc_step_us"][b]
-    speedup = result["speedup_vs_naive"][b]
-    rtf = result["realtime_factor"]["mpc"]
-    return {
-        "median_us": {
-            "met": m["median"] <= TARGET_MEDIAN_US,
-            "value": m["median"],
-            "target": f"<= {TARGET_MEDIAN_US:g}",
-        },
-        "p99_us": {
-            "met": m["p99"] <= TARGET_P99_US,
-            "value": m["p99"],
-            "target": f"<= {TARGET_P99_US:g}",
-        },
-        "speedup_vs_naive": {
-            "met": speedup >= TARGET_SPEEDUP,
-            "value": speedup,
-            "target": f">= {TARGET_SPEEDUP:g}",
-        },
-        "realtime_factor_mpc": {
-            "met": rtf >= TARGET_REALTIME_FACTOR,
-            "value": rtf,
-            "target": f">= {TARGET_REALTIME_FACTOR:g}",
-        },
-    }
-
-
-def format_report(result: dict[str, Any]) -> str:
-    """The human-readable table of :func:`run_bench`'s result."""
-    s = result["settings"]
-    lines = [
-        f"MPC step time, Np = {s['np_steps']}, Nc = {s['nc_steps']}, Ts = {s['ts_s']:g} s, "
-        f"paper sines on the MuJoCo plant, |du| <= {s['du_max_rad']:.4g} rad",
-        f"{'back end':<20} {'median us':>10} {'p99 us':>10} {'max us':>10} {'steps':>6} "
-        f"{'bound %':>8} {'x naive':>8}",
-    ]
-    for b, v in result["mpc_step_us"].items():
-        d = result["mpc_details"][b]
-        lines.append(
-            f"{b:<20} {v['median']:>10.1f} {v['p99']:>10.1f} {v['max']:>10.1f} {d['steps']:>6d} "
-            f"{100 * d['constrained_fraction']:>7.1f}% {result['speedup_vs_naive'][b]:>8.1f}"
-        )
-    n = result["naive_step_us"]
-    nd = result["naive_details"]
-    lines.append(
-        f"{'naive (' + nd['solver'] + ')':<20} {n['median']:>10.1f} {n['p99']:>10.1f} "
-        f"{n['max']:>10.1f} {nd['steps']:>6d} {'':>8} {1.0:>8.1f}"
-    )
-    b = result["default_backend"]
-    lines.append(
-        f"bound %: steps whose planned moves hit a Δu or travel bound (a QP was solved); the "
-        f"applied move was at the Δu bound in "
-        f"{100 * result['mpc_details'][b]['first_move_at_du_bound_fraction']:.1f}% of steps"
-    )
-    heavy = result.get("mpc_step_us_qp_heavy") or {}
-    if heavy:
-        lines.append(
-            f"QP-heavy run (|du| <= {s['qp_heavy_max_motor_speed_rad_s'] * s['ts_s']:.4g} rad):"
-        )
-        for bk, v in heavy.items():
-            lines.append(
-                f"{bk:<20} {v['median']:>10.1f} {v['p99']:>10.1f} {v['max']:>10.1f} "
-                f"{'':>6} {100 * v['constrained_fraction']:>7.1f}%"
-            )
-    for backend, why in result["skipped_backends"].items():
-        lines.append(f"skipped {backend}: {why}")
-    rt = result["realtime_details"]
-    lines.append(
-        f"closed loop, no rendering: MPC ({b}) {rt['mpc']['factor']:.1f}x real time, "
-        f"PID {rt['pid']['factor']:.1f}x real time (median of {len(rt['mpc']['factors'])} runs "
-        f"of {rt['mpc']['simulated_s']:g} s simulated)"
-    )
-    ph = result["physics"]
-    lines.append(
-        f"physics: {ph['steps_per_s'] / 1e3:.0f} k steps/s (mj_step nstep=1000), "
-        f"{ph['steps_per_s_single'] / 1e3:.0f} k steps/s one at a time "
-        f"(step {ph['timestep_s'] * 1e3:g} ms); tip site vs forward kinematics at rest: "
-        f"max {ph['tip_vs_kinematics_max_m'] * 1e9:.1f} nm"
-    )
-    rd = result["render"]
-    if "skipped" in rd:
-        lines.append(f"render: skipped ({rd['skipped']})")
-    else:
-        lines.append(
-            f"render {rd['width']}x{rd['height']} ({rd['backend']}): {rd['fps_shadows']:.1f} fps "
-            f"with shadows, {rd['fps_no_shadows']:.1f} fps without shadows and reflections"
-        )
-    lines.append(f"targets ({b}):")
-    for name, t in result["targets"].items():
-        lines.append(
-            f"  {'met   ' if t['met'] else 'MISSED'} {name:<20} {t['value']:10.1f} "
-            f"(target {t['target']})"
-        )
-    lines.append(f"machine: {result['machine']}")
-    return "\n".join(lines)

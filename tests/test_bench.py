@@ -10,7 +10,7 @@ import os
 import numpy as np
 import pytest
 
-from needlebot import bench
+from needlebot import bench, bench_report
 from needlebot.arx import ARXModel, PlantModel
 from needlebot.cli import main
 from needlebot.plant import PlantParams
@@ -55,7 +55,7 @@ def test_documented_keys_finite_positive(result):
         assert set(stats) == {"median", "p99", "max"}
         assert all(_positive(v) for v in stats.values())
         assert stats["median"] <= stats["p99"] <= stats["max"]
-    assert set(result["realtime_factor"]) == {"mpc", "pid"}
+    assert set(result["realtime_factor"]) == {"physics_only", "mpc", "pid"}
     assert all(_positive(v) for v in result["realtime_factor"].values())
     assert isinstance(result["machine"], str) and "cores" in result["machine"]
     heavy = result["mpc_step_us_qp_heavy"]
@@ -81,13 +81,39 @@ def test_failing_backend_is_skipped_with_reason(result):
     assert "does-not-exist" in result["skipped_backends"]["qpsolvers:does-not-exist"]
 
 
-def test_targets_and_report(result):
+def test_physics_only_is_measured_in_the_same_run(result):
+    rt, details = result["realtime_factor"], result["realtime_details"]
+    assert len(details["physics_only"]["factors"]) == TINY.realtime_repeats
+    assert details["physics_only"]["factor"] == rt["physics_only"]
+    assert details["mpc_vs_physics_only"] == pytest.approx(rt["mpc"] / rt["physics_only"])
+
+
+def test_targets_judge_the_figures(result):
     t = result["targets"]
-    assert set(t) == {"median_us", "p99_us", "speedup_vs_naive", "realtime_factor_mpc"}
-    assert all(isinstance(v["met"], bool) and _positive(v["value"]) for v in t.values())
+    assert set(t) == {
+        "median_us",
+        "p99_us",
+        "speedup_vs_naive",
+        "realtime_factor_mpc",
+        "mpc_vs_physics_only",
+        "render_fps",
+    }
+    assert t["render_fps"] == {"met": False, "value": None, "target": ">= 60"}  # not rendered
+    for ratio, met in ((0.69, False), (0.71, True)):
+        fake = dict(result, realtime_factor={**result["realtime_factor"]})
+        fake["realtime_factor"]["mpc"] = ratio * fake["realtime_factor"]["physics_only"]
+        assert bench_report.targets(fake)["mpc_vs_physics_only"]["met"] is met
+
+
+def test_report_shows_the_measured_figures(result):
     text = bench.format_report(result)
-    for word in ("daqp", "osqp", "naive", "real time", "targets", "machine"):
-        assert word in text
+    rt = result["realtime_details"]
+    assert f"physics only {rt['physics_only']['factor']:.1f}x" in text
+    assert f"({rt['mpc_vs_physics_only']:.2f} of the physics)" in text
+    for backend, stats in result["mpc_step_us"].items():
+        row = next(line for line in text.splitlines() if line.startswith(backend + " "))
+        assert f"{stats['median']:.1f}" in row
+    assert "render: not measured (--no-render)" in text
 
 
 def test_summarise_us():
@@ -114,8 +140,19 @@ def test_physics_and_render_measurements():
     phys = bench.physics_speed(n_steps=2000)
     assert phys["steps_per_s"] > 0 and phys["steps_per_s_single"] > 0
     assert bench.kinematics_agreement(n_poses=3) < 1e-5  # the tip site sits on forward(q)
-    rd = bench.render_speed(n_frames=2, width=160, height=120)
-    if "skipped" in rd:
+    rd = bench.render_fps(n_frames=2, width=160, height=120)
+    if rd["fps"] is None:
         assert not os.environ.get("CI"), rd["skipped"]
         pytest.skip(rd["skipped"])
-    assert rd["fps_shadows"] > 0 and rd["fps_no_shadows"] > 0
+    assert rd["fps"] > 0 and rd["width"] == 160
+
+
+def test_render_fps_without_gl_is_null_with_the_reason(monkeypatch):
+    import needlebot.render as render
+
+    def no_gl(*args, **kwargs):
+        raise render.GLBackendError("no GL back end works here")
+
+    monkeypatch.setattr(render, "FrameRenderer", no_gl)
+    rd = bench.render_fps(n_frames=2)
+    assert rd["fps"] is None and "no GL back end works here" in rd["skipped"]

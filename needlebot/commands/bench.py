@@ -1,12 +1,11 @@
-"""``needlebot bench``: MPC step time per QP back end, next to the naive approach, and the
-closed-loop real-time factor of MPC and PID (see :mod:`needlebot.bench`)."""
+"""``needlebot bench``: MPC step time per QP back end, next to the naive approach, the real-time
+factors of the physics alone and of the closed loop with MPC and PID, and the render speed (see
+:mod:`needlebot.bench`)."""
 
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
-import os
 import sys
 
 from needlebot.errors import UserError
@@ -23,7 +22,8 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         "a start away from them (Np = 60, Nc = 30, Ts = 0.01 s): the MPC step time (median, "
         "p99, max) for each installed QP back end, the naive approach (rebuild the QP and call "
         "qpsolvers.solve_qp every step), and the real-time factor of the whole loop with MPC "
-        "and PID, without rendering. The identified model is cached (as for reach).",
+        "and PID next to the physics alone, without rendering, and the frames per second of the "
+        "default look at 640x480. The identified model is cached (as for reach).",
     )
     p.add_argument(
         "--steps",
@@ -67,30 +67,9 @@ def run(args: argparse.Namespace) -> int:
     def progress(msg: str) -> None:
         print(msg, file=sys.stderr)
 
-    # OSQP's C library prints polishing notes on stdout whatever its verbose setting: keep
-    # them off stdout, so that --json prints exactly one JSON object there.
-    with _c_stdout_to_stderr():
-        result = run_bench(params, log=progress, render=not args.no_render)
+    result = run_bench(params, log=progress, render=not args.no_render)
     if args.json:
         print(json.dumps(result))
     else:
         print(format_report(result))
     return 0
-
-
-@contextlib.contextmanager
-def _c_stdout_to_stderr():
-    """Point file descriptor 1 at stderr for the duration (C libraries' printf included)."""
-    sys.stdout.flush()
-    try:
-        saved = os.dup(1)
-    except OSError:  # no real stdout (e.g. captured): nothing to protect
-        yield
-        return
-    try:
-        os.dup2(2, 1)
-        yield
-    finally:
-        sys.stdout.flush()
-        os.dup2(saved, 1)
-        os.close(saved)

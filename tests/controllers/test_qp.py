@@ -27,3 +27,22 @@ def test_qp_backends_agree():
     for x in xs:
         assert prob.violation(x) < 1e-8
         np.testing.assert_allclose(x, xs[0], atol=1e-6)
+
+
+def test_osqp_prints_nothing(capfd):
+    """OSQP 1.x prints "Polishing not needed" from C when no constraint is active; silenced."""
+    n = 4
+    prob = QPProblem(
+        2 * np.eye(n),
+        np.full(n, 0.01),
+        lb=-np.ones(n),
+        ub=np.ones(n),
+        G=np.eye(n),
+        lg=-np.ones(n),
+        ug=np.ones(n),
+    )
+    for backend in ("osqp", "qpsolvers:osqp"):
+        x = make_solver(backend, prob).solve(prob.q, prob.lb, prob.ub, prob.lg, prob.ug).x
+        np.testing.assert_allclose(x, -0.005, atol=1e-9)
+    out, _ = capfd.readouterr()
+    assert out == ""

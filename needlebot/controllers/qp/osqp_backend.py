@@ -17,6 +17,7 @@ from needlebot.controllers.qp.problem import (
     QPSolveError,
     QPSolver,
 )
+from needlebot.controllers.qp.quiet import c_stdout_silenced
 
 #: OSQP's "infinite" bound magnitude; larger values (and inf) are clipped to it.
 _OSQP_INF = 1e30
@@ -77,7 +78,8 @@ class OsqpSolver(QPSolver):
         if P is not None:
             self._solver.update(Px=np.asarray(P).T[self._P_pattern.T])
         self._solver.update(q=q, l=self._l, u=self._u)
-        res = self._solver.solve(raise_error=False)
+        with c_stdout_silenced():
+            res = self._solver.solve(raise_error=False)
         dt = time.perf_counter() - t0
         if res.info.status_val != self._solved or res.x is None or not np.all(np.isfinite(res.x)):
             raise QPSolveError(f"OSQP did not solve the QP: {res.info.status}")
