@@ -35,7 +35,7 @@ def test_tracking_metrics_are_table1s_figure():
     log = FakeLog(t, ref, blocks, g.forward(ref))
     m = tracking_metrics(log, g)
     assert m["ya_error_std_cm"] == pytest.approx(np.std(err, ddof=1) * 100)
-    assert m["ya_error_var_cm2"] == pytest.approx(m["ya_error_std_cm"] ** 2)
+    assert m["ya_error_var_cm2"] == pytest.approx(np.var(err, ddof=1) * 1e4)
     assert m["x_a_rms_mm"] == 0.0 and m["tip_max_mm"] == 0.0
     assert m["y_a_max_mm"] == pytest.approx(np.abs(err).max() * 1e3)
 

@@ -170,6 +170,34 @@ def test_encoders_quantised_and_seeded_noise() -> None:
     assert np.std(readings[0] - q) == pytest.approx(1e-5, rel=0.2)
 
 
+def test_sample_reads_what_the_single_readings_read() -> None:
+    """One sample() per control instant: the same encoder draws, blocks and tip."""
+    q = np.array([0.004, -0.003, 0.002, 0.001])
+    sensors = SensorParams(encoder_resolution_m=1e-6, encoder_noise_m=5e-6)
+    a, b = Plant(sensors=sensors, seed=7), Plant(sensors=sensors, seed=7)
+    for p in (a, b):
+        p.reset(q)
+        p.set_command(q / p.m_per_rad + 0.5)
+    for _ in range(5):
+        enc, blocks, tip = a.sample()
+        np.testing.assert_array_equal(enc, b.encoders_m())
+        np.testing.assert_array_equal(blocks, b.blocks_m())
+        np.testing.assert_array_equal(tip, b.tip_m())
+        a.step(10)
+        b.step(10)
+    assert not np.array_equal(blocks, q)  # it moved: the comparison is not of a resting plant
+
+
+def test_instability_is_reported_by_name() -> None:
+    p = Plant(PlantParams(servo_kp_n_m_per_rad=1e9, servo_torque_limit_n_m=1e9))
+    assert p.instability() is None
+    p.set_command(np.full(4, 3.0))
+    p.step(200)
+    assert p.instability() is not None and "mjWARN_BADQACC" in p.instability()
+    p.reset()
+    assert p.instability() is None
+
+
 def test_bad_input_raises(plant: Plant) -> None:
     with pytest.raises(ValueError, match="shape"):
         plant.set_command(np.zeros(3))
