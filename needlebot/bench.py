@@ -233,7 +233,7 @@ def realtime_factor(
     params: BenchParams,
     controller: str,
     settings: dict[str, Any] | None = None,
-) -> dict[str, float]:
+) -> dict[str, Any]:
     """Simulated seconds per wall second of a whole closed-loop run (``run_loop``, physics
     included, no rendering) of ``params.realtime_duration_s`` with ``controller``; the median
     of ``params.realtime_repeats`` runs (a shared machine's noise hits single runs).

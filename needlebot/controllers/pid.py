@@ -274,7 +274,7 @@ def tune_pid(
             for c in candidates:
                 if len(history) >= max_evaluations:
                     break
-                cand = dataclasses.replace(best, **{n: c})
+                cand = dataclasses.replace(best, **{n: c})  # type: ignore[arg-type]
                 cost = evaluate(cand)
                 if cost < best_cost:
                     best, best_cost, improved = cand, cost, True

@@ -35,6 +35,7 @@ def plot_convergence(result: IdentificationResult, path: str | Path) -> Path:
     )
     for row, ax_id in zip(grid, result.axes, strict=True):
         hist, na = ax_id.kalman.history, ax_id.na
+        assert hist is not None  # the Kalman estimate keeps its history
         for i in range(na):
             (line,) = row[0].plot(t, hist[:, i], lw=1.0, label=f"$a_{i + 1}$")
             row[0].axhline(ax_id.least_squares.a[i], color=line.get_color(), ls="--", lw=0.8)

@@ -31,11 +31,12 @@ def fit_percent(y: ArrayLike, y_model: ArrayLike) -> float:
 
 def autocorrelation(x: ArrayLike, max_lag: int = ACF_MAX_LAG) -> np.ndarray:
     """Sample autocorrelation r(1..max_lag) of ``x`` (mean removed), r(0) = 1: (max_lag,)."""
-    x = np.asarray(x, dtype=float) - np.mean(x)
-    c0 = float(x @ x)
+    v = np.asarray(x, dtype=float)
+    v = v - v.mean()
+    c0 = float(v @ v)
     if c0 == 0:
         return np.zeros(max_lag)
-    return np.array([x[lag:] @ x[:-lag] / c0 for lag in range(1, max_lag + 1)])
+    return np.array([v[lag:] @ v[:-lag] / c0 for lag in range(1, max_lag + 1)])
 
 
 @dataclass(frozen=True)

@@ -30,7 +30,7 @@ def test_qp_backends_agree():
 
 
 def test_osqp_prints_nothing(capfd):
-    """OSQP 1.x prints "Polishing not needed" from C when no constraint is active; silenced."""
+    """OSQP 1.x prints "Polishing not needed" when no constraint is active; silenced."""
     n = 4
     prob = QPProblem(
         2 * np.eye(n),

@@ -17,7 +17,7 @@ from needlebot.controllers.qp.problem import (
     QPSolveError,
     QPSolver,
 )
-from needlebot.controllers.qp.quiet import c_stdout_silenced
+from needlebot.controllers.qp.quiet import solver_output_silenced
 
 #: OSQP's "infinite" bound magnitude; larger values (and inf) are clipped to it.
 _OSQP_INF = 1e30
@@ -78,7 +78,7 @@ class OsqpSolver(QPSolver):
         if P is not None:
             self._solver.update(Px=np.asarray(P).T[self._P_pattern.T])
         self._solver.update(q=q, l=self._l, u=self._u)
-        with c_stdout_silenced():
+        with solver_output_silenced():
             res = self._solver.solve(raise_error=False)
         dt = time.perf_counter() - t0
         if res.info.status_val != self._solved or res.x is None or not np.all(np.isfinite(res.x)):

@@ -95,11 +95,18 @@ class QPProblem:
 
     @property
     def m(self) -> int:
-        return self.G.shape[0]
+        return self._G.shape[0]
+
+    @property
+    def _G(self) -> np.ndarray:
+        assert self.G is not None  # set by __post_init__
+        return self.G
 
     def violation(self, x: np.ndarray) -> float:
         """Largest bound or constraint violation of ``x`` (>= 0)."""
-        gx = self.G @ x
+        assert self.lb is not None and self.ub is not None
+        assert self.lg is not None and self.ug is not None  # set by __post_init__
+        gx = self._G @ x
         parts = [self.lb - x, x - self.ub, self.lg - gx, gx - self.ug, [0.0]]
         return float(max(np.max(p) for p in parts if len(p)))
 
@@ -112,9 +119,10 @@ class QPProblem:
         import qpsolvers
         import scipy.sparse as sp
 
+        assert self.lg is not None and self.ug is not None  # set by __post_init__
         fin_u = np.isfinite(self.ug)
         fin_l = np.isfinite(self.lg)
-        G = np.vstack([self.G[fin_u], -self.G[fin_l]])
+        G = np.vstack([self._G[fin_u], -self._G[fin_l]])
         h = np.concatenate([self.ug[fin_u], -self.lg[fin_l]])
         P = sp.csc_matrix(self.P) if sparse else self.P
         G = sp.csc_matrix(G) if sparse else G

@@ -19,7 +19,7 @@ from needlebot.controllers.qp.problem import (
     QPSolveError,
     QPSolver,
 )
-from needlebot.controllers.qp.quiet import c_stdout_silenced
+from needlebot.controllers.qp.quiet import solver_output_silenced
 
 
 def qpsolvers_available() -> list[str]:
@@ -105,9 +105,9 @@ def solver_tolerances(solver: str, s: QPSettings) -> dict:
 def quiet_qpsolvers():
     """Silence the two notices qpsolvers' calls print every solve: the dense-to-sparse
     conversion (the naive benchmark path converts on purpose, as the authors' code did) and
-    OSQP's pending change of ``raise_error``; other warnings pass through. OSQP's unguarded C
+    OSQP's pending change of ``raise_error``; other warnings pass through. OSQP's unguarded
     print is silenced too (:mod:`.quiet`)."""
-    with warnings.catch_warnings(), c_stdout_silenced():
+    with warnings.catch_warnings(), solver_output_silenced():
         warnings.filterwarnings("ignore", message="Converted matrix")
         warnings.filterwarnings("ignore", message="The default value of raise_error")
         yield

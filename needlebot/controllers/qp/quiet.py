@@ -1,40 +1,35 @@
-"""Silence a C library's own ``printf`` for the duration of one call.
+"""Silence a solver's own prints for the duration of one call.
 
-OSQP 1.x prints "Polishing not needed - no active set detected at optimal point" from C on
-every polished solve whose optimum has no active constraint, whatever its ``verbose`` setting
-(the print is not guarded by it), so that setting cannot switch it off. The back ends that call
-OSQP wrap the solve in :func:`c_stdout_silenced`.
+OSQP 1.x prints "Polishing not needed - no active set detected at optimal point" on every
+polished solve whose optimum has no active constraint, whatever its ``verbose`` setting (the
+print is not guarded by it; the Python build routes it to ``sys.stdout``), so that setting
+cannot switch it off. The back ends that call OSQP wrap the solve in :func:`solver_output_silenced`.
 """
 
 from __future__ import annotations
 
 import contextlib
-import ctypes
-import os
+import io
 import sys
 from collections.abc import Iterator
 
-_LIBC = ctypes.CDLL(None)
-_DEVNULL_FD: int | None = None
+
+class _Discard(io.TextIOBase):
+    """A text stream that drops what is written to it."""
+
+    def write(self, text: str) -> int:
+        return len(text)
+
+
+_DISCARD = _Discard()
 
 
 @contextlib.contextmanager
-def c_stdout_silenced() -> Iterator[None]:
-    """Point file descriptor 1 at ``os.devnull`` while the block runs (C's buffered output is
-    flushed before the descriptor is restored, so nothing leaks out later)."""
-    global _DEVNULL_FD
-    try:
-        sys.stdout.flush()
-        saved = os.dup(1)
-    except (OSError, ValueError, AttributeError):  # no real stdout: nothing to protect
-        yield
-        return
-    if _DEVNULL_FD is None:
-        _DEVNULL_FD = os.open(os.devnull, os.O_WRONLY)
-    os.dup2(_DEVNULL_FD, 1)
+def solver_output_silenced() -> Iterator[None]:
+    """``sys.stdout`` discards what is written while the block runs."""
+    saved = sys.stdout
+    sys.stdout = _DISCARD
     try:
         yield
     finally:
-        _LIBC.fflush(None)
-        os.dup2(saved, 1)
-        os.close(saved)
+        sys.stdout = saved
