@@ -160,16 +160,17 @@ def _run(
     ctrl=None,
 ):
     """One closed-loop run of ``n_steps`` samples on a fresh plant; returns
-    (controller, log, wall time of run_loop in s). ``ctrl`` reuses a (warmed-up) controller."""
+    (controller, log, (wall time, CPU time of this process) of run_loop in s). ``ctrl`` reuses
+    a (warmed-up) controller."""
     plant = make_plant(cfg)
     if ctrl is None:
         ctx = make_context(cfg, plant, model, 0.0)
         ctrl = registry.create(name, ctx, **settings)
     ref, q0, duration = _reference(params, n_steps)
     loop = dataclasses.replace(cfg.loop, duration_s=duration, command_delay_ms=0.0)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     log = run_loop(plant, ctrl, ref, loop, q0_m=q0)
-    return ctrl, log, time.perf_counter() - t0
+    return ctrl, log, (time.perf_counter() - t0, time.process_time() - c0)
 
 
 def _warm(cfg, model, name, settings, params):
@@ -243,15 +244,17 @@ def realtime_factor(
     settings = settings or {}
     n = int(round(params.realtime_duration_s / params.ts_s)) + 1
     ctrl = _warm(cfg, model, controller, settings, params)
-    factors, walls = [], []
+    factors, cpu_factors, walls = [], [], []
     for _ in range(params.realtime_repeats):
-        _, log, wall = _run(cfg, model, controller, settings, params, n, ctrl=ctrl)
+        _, log, (wall, cpu) = _run(cfg, model, controller, settings, params, n, ctrl=ctrl)
         simulated = (len(log.t_s) - 1) * params.ts_s
         factors.append(simulated / wall)
+        cpu_factors.append(simulated / cpu)
         walls.append(wall)
     return {
         "factor": float(np.median(factors)),
         "factors": factors,
+        "cpu_factor": float(np.median(cpu_factors)),
         "simulated_s": simulated,
         "wall_s": float(np.median(walls)),
     }
@@ -341,14 +344,19 @@ def physics_only_factor(cfg: ExperimentConfig, params: BenchParams) -> dict[str,
     _, q0, _ = _reference(params, 2)
     n_sub = int(round(params.ts_s / plant.timestep_s))
     periods = int(round(params.realtime_duration_s / params.ts_s))
-    factors = []
+    factors, cpu_factors = [], []
     for _ in range(params.realtime_repeats + 1):  # the first run warms up
         plant.reset(q0)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         for _ in range(periods):
             plant.step(n_sub)
         factors.append(periods * params.ts_s / (time.perf_counter() - t0))
-    return {"factor": float(np.median(factors[1:])), "factors": factors[1:]}
+        cpu_factors.append(periods * params.ts_s / (time.process_time() - c0))
+    return {
+        "factor": float(np.median(factors[1:])),
+        "factors": factors[1:],
+        "cpu_factor": float(np.median(cpu_factors[1:])),
+    }
 
 
 def run_bench(
@@ -458,6 +466,10 @@ def run_bench(
             "pid": rtf_pid,
             "mpc_vs_physics_only": rtf_mpc["factor"] / rtf_physics["factor"],
             "pid_vs_physics_only": rtf_pid["factor"] / rtf_physics["factor"],
+            # the same ratios from this process's CPU time: what other processes on a shared
+            # machine do to the wall clock drops out
+            "mpc_vs_physics_only_cpu": rtf_mpc["cpu_factor"] / rtf_physics["cpu_factor"],
+            "pid_vs_physics_only_cpu": rtf_pid["cpu_factor"] / rtf_physics["cpu_factor"],
         },
         "skipped_backends": skipped,
         "physics": physics,

@@ -95,14 +95,14 @@ def test_targets_judge_the_figures(result):
         "p99_us",
         "speedup_vs_naive",
         "realtime_factor_mpc",
-        "mpc_vs_physics_only",
+        "mpc_vs_physics_only_cpu",
         "render_fps",
     }
     assert t["render_fps"] == {"met": False, "value": None, "target": ">= 60"}  # not rendered
     for ratio, met in ((0.69, False), (0.71, True)):
-        fake = dict(result, realtime_factor={**result["realtime_factor"]})
-        fake["realtime_factor"]["mpc"] = ratio * fake["realtime_factor"]["physics_only"]
-        assert bench_report.targets(fake)["mpc_vs_physics_only"]["met"] is met
+        fake = dict(result, realtime_details={**result["realtime_details"]})
+        fake["realtime_details"]["mpc_vs_physics_only_cpu"] = ratio
+        assert bench_report.targets(fake)["mpc_vs_physics_only_cpu"]["met"] is met
 
 
 def test_report_shows_the_measured_figures(result):
