@@ -14,7 +14,6 @@ Both are applied by editing a :class:`mujoco.MjSpec` of the XML before compiling
 
 from __future__ import annotations
 
-import logging
 import math
 from dataclasses import dataclass, fields
 from pathlib import Path
@@ -25,6 +24,7 @@ from numpy.typing import ArrayLike
 
 from needlebot.errors import UserError
 from needlebot.kinematics import Geometry
+from needlebot.mujoco_log import install_warning_handler
 
 #: The robot's MJCF file.
 MODEL_PATH = Path(__file__).resolve().parent.parent / "models" / "needlebot.xml"
@@ -298,20 +298,6 @@ def _reflect_slide_invweights(model: mujoco.MjModel, params: PlantParams) -> Non
 
 #: MuJoCo's warnings that mean the simulation went unstable (it then resets the state).
 _UNSTABLE_WARNINGS: tuple[str, ...] = ("mjWARN_BADQACC", "mjWARN_BADQPOS", "mjWARN_BADQVEL")
-
-log = logging.getLogger(__name__)
-
-
-def _mujoco_warning(message: str) -> None:
-    """MuJoCo's warning callback: into the log, not into MUJOCO_LOG.TXT in the current folder.
-    Instability is read from ``MjData.warning`` by :meth:`Plant.instability`."""
-    log.debug("MuJoCo: %s", message)
-
-
-def install_warning_handler() -> None:
-    """Route MuJoCo's warnings to the logging module (idempotent)."""
-    if mujoco.get_mju_user_warning() is not _mujoco_warning:
-        mujoco.set_mju_user_warning(_mujoco_warning)
 
 
 class Plant:
