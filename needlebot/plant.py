@@ -23,7 +23,9 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from needlebot.drive import DriveParams, apply_drive_limits, finish_drive_limits, nut_qpos_addresses
+from needlebot.errors import UserError
 from needlebot.kinematics import Geometry
+from needlebot.mujoco_log import install_warning_handler
 from needlebot.resources import model_file
 from needlebot.tissue import TissueForce, TissueParams
 
@@ -142,28 +144,28 @@ class PlantParams:
         for f in fields(self):
             value = getattr(self, f.name)
             if f.name in positive and not (math.isfinite(value) and value > 0):
-                raise ValueError(f"PlantParams.{f.name} must be positive and finite, got {value!r}")
+                raise UserError(f"PlantParams.{f.name} must be positive and finite, got {value!r}")
             if f.name in non_negative and not (math.isfinite(value) and value >= 0):
-                raise ValueError(f"PlantParams.{f.name} must be >= 0 and finite, got {value!r}")
+                raise UserError(f"PlantParams.{f.name} must be >= 0 and finite, got {value!r}")
         if self.integrator not in _INTEGRATORS:
-            raise ValueError(
+            raise UserError(
                 f"PlantParams.integrator {self.integrator!r} unknown; choose one of "
                 f"{', '.join(_INTEGRATORS)}"
             )
         if int(self.solver_iterations) != self.solver_iterations or self.solver_iterations < 1:
-            raise ValueError(
+            raise UserError(
                 f"PlantParams.solver_iterations must be a positive integer, got "
                 f"{self.solver_iterations!r}"
             )
         if self.constraint_timeconst_s < 2 * self.timestep_s:
-            raise ValueError(
+            raise UserError(
                 f"PlantParams.constraint_timeconst_s = {self.constraint_timeconst_s} s must be at "
                 f"least 2 * timestep_s = {2 * self.timestep_s} s (MuJoCo's stability limit)"
             )
         for name in ("screw_solimp", "stop_solimp", "friction_solimp"):
             imp = tuple(getattr(self, name))
             if len(imp) != 3 or not (0 < imp[0] < 1 and 0 < imp[1] < 1 and imp[2] > 0):
-                raise ValueError(
+                raise UserError(
                     f"PlantParams.{name} must be (dmin, dmax, width) with 0 < d < 1 and width > 0, "
                     f"got {imp!r}"
                 )
@@ -171,7 +173,7 @@ class PlantParams:
             # Euler treats the servo's velocity gain explicitly: kv * dt / J must stay well below 2.
             ratio = self.servo_kv_n_m_s_per_rad * self.timestep_s / self.rotor_inertia_kg_m2
             if ratio > 1.0:
-                raise ValueError(
+                raise UserError(
                     f"servo_kv * timestep / rotor_inertia = {ratio:.2f} > 1: the explicit Euler "
                     f"integrator would be unstable; use integrator='implicitfast' or a smaller "
                     f"timestep"
@@ -203,7 +205,7 @@ class SensorParams:
         for name in ("encoder_resolution_m", "encoder_noise_m"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
-                raise ValueError(f"SensorParams.{name} must be >= 0 and finite, got {value!r}")
+                raise UserError(f"SensorParams.{name} must be >= 0 and finite, got {value!r}")
 
 
 def build_spec(
@@ -317,6 +319,10 @@ def _reflect_slide_invweights(model: mujoco.MjModel, params: PlantParams) -> Non
         model.dof_invweight0[dof] = 1.0 / (own + reflected_mass)
 
 
+#: MuJoCo's warnings that mean the simulation went unstable (it then resets the state).
+_UNSTABLE_WARNINGS: tuple[str, ...] = ("mjWARN_BADQACC", "mjWARN_BADQPOS", "mjWARN_BADQVEL")
+
+
 class Plant:
     """The robot's physics: a compiled MuJoCo model, its data, and a small driver API.
 
@@ -340,6 +346,7 @@ class Plant:
         self.geometry = geometry if geometry is not None else Geometry()
         self.sensors = sensors if sensors is not None else SensorParams()
         self.rng = np.random.default_rng(seed)
+        install_warning_handler()
         self.spec = build_spec(self.params, self.geometry, model_path)
         self.model: mujoco.MjModel = self.spec.compile()
         self.data: mujoco.MjData = mujoco.MjData(self.model)
@@ -364,6 +371,10 @@ class Plant:
         self._gimbal_y_q = m.joint("gimbal_y").qposadr[0]
         self._sleeve_q = m.joint("sleeve_slide").qposadr[0]
         self._tip_site = m.site("tip").id
+        # MuJoCo's warning counters, as views bound once (read after every physics chunk)
+        self._unstable = [
+            (n, self.data.warning[int(getattr(mujoco.mjtWarning, n))]) for n in _UNSTABLE_WARNINGS
+        ]
         self.reset()
 
     # ------------------------------------------------------------------ properties
@@ -399,14 +410,14 @@ class Plant:
         """
         q = np.zeros(4) if q_m is None else np.asarray(q_m, dtype=float)
         if q.shape != (4,):
-            raise ValueError(
+            raise UserError(
                 f"reset: q_m must have shape (4,) (x_a, y_a, x_b, y_b) in m, got {q.shape}"
             )
         if not np.all(np.isfinite(q)):
-            raise ValueError(f"reset: q_m must be finite, got {q.tolist()}")
+            raise UserError(f"reset: q_m must be finite, got {q.tolist()}")
         violation = self.geometry.travel_violation(q, tol=_TRAVEL_TOL_M)
         if violation:
-            raise ValueError(f"reset: {violation}")
+            raise UserError(f"reset: {violation}")
         m, d = self.model, self.data
         mujoco.mj_resetData(m, d)
         beta = q / self.m_per_rad
@@ -449,21 +460,28 @@ class Plant:
         """
         beta = np.asarray(beta_rad, dtype=float)
         if beta.shape != (4,):
-            raise ValueError(f"set_command: beta_rad must have shape (4,), got {beta.shape}")
+            raise UserError(f"set_command: beta_rad must have shape (4,), got {beta.shape}")
         if not np.isfinite(beta).all():
-            raise ValueError(
-                f"set_command: motor-angle command must be finite, got {beta.tolist()}"
-            )
+            raise UserError(f"set_command: motor-angle command must be finite, got {beta.tolist()}")
         self.data.ctrl[self._act] = beta
 
     def step(self, n: int = 1) -> None:
         """Advance ``n`` >= 1 physics steps."""
         if int(n) != n or n < 1:
-            raise ValueError(f"step: n must be a positive integer, got {n!r}")
+            raise UserError(f"step: n must be a positive integer, got {n!r}")
         if self._tissue is not None:
             self._tissue.step(self.model, self.data, int(n))
         else:
             mujoco.mj_step(self.model, self.data, nstep=int(n))
+
+    def instability(self) -> str | None:
+        """None while the physics is sound; otherwise which of MuJoCo's instability warnings
+        (bad accelerations, positions or velocities: MuJoCo then resets the state) fired since
+        the last :meth:`reset`, and how often."""
+        for name, stat in self._unstable:
+            if stat.number:
+                return f"{name} x{stat.number} (in DoF {stat.lastinfo})"
+        return None
 
     # ------------------------------------------------------------------ readings
     def blocks_m(self) -> np.ndarray:
@@ -488,10 +506,22 @@ class Plant:
 
     def encoders_m(self) -> np.ndarray:
         """(4,) encoder readings (m): true block position plus Gaussian noise, then quantised."""
-        y = self.blocks_m()
+        return self._encode(self.data.qpos[self._slide_q])
+
+    def sample(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(encoders (4,), true blocks (4,), physics tip (3,)) at the current state (m), in one
+        call: what the loop records at a control instant. The encoders draw noise as
+        :meth:`encoders_m` does."""
+        blocks = self.data.qpos[self._slide_q]  # fancy indexing: a copy
+        encoders = self._encode(blocks)
+        mujoco.mj_kinematics(self.model, self.data)
+        return encoders, blocks, self.data.site_xpos[self._tip_site].copy()
+
+    def _encode(self, y: np.ndarray) -> np.ndarray:
         s = self.sensors
         if s.encoder_noise_m > 0:
             y = y + self.rng.normal(0.0, s.encoder_noise_m, size=4)
         if s.encoder_resolution_m > 0:
-            y = np.round(y / s.encoder_resolution_m) * s.encoder_resolution_m
+            # rint: the same as np.round(., 0) (half to even), without its Python wrapper
+            y = np.rint(y / s.encoder_resolution_m) * s.encoder_resolution_m
         return y

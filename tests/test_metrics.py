@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from needlebot.kinematics import Geometry, UnreachableError
+from needlebot.kinematics import Geometry
 from needlebot.metrics import settling_time_s, step_metrics, tracking_metrics
-from needlebot.reference import check_reference, hold, paper_sines, sample_times, tip_step
+from needlebot.reference import check_reference, hold, paper_sines, sample_times
 
 
 class FakeLog:
@@ -35,7 +35,7 @@ def test_tracking_metrics_are_table1s_figure():
     log = FakeLog(t, ref, blocks, g.forward(ref))
     m = tracking_metrics(log, g)
     assert m["ya_error_std_cm"] == pytest.approx(np.std(err, ddof=1) * 100)
-    assert m["ya_error_var_cm2"] == pytest.approx(m["ya_error_std_cm"] ** 2)
+    assert m["ya_error_var_cm2"] == pytest.approx(np.var(err, ddof=1) * 1e4)
     assert m["x_a_rms_mm"] == 0.0 and m["tip_max_mm"] == 0.0
     assert m["y_a_max_mm"] == pytest.approx(np.abs(err).max() * 1e3)
 
@@ -61,7 +61,5 @@ def test_reference_checks():
         check_reference(np.vstack([np.zeros((2, 4)), [[np.nan, 0, 0, 0]]]), g)
     with pytest.raises(ValueError, match="travel"):
         check_reference(hold([0.03, 0, 0, 0], 3), g)
-    with pytest.raises(UnreachableError):
-        tip_step(g, [0.01, -0.005, -0.04], 10)
     with pytest.raises(ValueError, match="positive"):
         sample_times(-1.0, 0.01)

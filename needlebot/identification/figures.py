@@ -16,6 +16,11 @@ from needlebot.identification.pipeline import IdentificationResult  # noqa: E402
 
 #: Figure resolution (dots per inch).
 DPI: int = 110
+#: File names of the two figures, the same wherever they are written (paper Figs. 6 and 7).
+FIGURE_FILES: dict[str, str] = {
+    "convergence": "fig6_parameter_convergence.png",
+    "validation": "fig7_validation.png",
+}
 #: Display scales: block positions in mm, errors in µm, b coefficients in mm/rad.
 _MM, _UM = 1e3, 1e6
 #: Line styles of the parameter curves, so that curves lying on top of each other stay visible:
@@ -109,3 +114,12 @@ def plot_validation(result: IdentificationResult, path: str | Path) -> Path:
     fig.suptitle("Held-out validation: measured vs identified model, and the error")
     fig.tight_layout()
     return _save(fig, path)
+
+
+def save_figures(result: IdentificationResult, folder: str | Path) -> dict[str, Path]:
+    """Both figures into ``folder`` under :data:`FIGURE_FILES`; returns {kind: path}."""
+    folder = Path(folder)
+    return {
+        "convergence": plot_convergence(result, folder / FIGURE_FILES["convergence"]),
+        "validation": plot_validation(result, folder / FIGURE_FILES["validation"]),
+    }

@@ -9,6 +9,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from needlebot.arx import ARXModel
+from needlebot.errors import UserError
 from needlebot.identification.estimation import check_data, first_sample
 
 #: Residual autocorrelation lags checked for whiteness.
@@ -21,20 +22,21 @@ def fit_percent(y: ArrayLike, y_model: ArrayLike) -> float:
     """Normalised fit 100 (1 - ||y - y_model|| / ||y - mean(y)||) in %, 100 = perfect."""
     y, y_model = np.asarray(y, dtype=float), np.asarray(y_model, dtype=float)
     if y.shape != y_model.shape:
-        raise ValueError(f"y and y_model have different shapes {y.shape} and {y_model.shape}")
+        raise UserError(f"y and y_model have different shapes {y.shape} and {y_model.shape}")
     spread = np.linalg.norm(y - y.mean())
     if spread == 0:
-        raise ValueError("y is constant: the fit is undefined")
+        raise UserError("y is constant: the fit is undefined")
     return float(100.0 * (1.0 - np.linalg.norm(y - y_model) / spread))
 
 
 def autocorrelation(x: ArrayLike, max_lag: int = ACF_MAX_LAG) -> np.ndarray:
     """Sample autocorrelation r(1..max_lag) of ``x`` (mean removed), r(0) = 1: (max_lag,)."""
-    x = np.asarray(x, dtype=float) - np.mean(x)
-    c0 = float(x @ x)
+    v = np.asarray(x, dtype=float)
+    v = v - v.mean()
+    c0 = float(v @ v)
     if c0 == 0:
         return np.zeros(max_lag)
-    return np.array([x[lag:] @ x[:-lag] / c0 for lag in range(1, max_lag + 1)])
+    return np.array([v[lag:] @ v[:-lag] / c0 for lag in range(1, max_lag + 1)])
 
 
 @dataclass(frozen=True)

@@ -19,6 +19,7 @@ from needlebot.controllers.qp.problem import (
     QPSolveError,
     QPSolver,
 )
+from needlebot.controllers.qp.quiet import solver_output_silenced
 
 
 def qpsolvers_available() -> list[str]:
@@ -45,7 +46,7 @@ class QpsolversSolver(QPSolver):
         self.solver = solver
         self.name = f"qpsolvers:{solver}"
         self._x_prev: np.ndarray | None = None
-        self._kwargs = _tolerance_kwargs(solver, self.settings)
+        self._kwargs = solver_tolerances(solver, self.settings)
         import qpsolvers
 
         self._sparse = solver in qpsolvers.sparse_solvers
@@ -84,7 +85,7 @@ class QpsolversSolver(QPSolver):
         )
 
 
-def _tolerance_kwargs(solver: str, s: QPSettings) -> dict:
+def solver_tolerances(solver: str, s: QPSettings) -> dict:
     """Map the common tolerances to the solver's own keyword names (where known)."""
     if solver == "osqp":
         return {
@@ -104,8 +105,9 @@ def _tolerance_kwargs(solver: str, s: QPSettings) -> dict:
 def quiet_qpsolvers():
     """Silence the two notices qpsolvers' calls print every solve: the dense-to-sparse
     conversion (the naive benchmark path converts on purpose, as the authors' code did) and
-    OSQP's pending change of ``raise_error``; other warnings pass through."""
-    with warnings.catch_warnings():
+    OSQP's pending change of ``raise_error``; other warnings pass through. OSQP's unguarded
+    print is silenced too (:mod:`.quiet`)."""
+    with warnings.catch_warnings(), solver_output_silenced():
         warnings.filterwarnings("ignore", message="Converted matrix")
         warnings.filterwarnings("ignore", message="The default value of raise_error")
         yield
