@@ -2,9 +2,12 @@
 
 Each subcommand lives in its own module under :mod:`needlebot.commands` and provides
 ``add_parser(subparsers) -> argparse.ArgumentParser`` (which sets ``func=run`` as default) and
-``run(args) -> int``. Errors the user can fix (bad target, malformed file) are raised as
-:class:`UsageError`/``ValueError`` and printed as one line on stderr with exit status 2
-(``NEEDLEBOT_DEBUG=1`` shows the traceback instead).
+``run(args) -> int``. Errors are reported by the package's exception tree
+(:mod:`needlebot.errors`): a :class:`~needlebot.errors.UserError` (input the user can fix) is
+one line on stderr with exit status 2, a :class:`~needlebot.errors.RunError` (a run that could
+not go on, no headless GL back end) one line with exit status 1; anything else is a bug and
+stays a traceback. ``NEEDLEBOT_DEBUG=1`` shows the traceback for every error. SIGTERM is
+handled as Ctrl-C (exit status 130 after the workers are stopped).
 """
 
 from __future__ import annotations
@@ -12,15 +15,18 @@ from __future__ import annotations
 import argparse
 import importlib
 import os
+import signal
 import sys
 from collections.abc import Sequence
+from typing import Any
+
+from needlebot.errors import RunError, UserError
 
 #: Subcommand modules, in the order ``needlebot --help`` lists them.
 COMMANDS: tuple[str, ...] = ("workspace", "render", "identify", "reach", "experiment", "bench")
 
-
-class UsageError(ValueError):
-    """A problem with the user's input; reported on one line, exit status 2."""
+#: Old name of :class:`needlebot.errors.UserError`.
+UsageError = UserError
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -36,29 +42,35 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _terminate_as_interrupt(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    debug = bool(os.environ.get("NEEDLEBOT_DEBUG"))
+    previous = signal.signal(signal.SIGTERM, _terminate_as_interrupt)
     try:
         return int(args.func(args) or 0)
-    except (UsageError, ValueError) as exc:
-        # ValueError covers UnreachableError and config errors: the user's input, not a bug.
-        # NEEDLEBOT_DEBUG=1 shows the traceback instead.
-        if os.environ.get("NEEDLEBOT_DEBUG"):
+    except UserError as exc:
+        if debug:
             raise
         print(f"needlebot {args.command}: error: {exc}", file=sys.stderr)
         return 2
-    except RuntimeError as exc:
-        # no headless GL backend: the message names the Debian packages to install
-        from needlebot.render import GLBackendError
-
-        if not isinstance(exc, GLBackendError):
+    except RunError as exc:
+        if debug:
             raise
         print(f"needlebot {args.command}: error: {exc}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
+        from needlebot.atomic import remove_pending_temps
+
+        remove_pending_temps()
         print(f"needlebot {args.command}: interrupted", file=sys.stderr)
         return 130
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

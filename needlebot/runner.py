@@ -1,17 +1,21 @@
 """Run many independent jobs reproducibly: parallel processes, atomic result files, resume.
 
->>> jobs = [Job(f"mpc-{d}ms", RunConfig(delay_ms=d, seed=derive_seed(1, "mpc", d))) for d in ...]
+>>> jobs = [Job(f"mpc-{d}ms", RunConfig(delay_ms=d)) for d in (0, 50)]
 >>> results = run_jobs(jobs, simulate_one, Path("out"), n_jobs=2)
 
 Each job's result is written as ``out_dir/runs/<key>.json``::
 
-    {"key": ..., "config_hash": stable_hash(payload), "config": to_plain(payload),
+    {"key": ..., "config_hash": stable_hash(key data), "config": key data,
      "elapsed_s": wall time of the worker call (s), "arrays": [names] | null, "result": {...}}
 
 and the arrays the worker returns under :data:`ARRAYS_KEY` as ``<key>.npz``. The ``.json`` is
 written last (after the ``.npz``), so its presence marks a complete result. A failed job leaves
-``<key>.error.json`` instead. Every file goes through a temporary file in the same folder and
-``os.replace``, so an interrupted run leaves only complete files.
+``<key>.error.json`` instead. Every file goes through :mod:`needlebot.atomic`, so an interrupted
+run leaves only complete files. A stored file that cannot be read is recomputed with a warning
+naming it.
+
+Worker processes die with their parent: each sets ``PR_SET_PDEATHSIG`` (Linux) and watches the
+parent's pid, so a killed parent leaves no worker writing.
 
 JSON convention: non-finite floats (NaN, +-inf) are written as ``null``; numpy scalars and arrays
 become numbers and lists; tuples lists; paths strings.
@@ -19,20 +23,16 @@ become numbers and lists; tuples lists; paths strings.
 
 from __future__ import annotations
 
-import hashlib
+import contextlib
 import json
-import math
-import multiprocessing
 import os
-import pickle
 import re
-import signal
 import sys
-import tempfile
 import time
 import traceback
+import zipfile
 from collections.abc import Callable, Mapping, Sequence
-from concurrent.futures import Future, ProcessPoolExecutor, as_completed
+from concurrent.futures import Future, as_completed
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from pathlib import Path
@@ -40,7 +40,10 @@ from typing import Any
 
 import numpy as np
 
+from needlebot import atomic
 from needlebot.config import stable_hash, to_plain
+from needlebot.errors import RunError
+from needlebot.pool import WorkerPool, check_picklable
 
 #: Reserved result key: a mapping name -> array saved as ``<key>.npz`` rather than in the JSON.
 ARRAYS_KEY = "arrays"
@@ -50,16 +53,10 @@ RUNS_DIR = "runs"
 _KEY_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*\Z")
 #: Longest one-line error message kept in :class:`JobsFailed` (characters).
 _MAX_MESSAGE = 300
-#: Seconds to wait for terminated worker processes after an interrupt.
-_TERMINATE_WAIT_S = 5.0
+#: Failed jobs named in the one-line :class:`JobsFailed` message.
+_MAX_LISTED = 3
 #: Array names numpy's ``savez`` reserves for its own arguments.
 _SAVEZ_RESERVED = frozenset({"file", "allow_pickle"})
-
-_UMASK = os.umask(0)
-os.umask(_UMASK)
-
-#: Temporary files being written by this process (removed if the process is terminated).
-_PENDING_TEMPS: set[str] = set()
 
 
 @dataclass(frozen=True)
@@ -69,13 +66,15 @@ class Job:
     Attributes:
         key: unique name, used for the file names (``[A-Za-z0-9][A-Za-z0-9._-]*``, not ending in
             ``.error``).
-        payload: the worker's input; picklable, and convertible by
-            :func:`needlebot.config.to_plain` (dataclasses, dicts, lists, numbers, strings), whose
-            :func:`needlebot.config.stable_hash` decides whether a stored result is still valid.
+        payload: the worker's input; picklable (frozen dataclasses are fine).
+        key_data: what determines the result, as data :func:`needlebot.config.to_plain` converts;
+            its :func:`needlebot.config.stable_hash` decides whether a stored result is still
+            valid. None: the payload itself.
     """
 
     key: str
     payload: Any
+    key_data: Any = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.key, str) or not _KEY_RE.match(self.key):
@@ -85,9 +84,12 @@ class Job:
         if self.key.endswith(".error"):
             raise ValueError(f"job key {self.key!r} must not end in '.error'")
 
+    def plain_key_data(self) -> Any:
+        return to_plain(self.payload if self.key_data is None else self.key_data)
 
-class JobsFailed(RuntimeError):
-    """Some jobs raised; every other job's result was written.
+
+class JobsFailed(RunError):
+    """Some jobs raised; every other job's result was written. The message is one line.
 
     Attributes:
         failures: job key -> one-line ``"Type: message"``, in job order.
@@ -97,109 +99,14 @@ class JobsFailed(RuntimeError):
     def __init__(self, failures: dict[str, str], results: list[dict | None], runs_dir: Path):
         self.failures = failures
         self.results = results
-        lines = [
-            f"{len(failures)} of {len(results)} jobs failed "
-            f"(tracebacks in {runs_dir}/<key>.error.json):"
-        ]
-        lines += [f"  {key}: {message}" for key, message in failures.items()]
-        super().__init__("\n".join(lines))
-
-
-# --------------------------------------------------------------------------------------------
-# Seeds
-# --------------------------------------------------------------------------------------------
-
-
-def derive_seed(base_seed: int, *labels: str | int) -> int:
-    """A deterministic seed in [0, 2**63) for the job named by ``labels`` under ``base_seed``.
-
-    Uses numpy's ``SeedSequence`` over the base seed and a SHA-256 of the labels (never Python's
-    salted ``hash``), so it is the same in every process and run; different labels (or label
-    types: ``1`` vs ``"1"``) give independent seeds. For legacy 32-bit APIs use ``% 2**32``.
-    """
-    if isinstance(base_seed, bool) or not isinstance(base_seed, (int, np.integer)) or base_seed < 0:
-        raise ValueError(f"base_seed must be a non-negative integer, got {base_seed!r}")
-    parts = []
-    for label in labels:
-        if isinstance(label, str):
-            parts.append("s" + label)
-        elif isinstance(label, (int, np.integer)) and not isinstance(label, bool):
-            parts.append("i" + str(int(label)))
-        else:
-            raise ValueError(f"seed labels must be str or int, got {label!r}")
-    digest = hashlib.sha256("\x1f".join(parts).encode("utf-8")).digest()
-    words = np.frombuffer(digest, dtype="<u4").tolist()
-    state = np.random.SeedSequence([int(base_seed), len(labels), *words]).generate_state(
-        1, dtype=np.uint64
-    )
-    return int(state[0]) >> 1
-
-
-# --------------------------------------------------------------------------------------------
-# Atomic writers
-# --------------------------------------------------------------------------------------------
-
-
-def _atomic_write(path: Path, write: Callable[[Any], None], mode: str) -> None:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    _PENDING_TEMPS.add(tmp)
-    try:
-        with os.fdopen(fd, mode, **({"encoding": "utf-8"} if "b" not in mode else {})) as fh:
-            write(fh)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.chmod(tmp, 0o666 & ~_UMASK)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
-    finally:
-        _PENDING_TEMPS.discard(tmp)
-
-
-def atomic_write_text(path: str | Path, text: str) -> None:
-    """Write ``text`` (UTF-8) to ``path`` atomically: readers see the old file or the new one."""
-    _atomic_write(Path(path), lambda fh: fh.write(text), "w")
-
-
-def jsonable(obj: Any) -> Any:
-    """``to_plain(obj)`` with non-finite floats (NaN, +-inf) replaced by None."""
-    return _finite(to_plain(obj))
-
-
-def _finite(v: Any) -> Any:
-    if isinstance(v, float):
-        return v if math.isfinite(v) else None
-    if isinstance(v, dict):
-        return {k: _finite(x) for k, x in v.items()}
-    if isinstance(v, list):
-        return [_finite(x) for x in v]
-    return v
-
-
-def atomic_write_json(path: str | Path, obj: Any, *, indent: int | None = 2) -> None:
-    """Write ``obj`` as strict JSON atomically (NaN/inf -> null; numpy -> numbers/lists).
-
-    Key order is kept, so equal inputs give byte-identical files.
-    """
-    text = json.dumps(jsonable(obj), indent=indent, allow_nan=False, ensure_ascii=False)
-    atomic_write_text(path, text + "\n")
-
-
-def atomic_savez(path: str | Path, **arrays: Any) -> None:
-    """Write arrays as an (uncompressed) ``.npz`` atomically; object arrays are rejected."""
-    converted = {}
-    for name, value in arrays.items():
-        arr = np.asarray(value)
-        if arr.dtype == object:
-            raise ValueError(f"array {name!r} has dtype object; only numeric/string arrays")
-        converted[name] = arr
-    _atomic_write(Path(path), lambda fh: np.savez(fh, **converted), "wb")
+        shown = list(failures.items())[:_MAX_LISTED]
+        listed = "; ".join(f"{key}: {message}" for key, message in shown)
+        if len(failures) > len(shown):
+            listed += f"; and {len(failures) - len(shown)} more"
+        super().__init__(
+            f"{len(failures)} of {len(results)} jobs failed ({listed}; tracebacks in "
+            f"{runs_dir}/<key>.error.json)"
+        )
 
 
 # --------------------------------------------------------------------------------------------
@@ -219,38 +126,54 @@ def error_path(runs_dir: Path, key: str) -> Path:
     return Path(runs_dir) / f"{key}.error.json"
 
 
-def load_result(runs_dir: str | Path, key: str, config_hash: str | None = None) -> dict | None:
+def _warn(path: Path, exc: BaseException) -> None:
+    print(
+        f"warning: cannot read {path} ({type(exc).__name__}: {exc}); computing it again",
+        file=sys.stderr,
+    )
+
+
+def load_result(
+    runs_dir: str | Path, key: str, config_hash: str | None = None, *, warn: bool = False
+) -> dict | None:
     """The stored result of job ``key`` (arrays under :data:`ARRAYS_KEY`), or None.
 
-    None when there is no complete result file, it is unreadable, its arrays are missing, or
-    (when ``config_hash`` is given) it was computed for another payload.
+    None when there is no complete result file, it is unreadable (``warn``: a warning names the
+    damaged file), its arrays are missing, or (when ``config_hash`` is given) it was computed
+    for another payload.
     """
     runs_dir = Path(runs_dir)
+    path = result_path(runs_dir, key)
     try:
-        record = json.loads(result_path(runs_dir, key).read_text(encoding="utf-8"))
-    except (OSError, ValueError):
+        record = json.loads(path.read_text(encoding="utf-8"))
+        if not isinstance(record, dict) or not isinstance(record.get("result"), dict):
+            raise ValueError("not a result record")
+    except FileNotFoundError:
         return None
-    if not isinstance(record, dict) or not isinstance(record.get("result"), dict):
+    except (OSError, ValueError) as exc:
+        if warn:
+            _warn(path, exc)
         return None
     if config_hash is not None and record.get("config_hash") != config_hash:
         return None
     result = dict(record["result"])
     names = record.get("arrays")
     if names:
+        npz_path = arrays_path(runs_dir, key)
         try:
-            with np.load(arrays_path(runs_dir, key), allow_pickle=False) as npz:
+            with np.load(npz_path, allow_pickle=False) as npz:
                 stored = {name: npz[name] for name in names}
-        except (OSError, KeyError, ValueError):
+        except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+            if warn:
+                _warn(npz_path, exc)
             return None
         result[ARRAYS_KEY] = stored
     return result
 
 
 def _unlink(path: Path) -> None:
-    try:
+    with contextlib.suppress(FileNotFoundError):
         path.unlink()
-    except FileNotFoundError:
-        pass
 
 
 def _one_line(exc: BaseException) -> str:
@@ -278,18 +201,18 @@ def _execute(
             if bad:
                 raise ValueError(f"invalid array names {bad!r}")
             names = list(arrays)
-            atomic_savez(arrays_path(runs_dir, job.key), **arrays)
+            atomic.savez(arrays_path(runs_dir, job.key), **arrays)
         else:
             _unlink(arrays_path(runs_dir, job.key))
         record = {
             "key": job.key,
             "config_hash": config_hash,
-            "config": to_plain(job.payload),
+            "config": job.plain_key_data(),
             "elapsed_s": time.perf_counter() - start,
             "arrays": names,
             "result": result,
         }
-        atomic_write_json(result_path(runs_dir, job.key), record)
+        atomic.write_json(result_path(runs_dir, job.key), record)
         _unlink(error_path(runs_dir, job.key))
         return "ok", None
     except Exception as exc:  # noqa: BLE001 — a failing job must not lose the others
@@ -303,7 +226,7 @@ def _record_failure(
     """Replace any stale result of ``key`` by ``<key>.error.json``."""
     _unlink(result_path(runs_dir, key))
     _unlink(arrays_path(runs_dir, key))
-    atomic_write_json(
+    atomic.write_json(
         error_path(runs_dir, key),
         {
             "key": key,
@@ -314,29 +237,6 @@ def _record_failure(
             "elapsed_s": elapsed_s,
         },
     )
-
-
-def _terminate_handler(signum: int, frame: Any) -> None:
-    for tmp in list(_PENDING_TEMPS):
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-    os._exit(128 + signum)
-
-
-def _init_child() -> None:
-    # Ctrl-C reaches the whole process group: only the parent reacts (it terminates us), so
-    # that no half-run job is reported as failed. On SIGTERM, remove our temporary files.
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, _terminate_handler)
-
-
-def _mp_context() -> multiprocessing.context.BaseContext:
-    # fork is unsafe once MuJoCo/OpenGL or threads exist in the parent; forkserver forks from a
-    # clean server process (fast), spawn is the portable fallback.
-    methods = multiprocessing.get_all_start_methods()
-    return multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
 
 
 # --------------------------------------------------------------------------------------------
@@ -363,7 +263,7 @@ def run_jobs(
             :data:`ARRAYS_KEY`.
         out_dir: output folder (created).
         n_jobs: worker processes; 1 runs inline in this process, 0 uses every CPU.
-        resume: skip jobs whose result file exists for the same payload hash.
+        resume: skip jobs whose result file exists for the same key data.
         progress: show a progress bar on stderr (only when stderr is a terminal). A one-line
             summary (run / resumed / failed counts, wall time) is printed to stderr always.
         desc: label for the progress bar and the summary line.
@@ -382,7 +282,7 @@ def run_jobs(
         if not isinstance(job, Job):
             raise ValueError(f"jobs must be Job instances, got {type(job).__name__}")
     seen: set[str] = set()
-    duplicates = sorted({j.key for j in jobs if j.key in seen or seen.add(j.key)})
+    duplicates = sorted({j.key for j in jobs if j.key in seen or seen.add(j.key)})  # type: ignore[func-returns-value]
     if duplicates:
         raise ValueError(f"duplicate job keys: {', '.join(duplicates)}")
     if isinstance(n_jobs, bool) or not isinstance(n_jobs, int) or n_jobs < 0:
@@ -392,14 +292,17 @@ def run_jobs(
 
     runs_dir = Path(out_dir) / RUNS_DIR
     runs_dir.mkdir(parents=True, exist_ok=True)
+    atomic.remove_stale_temps(runs_dir)
     hashes = {}
     for job in jobs:
         try:
-            hashes[job.key] = stable_hash(job.payload)
+            hashes[job.key] = stable_hash(job.plain_key_data())
         except TypeError as exc:
-            raise ValueError(f"job {job.key!r}: payload must be plain config data: {exc}") from exc
+            raise ValueError(f"job {job.key!r}: key data must be plain config data: {exc}") from exc
 
-    todo = [j for j in jobs if not (resume and load_result(runs_dir, j.key, hashes[j.key]))]
+    todo = [
+        j for j in jobs if not (resume and load_result(runs_dir, j.key, hashes[j.key], warn=True))
+    ]
     n_resumed = len(jobs) - len(todo)
     failures: dict[str, str] = {}
     start = time.perf_counter()
@@ -432,7 +335,7 @@ def run_jobs(
         if job.key in failures:
             results.append(None)
             continue
-        loaded = load_result(runs_dir, job.key, hashes[job.key])
+        loaded = load_result(runs_dir, job.key, hashes[job.key], warn=True)
         if loaded is None:  # written moments ago: only an outside deletion gets here
             failures[job.key] = "result file missing after the job completed"
         results.append(loaded)
@@ -460,20 +363,11 @@ def _run_pool(
     failures: dict[str, str],
     bar: Any,
 ) -> None:
-    try:
-        pickle.dumps(worker)
-    except Exception as exc:
-        raise ValueError(
-            f"worker {worker!r} cannot be pickled for the worker processes; make it a "
-            f"module-level function ({exc})"
-        ) from exc
-    executor = ProcessPoolExecutor(
-        max_workers=n_workers, mp_context=_mp_context(), initializer=_init_child
-    )
-    futures: dict[Future, Job] = {}
-    try:
+    check_picklable(worker)
+    with WorkerPool(n_workers) as pool:
+        futures: dict[Future, Job] = {}
         for job in todo:
-            futures[executor.submit(_execute, worker, job, runs_dir, hashes[job.key])] = job
+            futures[pool.submit(_execute, worker, job, runs_dir, hashes[job.key])] = job
         for future in as_completed(futures):
             job = futures[future]
             try:
@@ -488,27 +382,3 @@ def _run_pool(
             if status == "error":
                 failures[job.key] = message or ""
             bar.update(1)
-    except BaseException:
-        _terminate_workers(executor)
-        raise
-    executor.shutdown(wait=True)
-
-
-def _terminate_workers(executor: ProcessPoolExecutor) -> None:
-    """Stop the pool now: cancel queued jobs, SIGTERM running workers, wait for them."""
-    # ProcessPoolExecutor has no public way to stop running calls before Python 3.14. Queued
-    # futures are cancelled by shutdown() (cancelling them here instead trips a CPython 3.11
-    # bug: the manager thread later sets an exception on the cancelled futures).
-    processes = list((getattr(executor, "_processes", None) or {}).values())
-    manager = getattr(executor, "_executor_manager_thread", None)
-    executor.shutdown(wait=False, cancel_futures=True)
-    for proc in processes:
-        if proc.is_alive():
-            proc.terminate()
-    deadline = time.monotonic() + _TERMINATE_WAIT_S
-    for proc in processes:
-        proc.join(max(0.0, deadline - time.monotonic()))
-        if proc.is_alive():
-            proc.kill()
-    if manager is not None:
-        manager.join(max(0.0, deadline - time.monotonic()))

@@ -16,11 +16,11 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         "(results.json/csv, tables, figures) and the video.",
     )
     p.add_argument(
-        "file", type=Path, help="experiment definition (TOML), e.g. experiments/paper_table1.toml"
+        "file",
+        help="experiment definition: a TOML path, or the name of a shipped experiment "
+        "(e.g. paper_table1)",
     )
-    p.add_argument(
-        "--out", type=Path, default=None, help="output folder (default results/<experiment name>)"
-    )
+    p.add_argument("--out", default=None, help="output folder (default results/<experiment name>)")
     p.add_argument("--no-video", action="store_true", help="skip the video")
     p.add_argument(
         "--jobs",
@@ -41,13 +41,13 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 def run(args: argparse.Namespace) -> int:
     import time
 
+    from needlebot.errors import UserError
     from needlebot.experiment import load_experiment, run_experiment
+    from needlebot.resources import experiment_file
 
-    if not args.file.exists():
-        raise ValueError(f"experiment file {args.file} does not exist")
-    if args.jobs is not None and args.jobs < 0:
-        raise ValueError(f"--jobs must be >= 0, got {args.jobs}")
-    cfg = load_experiment(args.file)
+    if args.jobs is not None and not 0 <= args.jobs <= 256:
+        raise UserError(f"--jobs must be in 0..256 (0 = every CPU), got {args.jobs}")
+    cfg = load_experiment(experiment_file(args.file))
     t0 = time.perf_counter()
     outcome = run_experiment(
         cfg,
@@ -74,10 +74,10 @@ def run(args: argparse.Namespace) -> int:
     )
     if "video" in outcome.files:
         print(f"video:   {outcome.files['video']}")
-    failed = [c for c in outcome.cases if c.get("error")]
-    for c in failed:
+    for c in outcome.failed:
         print(
-            f"note: {c['controller']} at {c['delay_ms']:g} ms stopped early: {c['error']}",
+            f"needlebot experiment: error: {c.controller} at {c.delay_ms:g} ms stopped early "
+            f"(no table row): {c.error}",
             file=sys.stderr,
         )
-    return 0
+    return 1 if outcome.failed else 0

@@ -1,19 +1,32 @@
 """``needlebot identify``: identify the four axes' ARX models on the physics plant (paper §3.1,
-§5.1), print the orders, parameters and validation fits, write ``model.json`` and the figures."""
+§5.1), print the orders, parameters and validation fits, write ``model.json``,
+``identification.json`` and the figures (the files of the one identification path,
+:mod:`needlebot.experiment.modelstore`)."""
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import time
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
+from needlebot.errors import UserError
 from needlebot.excitation import SIGNAL_KINDS
-from needlebot.identification import IdentificationParams, IdentificationResult, identify_plant
-from needlebot.identification.figures import plot_convergence, plot_validation
+from needlebot.experiment.modelstore import (
+    CONVERGENCE_FIG,
+    MODEL_FILE,
+    SUMMARY_FILE,
+    VALIDATION_FIG,
+)
+from needlebot.experiment.validate import check_writable
+from needlebot.identification import IdentificationParams, IdentificationResult
+
+#: Longest identification experiment (s).
+MAX_DURATION_S = 3600.0
 
 DEFAULT_OUT = "results/identify"
 
@@ -84,25 +97,33 @@ def _print_report(result: IdentificationResult, files: dict[str, str], wall_s: f
 
 
 def run(args: argparse.Namespace) -> int:
-    from needlebot.plant import Plant  # MuJoCo is imported only by commands that simulate
+    from needlebot.experiment.modelstore import ModelInputs, identify
 
+    if not (math.isfinite(args.duration) and 0 < args.duration <= MAX_DURATION_S):
+        raise UserError(f"--duration must be in (0, {MAX_DURATION_S:g}] s, got {args.duration:g}")
+    if args.seed < 0:
+        raise UserError(f"--seed must be a non-negative integer, got {args.seed}")
+    if str(args.out).strip() == "":
+        raise UserError('--out "" names no folder')
     t0 = time.perf_counter()
-    params = replace(
-        IdentificationParams(), seed=args.seed, signal=args.signal, duration_s=args.duration
-    )
-    result = identify_plant(lambda: Plant(seed=args.seed), params)
+    try:
+        params = replace(
+            IdentificationParams(), seed=0, signal=args.signal, duration_s=args.duration
+        )
+    except ValueError as exc:
+        raise UserError(f"--duration/--signal: {exc}") from None
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    check_writable(out, "--out")
+    # the excitation seed is offset by the plant seed: seed 0 + --seed, as the noise
+    inputs = ModelInputs(identification=params, seed=args.seed)
+    _, _, result = identify(inputs, out, resume=False, log=lambda msg: None)
+    assert result is not None  # resume=False always identifies
     files = {
-        "model": out / "model.json",
-        "details": out / "identification.json",
-        "convergence": out / "convergence.png",
-        "validation": out / "validation.png",
+        "model": out / MODEL_FILE,
+        "details": out / SUMMARY_FILE,
+        "convergence": out / CONVERGENCE_FIG,
+        "validation": out / VALIDATION_FIG,
     }
-    result.model.to_json(files["model"])
-    files["details"].write_text(json.dumps(result.to_dict(), indent=1) + "\n")
-    plot_convergence(result, files["convergence"])
-    plot_validation(result, files["validation"])
     wall_s = time.perf_counter() - t0
     files = {k: str(v) for k, v in files.items()}
     if args.json:

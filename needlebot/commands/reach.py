@@ -1,13 +1,20 @@
-"""``needlebot reach --tip-mm=X,Y,Z``: drive the physics tip to a target and report how it went."""
+"""``needlebot reach --tip-mm=X,Y,Z`` (or ``--entry-mm=X,Y,Z --target-mm=X,Y,Z``): drive the
+physics tip to a target and report how it went."""
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 from pathlib import Path
 
 import numpy as np
+
+from needlebot.errors import UserError
+
+#: Longest simulated reach (s).
+MAX_DURATION_S = 600.0
 
 
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -16,15 +23,25 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         help="move the needle tip to a target with a controller and report the error",
         description="Plan the block coordinates with the inverse kinematics, drive the MuJoCo "
         "plant there from home with the controller (through the command delay), and report the "
-        "physics tip's final error and settling time. Model-based controllers (mpc*) use the "
+        "physics tip's final error and settling time. Controllers that need a model use the "
         "identified model, identified once and cached.",
     )
-    p.add_argument(
+    where = p.add_mutually_exclusive_group(required=True)
+    where.add_argument(
         "--tip-mm",
-        required=True,
         metavar="X,Y,Z",
         help="tip target in mm, world frame (origin at block b's pivot, z up), "
         "e.g. --tip-mm=10,-5,-40",
+    )
+    where.add_argument(
+        "--target-mm",
+        metavar="X,Y,Z",
+        help="tip target in mm with the needle along the line from --entry-mm to it",
+    )
+    p.add_argument(
+        "--entry-mm",
+        metavar="X,Y,Z",
+        help="with --target-mm: the entry point (mm) the needle passes through",
     )
     p.add_argument(
         "--controller",
@@ -53,23 +70,23 @@ def _number(text: str, what: str, *, integer: bool = False) -> float:
         value = int(text) if integer else float(text)
     except ValueError:
         kind = "an integer" if integer else "a number"
-        raise ValueError(f"{what} must be {kind}, got {text!r}") from None
+        raise UserError(f"{what} must be {kind}, got {text!r}") from None
     if not math.isfinite(value):
-        raise ValueError(f"{what} must be finite, got {text!r}")
+        raise UserError(f"{what} must be finite, got {text!r}")
     return value
 
 
-def parse_tip_mm(text: str) -> tuple[float, float, float]:
-    """``"X,Y,Z"`` (mm) -> 3 floats; errors name the problem."""
+def parse_tip_mm(text: str, flag: str = "--tip-mm") -> tuple[float, float, float]:
+    """``"X,Y,Z"`` (mm) -> 3 floats; errors name the flag and the problem."""
     parts = [p.strip() for p in text.split(",")]
     if len(parts) != 3:
-        raise ValueError(f"--tip-mm needs 3 coordinates X,Y,Z in mm, got {len(parts)}: {text!r}")
+        raise UserError(f"{flag} needs 3 coordinates X,Y,Z in mm, got {len(parts)}: {text!r}")
     try:
         values = tuple(float(p) for p in parts)
     except ValueError:
-        raise ValueError(f"--tip-mm coordinates must be numbers, got {text!r}") from None
+        raise UserError(f"{flag} coordinates must be numbers, got {text!r}") from None
     if not all(math.isfinite(v) for v in values):
-        raise ValueError(f"--tip-mm coordinates must be finite, got {text!r}")
+        raise UserError(f"{flag} coordinates must be finite, got {text!r}")
     return values  # type: ignore[return-value]
 
 
@@ -79,57 +96,68 @@ def run(args: argparse.Namespace) -> int:
         Case,
         ControllerSpec,
         ExperimentConfig,
+        LoopSpec,
         ReferenceSpec,
         VideoSpec,
         cached_model,
         needs_model,
         run_case,
     )
-    from needlebot.loop import LoopParams
+    from needlebot.experiment.modelstore import ModelInputs
+    from needlebot.experiment.validate import check_references, check_timing
     from needlebot.plant import SensorParams
 
-    tip_mm = parse_tip_mm(args.tip_mm)
+    if args.target_mm is not None:
+        if args.entry_mm is None:
+            raise UserError("--target-mm needs --entry-mm (the needle's entry point)")
+        tip_mm = parse_tip_mm(args.target_mm, "--target-mm")
+        entry_mm: tuple[float, ...] = parse_tip_mm(args.entry_mm, "--entry-mm")
+    else:
+        if args.entry_mm is not None:
+            raise UserError("--entry-mm goes with --target-mm, not with --tip-mm")
+        tip_mm, entry_mm = parse_tip_mm(args.tip_mm), ()
     delay = _number(args.delay_ms, "--delay-ms")
     if delay < 0:
-        raise ValueError(f"--delay-ms must be >= 0, got {args.delay_ms}")
+        raise UserError(f"--delay-ms must be >= 0, got {args.delay_ms}")
     seed = int(_number(args.seed, "--seed", integer=True))
+    if seed < 0:
+        raise UserError(f"--seed must be a non-negative integer, got {args.seed}")
     duration = _number(args.duration_s, "--duration-s")
-    if duration <= 0:
-        raise ValueError(f"--duration-s must be positive, got {args.duration_s}")
+    if not 0 < duration <= MAX_DURATION_S:
+        raise UserError(f"--duration-s must be in (0, {MAX_DURATION_S:g}] s, got {args.duration_s}")
     tol_mm = _number(args.tolerance_mm, "--tolerance-mm")
+    if tol_mm <= 0:
+        raise UserError(f"--tolerance-mm must be > 0, got {args.tolerance_mm}")
     noise_um = _number(args.noise_um, "--noise-um")
-    if args.controller not in registry.available():
-        raise ValueError(
-            f"unknown controller {args.controller!r}; available: {', '.join(registry.available())}"
-        )
+    if noise_um < 0:
+        raise UserError(f"--noise-um must be >= 0, got {args.noise_um}")
+    registry.info(args.controller)  # unknown names fail here, listing the known ones
     cfg = ExperimentConfig(
         name="reach",
         controllers=(ControllerSpec(label=args.controller),),
         seed=seed,
         delays_ms=(delay,),
         sensors=SensorParams(encoder_noise_m=noise_um * 1e-6),
-        loop=LoopParams(duration_s=duration, command_delay_ms=delay),
-        reference=ReferenceSpec(kind="tip-steps", targets_mm=(tip_mm,)),
+        loop=LoopSpec(duration_s=duration),
+        reference=ReferenceSpec(kind="tip-steps", targets_mm=(tip_mm,), entry_mm=entry_mm),
         video=VideoSpec(enabled=args.video is not None, camera="needle"),
         settle_tolerance_m=tol_mm * 1e-3,
     )
-    # plan first: an unreachable target is reported before any simulation
-    cfg.geometry.inverse(np.asarray(tip_mm) * 1e-3)
-    step_ms = cfg.plant.timestep_s * 1e3
-    if abs(delay / step_ms - round(delay / step_ms)) > 1e-6:
-        # checked here too (run_loop refuses it) so the user hears it before the identification
-        raise ValueError(
-            f"--delay-ms = {args.delay_ms} is not a whole number of physics steps ({step_ms:g} ms)"
-        )
+    # plan and check the timing first: an unreachable target or a delay that is not a whole
+    # number of physics steps is reported before any identification or simulation
+    check_references(cfg)
+    check_timing(cfg)
     model = None
     if needs_model(cfg):
         quiet = (lambda msg: None) if args.json else print
-        model = cached_model(dataclass_for_cache(cfg), log=quiet)
+        # every reach shares one cached model per plant and sensors (identified with seed 0)
+        model = cached_model(dataclasses.replace(ModelInputs.of(cfg), seed=0), log=quiet)
     case = Case(args.controller, delay, tip_mm)
     if args.video is not None:
-        from needlebot.experiment_video import render_case, write_frames
+        from needlebot.experiment.assemble import case_setup
+        from needlebot.experiment.video import render_setup, write_frames
 
-        frames, summary, log = render_case(cfg, case, model, {})
+        frames, _, summary, log = render_setup(case_setup(cfg, case, model), cfg.video)
         write_frames(args.video, frames, cfg.video.fps)
     else:
         summary, log = run_case(cfg, case, model)
@@ -139,18 +167,19 @@ def run(args: argparse.Namespace) -> int:
     tip = log.tip_m[-1]
     out = {
         "target_m": target.tolist(),
+        "entry_m": (np.asarray(entry_mm) * 1e-3).tolist() if entry_mm else None,
         "tip_m": tip.tolist(),
         "error_m": float(np.linalg.norm(tip - target)),
         "q_m": log.blocks_m[-1].tolist(),
         "q_target_m": log.reference_m[-1].tolist(),
-        "settle_time_s": _none_if_nan(summary.get("settle_time_s")),
-        "overshoot_pct": summary.get("overshoot_pct"),
+        "settle_time_s": _none_if_nan(summary.metrics.get("settle_time_s")),
+        "overshoot_pct": summary.metrics.get("overshoot_pct"),
         "controller": args.controller,
         "delay_ms": delay,
         "duration_s": duration,
         "seed": seed,
-        "stopped_early": summary.get("error"),
-        "controller_stats": summary.get("controller_stats", {}),
+        "stopped_early": summary.error,
+        "controller_stats": {**summary.controller_stats, **summary.timing},
     }
     if args.video is not None:
         out["video"] = str(args.video)
@@ -179,13 +208,5 @@ def run(args: argparse.Namespace) -> int:
     return 0 if not out["stopped_early"] else 1
 
 
-def _none_if_nan(x):
+def _none_if_nan(x: float | None) -> float | None:
     return None if x is None or (isinstance(x, float) and math.isnan(x)) else x
-
-
-def dataclass_for_cache(cfg):
-    """The reach config with the fields the identification does not depend on normalised, so
-    every reach shares one cached model per plant."""
-    import dataclasses
-
-    return dataclasses.replace(cfg, seed=0, delays_ms=(0.0,))

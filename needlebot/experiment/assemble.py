@@ -1,0 +1,203 @@
+"""Build and run one case: plant + control context + controller + reference.
+
+The one place a run is put together (the experiment's workers, ``needlebot reach``, the bench
+and the video all come here). :class:`CaseSetup` is everything that determines a case's result;
+it is a frozen dataclass, pickled to the worker processes and hashed for the resume key.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from needlebot.arx import PlantModel
+from needlebot.config import to_plain
+from needlebot.controllers import registry
+from needlebot.controllers.base import ControlContext, Controller
+from needlebot.experiment.result import (
+    DEFAULT_TIMING_STATS,
+    CaseResult,
+    split_metrics,
+    split_stats,
+)
+from needlebot.experiment.spec import (
+    Case,
+    ControllerSpec,
+    ExperimentConfig,
+    LoopSpec,
+    ReferenceSpec,
+)
+from needlebot.kinematics import Geometry
+from needlebot.loop import LoopError, LoopLog, LoopParams, run_loop
+from needlebot.metrics import step_metrics, tracking_metrics
+from needlebot.plant import Plant, PlantParams, SensorParams
+from needlebot.reference import check_reference, hold, paper_sines, sample_times
+
+Observer = Callable[[Plant, int, float], None]
+
+
+@dataclass(frozen=True)
+class CaseSetup:
+    """Everything one case's result depends on (and nothing else: not ``jobs``, not the
+    description, not the other controllers)."""
+
+    case: Case
+    controller: ControllerSpec
+    seed: int
+    geometry: Geometry
+    plant: PlantParams
+    sensors: SensorParams
+    loop: LoopSpec
+    reference: ReferenceSpec
+    settle_tolerance_m: float
+    model: PlantModel | None = None
+    tuned: dict[str, Any] = field(default_factory=dict)
+
+    def key_data(self) -> dict[str, Any]:
+        """Plain data for the resume key (the model by its parameters)."""
+        plain = {
+            name: to_plain(getattr(self, name))
+            for name in (
+                "case",
+                "controller",
+                "seed",
+                "geometry",
+                "plant",
+                "sensors",
+                "loop",
+                "reference",
+                "settle_tolerance_m",
+                "tuned",
+            )
+        }
+        plain["model"] = None if self.model is None else self.model.to_dict()
+        return plain
+
+    @property
+    def settings(self) -> dict[str, Any]:
+        """The controller's settings with tuned values (if any) on top."""
+        return {**self.controller.settings, **self.tuned}
+
+    def loop_params(self) -> LoopParams:
+        return self.loop.params(self.case.delay_ms, self.seed, self.controller.lead_in_s)
+
+
+def case_setup(
+    cfg: ExperimentConfig,
+    case: Case,
+    model: PlantModel | None = None,
+    tuned: dict[str, dict] | None = None,
+) -> CaseSetup:
+    """The :class:`CaseSetup` of ``case`` in ``cfg`` (``tuned``: label -> tuned settings)."""
+    spec = cfg.controller(case.label)
+    return CaseSetup(
+        case=case,
+        controller=spec,
+        seed=cfg.seed,
+        geometry=cfg.geometry,
+        plant=cfg.plant,
+        sensors=cfg.sensors,
+        loop=cfg.loop,
+        reference=cfg.reference,
+        settle_tolerance_m=cfg.settle_tolerance_m,
+        model=model,
+        tuned=dict((tuned or {}).get(case.label, {})),
+    )
+
+
+def make_plant(cfg: ExperimentConfig | CaseSetup) -> Plant:
+    """A fresh physics plant, its sensor noise seeded from the experiment's seed."""
+    return Plant(params=cfg.plant, geometry=cfg.geometry, sensors=cfg.sensors, seed=cfg.seed)
+
+
+def make_context(
+    cfg: ExperimentConfig | CaseSetup, plant: Plant, model: PlantModel | None, delay_ms: float
+) -> ControlContext:
+    """The controller's view of the plant: Ts (s), geometry, limits (rad), delay (s), model."""
+    u_min, u_max = plant.u_limits_rad()
+    return ControlContext(
+        ts_s=cfg.loop.ts_s,
+        geometry=cfg.geometry,
+        m_per_rad=plant.m_per_rad,
+        model=model,
+        delay_s=delay_ms * 1e-3,
+        u_min_rad=u_min,
+        u_max_rad=u_max,
+    )
+
+
+def plan_target(reference: ReferenceSpec, geometry: Geometry, target_mm: Any) -> np.ndarray:
+    """Block coordinates q (4,) (m) for a tip target (mm): along the entry line when given."""
+    tip = np.asarray(target_mm, dtype=float) * 1e-3
+    if reference.entry_mm:
+        return geometry.inverse_line(np.asarray(reference.entry_mm, dtype=float) * 1e-3, tip)
+    return geometry.inverse(tip)
+
+
+def case_reference(
+    cfg: ExperimentConfig | CaseSetup, target_mm: tuple[float, float, float] | None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """(reference (N, 4) m, start q (4,) m, tip target (3,) m or None) for a case."""
+    t = sample_times(cfg.loop.duration_s, cfg.loop.ts_s)
+    g, r = cfg.geometry, cfg.reference
+    if r.kind == "paper-sines":
+        ref = paper_sines(t, r.amplitude_m, r.clip_m)
+        return check_reference(ref, g), ref[0], None
+    start_q = g.inverse(np.asarray(r.start_tip_mm) * 1e-3)
+    q = plan_target(r, g, target_mm)
+    return hold(q, len(t)), start_q, np.asarray(target_mm, dtype=float) * 1e-3
+
+
+def build_controller(setup: CaseSetup, plant: Plant) -> Controller:
+    """The case's controller, built for its context with its (tuned) settings."""
+    ctx = make_context(setup, plant, setup.model, setup.case.delay_ms)
+    return registry.create(setup.controller.registry_name, ctx, **setup.settings)
+
+
+def run_setup(setup: CaseSetup, observer: Observer | None = None) -> tuple[CaseResult, LoopLog]:
+    """Run one case. A run that fails mid-way (LoopError) returns what it recorded, with
+    ``error`` set in the result."""
+    plant = make_plant(setup)
+    ctrl = build_controller(setup, plant)
+    ref, q0, tip_target = case_reference(setup, setup.case.target_mm)
+    error = None
+    try:
+        log = run_loop(plant, ctrl, ref, setup.loop_params(), q0_m=q0, observer=observer)
+    except LoopError as exc:
+        log, error = exc.log, str(exc)
+    metrics: dict[str, float] = {}
+    timing: dict[str, float] = {}
+    if len(log.t_s) > 1:
+        metrics, timing = split_metrics(tracking_metrics(log, setup.geometry))
+        if tip_target is not None:
+            metrics.update(step_metrics(log, tip_target, setup.settle_tolerance_m))
+    timing_names = frozenset(getattr(ctrl, "timing_stats", DEFAULT_TIMING_STATS))
+    stats, stat_times = split_stats(log.stats, timing_names)
+    timing.update(stat_times)
+    timing["wall_time_s"] = log.wall_time_s
+    result = CaseResult(
+        controller=setup.case.label,
+        registry_name=setup.controller.registry_name,
+        delay_ms=setup.case.delay_ms,
+        error=error,
+        samples=len(log.t_s),
+        target_mm=setup.case.target_mm,
+        metrics=metrics,
+        controller_stats=stats,
+        timing=timing,
+    )
+    return result, log
+
+
+def run_case(
+    cfg: ExperimentConfig,
+    case: Case,
+    model: PlantModel | None,
+    tuned: dict[str, dict] | None = None,
+    observer: Observer | None = None,
+) -> tuple[CaseResult, LoopLog]:
+    """Run ``case`` of ``cfg`` (see :func:`run_setup`)."""
+    return run_setup(case_setup(cfg, case, model, tuned), observer)

@@ -1,0 +1,263 @@
+"""The one module that knows the paper: its Table 1, which of its rows a case compares with
+(``registry.info(name).paper_row``), the authors' reference data, and the paper's figures."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from needlebot import atomic
+from needlebot.controllers import registry
+from needlebot.experiment.result import CaseResult
+from needlebot.experiment.spec import Case, ExperimentConfig
+
+#: Table 1 as printed in the paper (std of the y_a error, cm; its PID-0 entry is a typo for
+#: 0.5860). These are the paper's published numbers, shown next to ours.
+PAPER_TABLE1_CM: dict[str, float] = {
+    "Y1-MPC-250": 0.6625,
+    "Y1-MPC-150": 0.4048,
+    "Y1-MPC-50": 0.1512,
+    "Y1-MPC-0": 0.0728,
+    "Y1-pid-250": 1.6730,
+    "Y1-pid-150": 0.7067,
+    "Y1-pid-50": 0.6178,
+    "Y1-pid-0": 0.6860,
+    "Y1-reality-0": 0.1077,
+}
+AUTHORS_TABLE = "authors-table1.csv"
+AUTHORS_RUNS = "authors-mpc-pid-runs.npz"
+
+
+def find_authors_dir(cfg: ExperimentConfig) -> Path | None:
+    """The authors' reference folder if it can be found (cwd, then the repository's parent)."""
+    from needlebot import MODELS_DIR
+
+    for c in (Path(cfg.authors_reference), MODELS_DIR.parent / cfg.authors_reference):
+        if (c / AUTHORS_TABLE).exists():
+            return c
+    return None
+
+
+def authors_table(folder: Path | None) -> dict[str, float] | None:
+    """The authors' data, recomputed (case -> std of the y_a error, cm); None without it."""
+    if folder is None:
+        return None
+    with open(folder / AUTHORS_TABLE, newline="") as f:
+        return {row["case"]: float(row["data_std_cm"]) for row in csv.DictReader(f)}
+
+
+def paper_case(registry_name: str, delay_ms: float) -> str | None:
+    """The paper's Table 1 column a controller at a delay compares with, if any."""
+    row = registry.info(registry_name).paper_row
+    if row is None:
+        return None
+    key = f"Y1-{row}-{delay_ms:g}"
+    return key if key in PAPER_TABLE1_CM else None
+
+
+def table1_rows(results: list[CaseResult], authors: dict[str, float] | None) -> list[dict]:
+    """Our complete rows with the paper's printed value and the authors' data beside them
+    (``authors_data_cm`` is ``"n/a"`` when the authors' folder was not found)."""
+    out = []
+    for r in results:
+        if not r.complete:
+            continue
+        std = r.metrics.get("ya_error_std_cm")
+        key = paper_case(r.registry_name, r.delay_ms)
+        paper = PAPER_TABLE1_CM.get(key) if key else None
+        data: Any = "n/a" if authors is None else (authors.get(key) if key else None)
+        out.append(
+            {
+                "case": f"{r.controller}-{r.delay_ms:g}",
+                "std_cm": std,
+                "var_cm2": r.metrics.get("ya_error_var_cm2"),
+                "tip_rms_mm": r.metrics.get("tip_rms_mm"),
+                "paper_case": key,
+                "paper_cm": paper,
+                "authors_data_cm": data,
+                "ratio_to_paper": None if (std is None or not paper) else std / paper,
+            }
+        )
+    return out
+
+
+def table1_markdown(
+    cfg: ExperimentConfig, results: list[CaseResult], authors_dir: Path | None
+) -> str:
+    """Table 1 of our complete cases, as Markdown."""
+    authors = authors_table(authors_dir)
+    source = (
+        "authors' data = recomputed from the authors' logged runs (its PID-0 is 0.5860: the "
+        "paper's 0.6860 is a typo)."
+        if authors is not None
+        else f"authors' data: n/a (the authors' folder {cfg.authors_reference!r} was not found)."
+    )
+    lines = [
+        f"# Table 1 on MuJoCo physics: {cfg.name}",
+        "",
+        "Std (N-1) of the y_a block error over the run, cm (Table 1's figure; the paper's caption",
+        "says variance, cm², which is its square). Paper = the value printed in the paper;",
+        source,
+        "Ratio = ours / paper.",
+        "",
+        "| case | ours, std (cm) | ours, var (cm²) | tip RMS (mm) | paper case | paper (cm) "
+        "| authors' data (cm) | ours / paper |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+
+    def f(x: Any, spec: str = ".4f") -> str:
+        if isinstance(x, str):
+            return x
+        return "—" if x is None else format(x, spec)
+
+    for t in table1_rows(results, authors):
+        lines.append(
+            f"| {t['case']} | {f(t['std_cm'])} | {f(t['var_cm2'], '.5f')} "
+            f"| {f(t['tip_rms_mm'], '.3f')} | {t['paper_case'] or '—'} | {f(t['paper_cm'])} "
+            f"| {f(t['authors_data_cm'])} | {f(t['ratio_to_paper'], '.3f')} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+# ------------------------------------------------------------------ figures
+def paper_figures(
+    cfg: ExperimentConfig,
+    out: Path,
+    cases: list[Case],
+    results: list[CaseResult],
+    arrays: list[dict[str, np.ndarray]],
+    authors_dir: Path | None,
+) -> dict[str, Path]:
+    """Figures 8-10 of the paper for our complete cases, and the overlay on the authors' runs
+    when their data is there. Each file is written atomically."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    delays = sorted({c.delay_ms for c in cases})
+    labels = list(dict.fromkeys(c.label for c in cases))
+    by_case = {
+        (c.label, c.delay_ms): a
+        for c, r, a in zip(cases, results, arrays, strict=True)
+        if r.complete
+    }
+    colours = dict(zip(labels, plt.rcParams["axes.prop_cycle"].by_key()["color"], strict=False))
+
+    def save(fig: Any, name: str) -> Path:
+        path = out / name
+        with atomic.atomic_path(path) as tmp:
+            fig.savefig(tmp, dpi=100)
+        plt.close(fig)
+        return path
+
+    def grid(title: str, ylabel: str, signal: Any, name: str, with_ref: Any = None) -> Path:
+        fig, axes = plt.subplots(
+            len(delays), 1, figsize=(10, 2.4 * len(delays)), sharex=True, squeeze=False
+        )
+        for ax, d in zip(axes[:, 0], delays, strict=True):
+            drawn_ref = False
+            for label in labels:
+                arr = by_case.get((label, d))
+                if arr is None:
+                    continue
+                if with_ref is not None and not drawn_ref:
+                    ax.plot(arr["t_s"], with_ref(arr), "k--", lw=1.2, label="reference")
+                    drawn_ref = True
+                ax.plot(arr["t_s"], signal(arr), lw=1.0, color=colours[label], label=label)
+            ax.set_title(f"TD = {d:g} ms", fontsize=9)
+            ax.set_ylabel(ylabel)
+            ax.grid(alpha=0.3)
+        axes[0, 0].legend(fontsize=7, ncol=3, loc="upper right")
+        axes[-1, 0].set_xlabel("t (s)")
+        fig.suptitle(title)
+        fig.tight_layout()
+        return save(fig, name)
+
+    files = {
+        "fig8": grid(
+            "Block a, y (paper Fig. 8)",
+            "y_a (cm)",
+            lambda a: a["blocks_m"][:, 1] * 100,
+            "fig8_ya_trajectories.png",
+            with_ref=lambda a: a["reference_m"][:, 1] * 100,
+        )
+    }
+    geom = cfg.geometry
+    files["fig9"] = grid(
+        "Needle tip z (paper Fig. 9)",
+        "tip z (cm)",
+        lambda a: a["tip_m"][:, 2] * 100,
+        "fig9_tip_z.png",
+        with_ref=lambda a: geom.forward(a["reference_m"])[:, 2] * 100,
+    )
+    files["fig10"] = grid(
+        "Error of block a, y (paper Fig. 10)",
+        "y_a error (cm)",
+        lambda a: (a["reference_m"][:, 1] - a["blocks_m"][:, 1]) * 100,
+        "fig10_ya_error.png",
+    )
+    runs = authors_dir / AUTHORS_RUNS if authors_dir else None
+    if runs is not None and runs.exists():
+        files["overlay"] = save(
+            _authors_overlay(runs, delays, cases, by_case, plt), "overlay_authors.png"
+        )
+    return files
+
+
+def _authors_overlay(
+    runs: Path, delays: list[float], cases: list[Case], by_case: dict, plt: Any
+) -> Any:
+    """Our y_a under the paper's MPC and PID next to the authors' logged runs."""
+    with np.load(runs) as z:
+        authors = {k: z[k] for k in z.files}
+    shown = [
+        (label, colour)
+        for label, colour in (
+            ("mpc-paper", "navy"),
+            ("pid-paper", "darkred"),
+            ("mpc-delay-aware", "green"),
+        )
+        if any(c.label == label for c in cases)
+    ]
+    fig, axes = plt.subplots(
+        len(delays), 1, figsize=(10, 2.4 * len(delays)), sharex=True, squeeze=False
+    )
+    for ax, d in zip(axes[:, 0], delays, strict=True):
+        prefix = f"d{d:g}ms__"
+        if prefix + "t_s" in authors:
+            t = authors[prefix + "t_s"]
+            ax.plot(t, authors[prefix + "y1_desired_cm"], "k--", lw=1.0, label="reference")
+            for col, colour, name in (
+                ("y1_mpc_cm", "tab:blue", "MPC"),
+                ("y1_pid_cm", "tab:red", "PID"),
+            ):
+                ax.plot(
+                    t,
+                    authors[prefix + col],
+                    color=colour,
+                    alpha=0.5,
+                    lw=2.5,
+                    label=f"authors' {name}",
+                )
+        for label, colour in shown:
+            a = by_case.get((label, d))
+            if a is not None:
+                ax.plot(
+                    a["t_s"],
+                    a["blocks_m"][:, 1] * 100,
+                    color=colour,
+                    lw=0.9,
+                    label=f"ours: {label}",
+                )
+        ax.set_title(f"TD = {d:g} ms", fontsize=9)
+        ax.set_ylabel("y_a (cm)")
+        ax.grid(alpha=0.3)
+    axes[0, 0].legend(fontsize=7, ncol=3, loc="upper right")
+    axes[-1, 0].set_xlabel("t (s)")
+    fig.suptitle("Our physics runs over the authors' logged runs (block a, y)")
+    fig.tight_layout()
+    return fig

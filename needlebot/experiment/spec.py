@@ -1,0 +1,336 @@
+"""The experiment file's schema (frozen dataclasses) and its list of cases.
+
+An experiment file (``experiments/*.toml``) is loaded into :class:`ExperimentConfig` by
+:func:`load_experiment`; unknown keys and wrong types are errors naming the file line
+(:mod:`needlebot.config`). Its cases are every controller at every delay (and, for step
+experiments, every tip target). Every key is used: a case's command delay comes from the delay
+lists and the loop's random sources are seeded from the experiment's ``seed``, so ``[loop]`` has
+no ``command_delay_ms`` or ``seed`` of its own.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+from needlebot.config import load_config
+from needlebot.errors import UserError
+from needlebot.identification import IdentificationParams
+from needlebot.kinematics import Geometry
+from needlebot.loop import ImagingParams, LoopParams
+from needlebot.plant import PlantParams, SensorParams
+
+#: An experiment name: it names the folder ``results/<name>``, so no path separators.
+_NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*\Z")
+#: Longest simulated run of one case (s): beyond it the logs would not fit in memory.
+MAX_DURATION_S = 3600.0
+#: Most cases in one experiment.
+MAX_CASES = 10_000
+
+
+def check_name(name: str, what: str = "name") -> str:
+    """``name`` if it is a plain name (letters, digits, ``._-``, no ``/``, not ``..``)."""
+    if not _NAME_RE.match(name) or name in (".", ".."):
+        raise UserError(
+            f"{what} = {name!r} must be a plain name (letters, digits, '.', '_', '-'; "
+            "no '/', no '..', not absolute): it names the output folder"
+        )
+    return name
+
+
+@dataclass(frozen=True)
+class ControllerSpec:
+    """One controller of an experiment.
+
+    Attributes:
+        label: the case name in results (e.g. ``"pid-tuned"``); unique within the experiment.
+        name: the registry name (``needlebot.controllers.registry``); defaults to ``label``.
+        settings: keyword settings for the controller's factory (checked against the
+            controller's declared settings type before any run).
+        delays_ms: delays to run this controller at; empty: the experiment's ``delays_ms``.
+        tune: tune the controller's declared search space on the physics (delay 0, the
+            experiment's reference) before the runs, starting from ``settings``; the search is
+            written to tuning.json.
+        lead_in_s: this controller's lead-in (s) before t = 0 (see ``LoopParams.lead_in_s``);
+            negative: the experiment's ``loop.lead_in_s``.
+        supplementary: a variant shown for comparison: its rows go to ``results.json``'s
+            ``supplementary_cases`` (``cases`` keeps the experiment's main controllers) and are
+            still in every table and figure.
+    """
+
+    label: str
+    name: str = ""
+    settings: dict[str, Any] = field(default_factory=dict)
+    delays_ms: tuple[float, ...] = ()
+    tune: bool = False
+    lead_in_s: float = -1.0
+    supplementary: bool = False
+
+    def __post_init__(self) -> None:
+        check_name(self.label, "controllers.label")
+        if not math.isfinite(self.lead_in_s):
+            raise UserError(f"lead_in_s must be finite, got {self.lead_in_s!r}")
+
+    @property
+    def registry_name(self) -> str:
+        return self.name or self.label
+
+
+@dataclass(frozen=True)
+class ReferenceSpec:
+    """The reference the cases track.
+
+    Attributes:
+        kind: ``"paper-sines"`` (block coordinates) or ``"tip-steps"`` (a step from
+            ``start_tip_mm`` to each of ``targets_mm``).
+        amplitude_m, clip_m: sine amplitude and clip (m), paper-sines only.
+        targets_mm: tip targets (mm) for tip-steps.
+        start_tip_mm: tip position (mm) at rest before each step.
+        entry_mm: tip-steps only: when given, each target is reached with the needle along the
+            line from this entry point (mm) to the target (``Geometry.inverse_line``); when
+            empty, the planner's default needle pose (``Geometry.inverse``).
+    """
+
+    kind: Literal["paper-sines", "tip-steps"] = "paper-sines"
+    amplitude_m: float = 0.0185
+    clip_m: float = 0.02
+    targets_mm: tuple[tuple[float, float, float], ...] = ()
+    start_tip_mm: tuple[float, float, float] = (0.0, 0.0, -50.0)
+    entry_mm: tuple[float, ...] = ()
+
+    def __post_init__(self) -> None:
+        if self.entry_mm and len(self.entry_mm) != 3:
+            raise UserError(f"entry_mm needs 3 coordinates, got {len(self.entry_mm)}")
+        values = [self.amplitude_m, self.clip_m, *self.start_tip_mm, *self.entry_mm]
+        values += [v for t in self.targets_mm for v in t]
+        if not all(math.isfinite(v) for v in values):
+            raise UserError("reference values must be finite numbers")
+
+
+@dataclass(frozen=True)
+class VideoSpec:
+    """The experiment's video (written unless ``--no-video``).
+
+    Attributes:
+        enabled: write a video at all.
+        cases: the cases shown, as ``"label@delay_ms"``; two cases are put side by side.
+        path: the MP4 path (relative to the current directory); ``{name}`` is the experiment name.
+        camera: model camera to render from.
+        width, height: frame size of each case (px, even, 16..4096).
+        fps: frames per second (1..240).
+        shadows: render shadows (slower).
+    """
+
+    enabled: bool = True
+    cases: tuple[str, ...] = ()
+    path: str = "renders/{name}.mp4"
+    camera: str = "needle"
+    width: int = 640
+    height: int = 480
+    fps: float = 30.0
+    shadows: bool = True
+
+    def __post_init__(self) -> None:
+        for key in ("width", "height"):
+            v = getattr(self, key)
+            if not 16 <= v <= 4096 or v % 2:
+                raise UserError(f"video.{key} = {v} must be an even number of px in 16..4096")
+        if not (math.isfinite(self.fps) and 1.0 <= self.fps <= 240.0):
+            raise UserError(f"video.fps = {self.fps!r} must be in 1..240")
+        if not self.path.endswith(".mp4"):
+            raise UserError(f"video.path = {self.path!r} must end in .mp4")
+        for text in self.cases:
+            parse_video_case(text)
+
+
+def parse_video_case(text: str) -> tuple[str, float]:
+    """``"label@delay_ms"`` -> (label, delay in ms)."""
+    label, sep, delay = text.rpartition("@")
+    if not sep or not label:
+        raise UserError(f"video case {text!r} must look like 'label@delay_ms', e.g. 'mpc@250'")
+    try:
+        value = float(delay)
+    except ValueError:
+        raise UserError(f"video case {text!r}: delay {delay!r} is not a number of ms") from None
+    if not math.isfinite(value):
+        raise UserError(f"video case {text!r}: delay must be finite")
+    return label, value
+
+
+@dataclass(frozen=True)
+class LoopSpec:
+    """Timing of each run of an experiment (the loop settings that are not per case).
+
+    Attributes:
+        ts_s: control period (s); a whole number of physics steps.
+        duration_s: run length (s), at most :data:`MAX_DURATION_S`.
+        measurement_delay_ms, measurement_jitter_ms, imaging, lead_in_s: as in
+            :class:`needlebot.loop.LoopParams`.
+    """
+
+    ts_s: float = 0.01
+    duration_s: float = 10.0
+    measurement_delay_ms: float = 0
+    measurement_jitter_ms: float = 0
+    imaging: ImagingParams = field(default_factory=ImagingParams)
+    lead_in_s: float = 0.0
+
+    def __post_init__(self) -> None:
+        for key in ("ts_s", "duration_s"):
+            v = getattr(self, key)
+            if not (math.isfinite(v) and v > 0):
+                raise UserError(f"loop.{key} must be a positive finite number of s, got {v!r}")
+        if self.duration_s > MAX_DURATION_S:
+            raise UserError(
+                f"loop.duration_s = {self.duration_s:g} s is beyond the {MAX_DURATION_S:g} s limit"
+            )
+        if not (math.isfinite(self.lead_in_s) and 0 <= self.lead_in_s <= MAX_DURATION_S):
+            raise UserError(f"loop.lead_in_s must be in 0..{MAX_DURATION_S:g} s")
+        self.params(0.0, 0)  # the loop's own checks (delay limits), with the key in the message
+
+    def params(self, command_delay_ms: float, seed: int, lead_in_s: float = -1.0) -> LoopParams:
+        """The :class:`LoopParams` of one case (its delay, the experiment's seed)."""
+        try:
+            return LoopParams(
+                ts_s=self.ts_s,
+                duration_s=self.duration_s,
+                command_delay_ms=command_delay_ms,
+                measurement_delay_ms=self.measurement_delay_ms,
+                measurement_jitter_ms=self.measurement_jitter_ms,
+                imaging=self.imaging,
+                lead_in_s=self.lead_in_s if lead_in_s < 0 else lead_in_s,
+                seed=seed,
+            )
+        except ValueError as exc:
+            raise UserError(f"loop: {exc}") from None
+
+
+@dataclass(frozen=True)
+class ExperimentConfig:
+    """A whole experiment (see ``experiments/paper_table1.toml`` for a commented example).
+
+    Attributes:
+        name: a plain name, used for the default output folder ``results/<name>``.
+        description: free text for the report.
+        seed: seeds the plant's sensor noise, the loop's random sources and the identification.
+        delays_ms: command transport delays (ms) at which each controller runs (not empty).
+        jobs: parallel worker processes (the command line's ``--jobs`` overrides).
+        geometry, plant, sensors: the robot (SI; see docs/plant.md).
+        identification: identification settings (docs/identification.md).
+        loop: timing of each run (Ts, duration); the delay comes from the case.
+        reference: what the cases track.
+        controllers: the controllers compared.
+        video: the video of selected cases.
+        settle_tolerance_m: tip error band for settling time (m), tip-steps only.
+        authors_reference: folder with the authors' data (authors-table1.csv, runs .npz), used
+            for comparison when present; relative paths are tried from the current directory
+            and from the repository's parent.
+    """
+
+    name: str
+    controllers: tuple[ControllerSpec, ...]
+    description: str = ""
+    seed: int = 0
+    delays_ms: tuple[float, ...] = (0.0,)
+    jobs: int = 2
+    geometry: Geometry = field(default_factory=Geometry)
+    plant: PlantParams = field(default_factory=PlantParams)
+    sensors: SensorParams = field(default_factory=SensorParams)
+    identification: IdentificationParams = field(default_factory=IdentificationParams)
+    loop: LoopSpec = field(default_factory=LoopSpec)
+    reference: ReferenceSpec = field(default_factory=ReferenceSpec)
+    video: VideoSpec = field(default_factory=VideoSpec)
+    settle_tolerance_m: float = 0.05e-3
+    authors_reference: str = "../shared/reference"
+
+    def __post_init__(self) -> None:
+        if isinstance(self.loop, LoopParams):  # the library API may pass the loop's own params
+            lp = self.loop
+            if lp.command_delay_ms or lp.seed:
+                raise UserError(
+                    "an experiment's loop has no command_delay_ms or seed: the delay comes from "
+                    "delays_ms and the seed from the experiment's seed"
+                )
+            spec = LoopSpec(**{f.name: getattr(lp, f.name) for f in dataclasses.fields(LoopSpec)})
+            object.__setattr__(self, "loop", spec)
+        check_name(self.name)
+        if self.seed < 0:
+            raise UserError(f"seed = {self.seed} must be a non-negative integer")
+        if not 0 <= self.jobs <= 256:
+            raise UserError(f"jobs = {self.jobs} must be in 0..256 (0 = every CPU)")
+        labels = [c.label for c in self.controllers]
+        if not labels:
+            raise UserError("an experiment needs at least one [[controllers]] entry")
+        dup = sorted({x for x in labels if labels.count(x) > 1})
+        if dup:
+            raise UserError(f"controller labels must be unique; repeated: {', '.join(dup)}")
+        if self.reference.kind == "tip-steps" and not self.reference.targets_mm:
+            raise UserError("reference.kind = 'tip-steps' needs reference.targets_mm")
+        if not self.delays_ms:
+            raise UserError("delays_ms = [] has no delay to run at; give at least one, e.g. [0]")
+        if not (math.isfinite(self.settle_tolerance_m) and self.settle_tolerance_m > 0):
+            raise UserError(f"settle_tolerance_m = {self.settle_tolerance_m!r} must be > 0")
+        for spec in self.controllers:
+            for key, delays in (("delays_ms", self.delays_ms), ("delays_ms", spec.delays_ms)):
+                for d in delays:
+                    if not (math.isfinite(d) and d >= 0):
+                        raise UserError(f"{key} must be non-negative numbers of ms, got {d}")
+        n = len(cases(self))
+        if n > MAX_CASES:
+            raise UserError(f"the experiment has {n} cases, beyond the {MAX_CASES} limit")
+
+    def controller(self, label: str) -> ControllerSpec:
+        """The controller spec labelled ``label``."""
+        for spec in self.controllers:
+            if spec.label == label:
+                return spec
+        raise UserError(f"no controller labelled {label!r}")
+
+
+@dataclass(frozen=True)
+class Case:
+    """One run: a controller at a delay (and a tip target for step experiments)."""
+
+    label: str
+    delay_ms: float
+    target_mm: tuple[float, float, float] | None = None
+
+    @property
+    def key(self) -> str:
+        """File-name key of the case's result, e.g. ``mpc-paper_250ms`` or
+        ``pid_0ms_tip_10_0_-40``."""
+        key = f"{self.label}_{self.delay_ms:g}ms"
+        if self.target_mm is not None:
+            key += "_tip_" + "_".join(f"{v:g}" for v in self.target_mm)
+        return key
+
+    @property
+    def video_name(self) -> str:
+        return f"{self.label}@{self.delay_ms:g}"
+
+
+def load_experiment(path: str | Path) -> ExperimentConfig:
+    """Load and validate an experiment file (errors name the key and the file line)."""
+    return load_config(ExperimentConfig, path)
+
+
+def cases(cfg: ExperimentConfig) -> list[Case]:
+    """Every case of the experiment, in report order (controller, then delay, then target)."""
+    out = []
+    targets = list(cfg.reference.targets_mm) if cfg.reference.kind == "tip-steps" else [None]
+    for spec in cfg.controllers:
+        for delay in spec.delays_ms or cfg.delays_ms:
+            for target in targets:
+                out.append(
+                    Case(spec.label, float(delay), None if target is None else tuple(target))
+                )
+    return out
+
+
+def first_target(cfg: ExperimentConfig) -> tuple[float, float, float] | None:
+    """The first tip target of a step experiment, None for paper-sines."""
+    return tuple(cfg.reference.targets_mm[0]) if cfg.reference.kind == "tip-steps" else None
