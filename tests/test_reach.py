@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 
 from needlebot.cli import main
+from needlebot.experiment.modelstore import CACHE_ENV
 from needlebot.kinematics import Geometry
-from needlebot.model_cache import CACHE_ENV
 
 REQUIRED_KEYS = ("target_m", "tip_m", "error_m", "q_m", "settle_time_s", "controller", "delay_ms")
 TOLERANCE_M = 0.05e-3
@@ -23,11 +23,8 @@ KINEMATICS_TOL_M = 0.01e-3
 
 
 @pytest.fixture(autouse=True)
-def cache(tmp_path_factory, monkeypatch):
-    """Identified models go to a per-session temporary cache, never to the home directory."""
-    path = tmp_path_factory.getbasetemp() / "needlebot-cache"
-    monkeypatch.setenv(CACHE_ENV, str(path))
-    return path
+def cache(model_cache):
+    return model_cache
 
 
 def target_mm(seed: int) -> tuple[float, float, float]:
@@ -69,7 +66,8 @@ def test_json_report(capsys, controller, delay_ms, duration_s):
     np.testing.assert_allclose(target, np.round(tip, 4) * 1e-3, rtol=0, atol=1e-12)
     tip_m, q_m = np.asarray(res["tip_m"]), np.asarray(res["q_m"])
     assert tip_m.shape == (3,) and q_m.shape == (4,)
-    assert res["error_m"] == pytest.approx(np.linalg.norm(tip_m - target), rel=1e-12)
+    # the tip is where we asked for it (the target as typed, not as the CLI reports it)
+    assert np.abs(tip_m - np.asarray(tip) * 1e-3).max() < TOLERANCE_M
     assert res["error_m"] < TOLERANCE_M
     # the reported tip is the physics tip of the reported carriages
     assert np.linalg.norm(Geometry().forward(q_m) - tip_m) < KINEMATICS_TOL_M
@@ -100,7 +98,12 @@ def test_human_summary(capsys):
         (["--tip-mm=26,-14,-43", "--delay-ms=1001"], ["1000 ms"]),
         (["--tip-mm=26,-14,-43", "--delay-ms=0.5"], ["--delay-ms", "whole"]),
         (["--tip-mm=26,-14,-43", "--controller=nope"], ["unknown controller 'nope'", "mpc"]),
-        (["--tip-mm=26,-14,-43", "--duration-s=0"], ["--duration-s", "positive"]),
+        (["--tip-mm=26,-14,-43", "--duration-s=0"], ["--duration-s", "(0, 600]"]),
+        (["--tip-mm=26,-14,-43", "--duration-s=1e12"], ["--duration-s", "600"]),
+        (["--tip-mm=26,-14,-43", "--seed=-1"], ["--seed", "non-negative"]),
+        (["--target-mm=26,-14,-43"], ["--target-mm needs --entry-mm"]),
+        (["--tip-mm=26,-14,-43", "--entry-mm=0,0,20"], ["--entry-mm", "--target-mm"]),
+        (["--target-mm=26,-14,-43", "--entry-mm=26,-14,-43"], ["horizontal"]),
     ],
 )
 def test_bad_input_exits_2_with_one_line(capsys, cache, argv, words):
@@ -135,19 +138,31 @@ def test_bad_target_in_a_subprocess(tmp_path):
     assert not (tmp_path / "cache").exists()
 
 
-@pytest.fixture()
-def gl_backend():
-    """The GL backend for --video; skips only on a machine without one, and never under CI."""
-    from needlebot import render
+def test_entry_line_reach_puts_the_needle_on_the_line(capsys):
+    entry_mm, target_mm_ = (5.0, -3.0, 20.0), (12.0, -6.0, -45.0)
+    res = reach_json(
+        capsys,
+        "--entry-mm=" + ",".join(map(str, entry_mm)),
+        "--target-mm=" + ",".join(map(str, target_mm_)),
+        "--controller=pid",
+        "--duration-s=1.5",
+    )
+    tip_m, q_m = np.asarray(res["tip_m"]), np.asarray(res["q_m"])
+    e, g = np.asarray(entry_mm) * 1e-3, np.asarray(target_mm_) * 1e-3
+    # the physics tip is on the entry -> target line
+    u = (g - e) / np.linalg.norm(g - e)
+    assert np.linalg.norm((tip_m - e) - np.dot(tip_m - e, u) * u) < TOLERANCE_M
+    # the needle is the line through block a's pivot (z = d) and block b's (z = 0): the entry
+    # point lies on it, off it by less than the reach tolerance
+    d = Geometry().d
+    pa, pb = np.array([q_m[0], q_m[1], d]), np.array([q_m[2], q_m[3], 0.0])
+    direction = (pa - pb) / np.linalg.norm(pa - pb)
+    off = (e - pb) - np.dot(e - pb, direction) * direction
+    assert np.linalg.norm(off) < 5 * TOLERANCE_M
+    assert res["entry_m"] == pytest.approx(list(e))
 
-    try:
-        return render.select_gl_backend()
-    except render.GLBackendError as exc:
-        if os.environ.get("CI"):
-            pytest.fail(f"CI must provide a GL backend for headless rendering: {exc}")
-        pytest.skip(f"no OpenGL backend for headless rendering on this machine: {exc}")
 
-
+@pytest.mark.gl
 def test_video_writes_an_mp4(capsys, tmp_path, gl_backend):
     path = tmp_path / "reach.mp4"
     res = reach_json(

@@ -1,4 +1,5 @@
-"""The job runner: order, parallel == inline, resume, failures, atomic files, seeds."""
+"""The job runner: order, parallel == inline, resume, failures, damaged files, workers that die
+with their parent."""
 
 from __future__ import annotations
 
@@ -18,10 +19,6 @@ from needlebot.runner import (
     ARRAYS_KEY,
     Job,
     JobsFailed,
-    atomic_savez,
-    atomic_write_json,
-    atomic_write_text,
-    derive_seed,
     load_result,
     run_jobs,
 )
@@ -43,7 +40,7 @@ def square_worker(job: Job) -> dict:
         raise KeyboardInterrupt
     if p.fail:
         raise ValueError(f"bad value {p.value}\nsecond line")
-    rng = np.random.default_rng(derive_seed(7, job.key))
+    rng = np.random.default_rng([7, int(p.value)])
     return {
         "square": p.value**2,
         "noise": float(rng.normal()),
@@ -54,7 +51,15 @@ def square_worker(job: Job) -> dict:
 
 
 def seed_worker(job: Job) -> dict:
-    return {"seed": derive_seed(*job.payload)}
+    return {"seed": int(job.payload)}
+
+
+def sleep_worker(job: Job) -> dict:
+    import time
+
+    Path(job.payload).write_text(str(os.getpid()))
+    time.sleep(60)
+    return {}
 
 
 def make_jobs(calls: Path, n: int = 4, fail: tuple[int, ...] = ()) -> list[Job]:
@@ -169,50 +174,119 @@ def test_interrupt_keeps_completed_files_and_reraises(
         assert not (out / "runs/job-5.json").exists()  # pending work was not started
 
 
-def test_atomic_writers(tmp_path: Path) -> None:
-    atomic_write_text(tmp_path / "sub/a.txt", "hello")
-    atomic_write_json(
-        tmp_path / "b.json", {"x": np.arange(2), "y": np.float32(0.5), "z": (float("inf"), 1)}
-    )
-    atomic_savez(tmp_path / "c.npz", q=np.eye(2))
-    assert (tmp_path / "sub/a.txt").read_text() == "hello"
-    assert json.loads((tmp_path / "b.json").read_text()) == {"x": [0, 1], "y": 0.5, "z": [None, 1]}
-    with np.load(tmp_path / "c.npz") as npz:
-        np.testing.assert_array_equal(npz["q"], np.eye(2))
-    with pytest.raises(TypeError):
-        atomic_write_json(tmp_path / "d.json", {"x": object()})
-    assert not (tmp_path / "d.json").exists()
-    assert no_temp_files(tmp_path)
-    assert load_result(tmp_path, "missing") is None
+def test_damaged_stored_result_is_recomputed_with_a_warning(
+    tmp_path: Path, calls: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "out"
+    jobs = make_jobs(calls, n=3)
+    run_jobs(jobs, square_worker, out, progress=False)
+    npz = out / "runs/job-1.npz"
+    npz.write_bytes(npz.read_bytes()[:40])  # truncated, as by a kill during a copy
+    (out / "runs/job-2.json").write_text('{"key": "job-2", "res')
+    capsys.readouterr()
+    results = run_jobs(jobs, square_worker, out, progress=False)
+    err = capsys.readouterr().err
+    assert f"cannot read {npz}" in err and "job-2.json" in err
+    assert calls_of(calls) == ["job-0", "job-1", "job-1", "job-2", "job-2"]
+    assert [r["square"] for r in results] == [0.0, 1.0, 4.0]
 
 
-def test_derive_seed_stable_across_processes_and_distinct(tmp_path: Path) -> None:
-    labels = [
-        (1, "mpc", 250),
-        (1, "mpc", 50),
-        (1, "pid", 250),
-        (2, "mpc", 250),
-        (1, "1"),
-        (1, 1),
-        (1,),
-    ]
-    seeds = [derive_seed(*args) for args in labels]
-    assert len(set(seeds)) == len(seeds)
-    assert all(0 <= s < 2**63 for s in seeds)
-    jobs = [Job(f"s{i}", args) for i, args in enumerate(labels)]
-    results = run_jobs(jobs, seed_worker, tmp_path, n_jobs=2, progress=False)
-    assert [r["seed"] for r in results] == seeds
-    # and in a fresh interpreter with a different hash seed
-    code = "from needlebot.runner import derive_seed; print(derive_seed(1, 'mpc', 250))"
-    env = {**os.environ, "PYTHONHASHSEED": "12345"}
-    out = subprocess.run(
-        [sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True
+def test_resume_key_is_the_key_data_not_the_payload(tmp_path: Path, calls: Path) -> None:
+    out = tmp_path / "out"
+    first = [Job("a", Payload(1.0, str(calls)), key_data={"value": 1.0})]
+    run_jobs(first, square_worker, out, progress=False)
+    # another payload field that does not determine the result: reused
+    other = [Job("a", Payload(1.0, str(calls), fail=True), key_data={"value": 1.0})]
+    assert run_jobs(other, square_worker, out, progress=False)[0]["square"] == 1.0
+    assert calls_of(calls) == ["a"]
+    record = json.loads((out / "runs/a.json").read_text())
+    assert record["config"] == {"value": 1.0}
+    assert record["config_hash"] == stable_hash({"value": 1.0})
+
+
+def test_failure_message_is_one_line(tmp_path: Path, calls: Path) -> None:
+    jobs = make_jobs(calls, n=6, fail=(0, 1, 2, 3, 4))
+    with pytest.raises(JobsFailed) as info:
+        run_jobs(jobs, square_worker, tmp_path, progress=False)
+    text = str(info.value)
+    assert "\n" not in text and "and 2 more" in text and text.startswith("5 of 6 jobs failed")
+
+
+PARENT_SCRIPT = """
+import sys, time
+from pathlib import Path
+sys.path.insert(0, {tests!r})
+from needlebot.cli import _terminate_as_interrupt
+import signal
+from needlebot.runner import Job, run_jobs
+from test_runner import sleep_worker
+if __name__ == "__main__":
+    signal.signal(signal.SIGTERM, _terminate_as_interrupt)
+    jobs = [Job(f"j{{i}}", str(Path({pids!r}) / f"{{i}}.pid")) for i in range(2)]
+    try:
+        run_jobs(jobs, sleep_worker, {out!r}, n_jobs=2, progress=False)
+    except KeyboardInterrupt:
+        print("interrupted", flush=True)
+        sys.exit(130)
+"""
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    status = Path(f"/proc/{pid}/status")
+    return not (status.exists() and "State:\tZ" in status.read_text())
+
+
+def _start_parent(tmp_path: Path) -> tuple[subprocess.Popen, list[int]]:
+    import time
+
+    pids = tmp_path / "pids"
+    pids.mkdir()
+    script = PARENT_SCRIPT.format(
+        tests=str(Path(__file__).parent), pids=str(pids), out=str(tmp_path / "out")
     )
-    assert int(out.stdout) == seeds[0]
-    with pytest.raises(ValueError):
-        derive_seed(-1, "a")
-    with pytest.raises(ValueError):
-        derive_seed(1, 1.5)  # type: ignore[arg-type]
+    proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60
+    while len(list(pids.iterdir())) < 2:
+        assert time.monotonic() < deadline, "workers did not start"
+        time.sleep(0.1)
+    time.sleep(0.2)
+    return proc, [int(p.read_text()) for p in pids.iterdir()]
+
+
+def _wait_gone(pids: list[int], timeout_s: float) -> bool:
+    import time
+
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if not any(_alive(p) for p in pids):
+            return True
+        time.sleep(0.1)
+    return False
+
+
+@pytest.mark.slow
+def test_sigterm_stops_the_workers_like_ctrl_c(tmp_path: Path) -> None:
+    import signal
+
+    proc, workers = _start_parent(tmp_path)
+    proc.send_signal(signal.SIGTERM)
+    stdout, _ = proc.communicate(timeout=30)
+    assert proc.returncode == 130 and "interrupted" in stdout
+    assert _wait_gone(workers, 10)
+
+
+@pytest.mark.slow
+def test_workers_do_not_outlive_a_killed_parent(tmp_path: Path) -> None:
+    import signal
+
+    proc, workers = _start_parent(tmp_path)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(timeout=10)
+    assert _wait_gone(workers, 15)
 
 
 def test_bad_jobs_are_rejected(tmp_path: Path, calls: Path) -> None:

@@ -36,7 +36,8 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     where.add_argument(
         "--target-mm",
         metavar="X,Y,Z",
-        help="tip target in mm with the needle along the line from --entry-mm to it",
+        help="a point (mm) the needle points at: the needle is put on the line from --entry-mm "
+        "through it, its tip where its length puts it on that line",
     )
     p.add_argument(
         "--entry-mm",
@@ -146,7 +147,10 @@ def run(args: argparse.Namespace) -> int:
     # plan and check the timing first: an unreachable target or a delay that is not a whole
     # number of physics steps is reported before any identification or simulation
     check_references(cfg)
-    check_timing(cfg)
+    try:
+        check_timing(cfg)
+    except UserError as exc:
+        raise UserError(f"--delay-ms = {args.delay_ms}: {exc}") from None
     model = None
     if needs_model(cfg):
         quiet = (lambda msg: None) if args.json else print
@@ -163,11 +167,15 @@ def run(args: argparse.Namespace) -> int:
         summary, log = run_case(cfg, case, model)
     if args.log is not None:
         log.save_npz(args.log)
-    target = np.asarray(tip_mm) * 1e-3
+    from needlebot.experiment import case_reference
+
+    target = case_reference(cfg, tip_mm)[2]  # on an entry line: where the line puts the tip
+    assert target is not None
     tip = log.tip_m[-1]
     out = {
         "target_m": target.tolist(),
         "entry_m": (np.asarray(entry_mm) * 1e-3).tolist() if entry_mm else None,
+        "line_target_m": (np.asarray(tip_mm) * 1e-3).tolist() if entry_mm else None,
         "tip_m": tip.tolist(),
         "error_m": float(np.linalg.norm(tip - target)),
         "q_m": log.blocks_m[-1].tolist(),

@@ -140,7 +140,8 @@ def plan_target(reference: ReferenceSpec, geometry: Geometry, target_mm: Any) ->
 def case_reference(
     cfg: ExperimentConfig | CaseSetup, target_mm: tuple[float, float, float] | None
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
-    """(reference (N, 4) m, start q (4,) m, tip target (3,) m or None) for a case."""
+    """(reference (N, 4) m, start q (4,) m, tip target (3,) m or None) for a case. With an
+    entry line, the tip target is the planned tip on that line."""
     t = sample_times(cfg.loop.duration_s, cfg.loop.ts_s)
     g, r = cfg.geometry, cfg.reference
     if r.kind == "paper-sines":
@@ -148,7 +149,9 @@ def case_reference(
         return check_reference(ref, g), ref[0], None
     start_q = g.inverse(np.asarray(r.start_tip_mm) * 1e-3)
     q = plan_target(r, g, target_mm)
-    return hold(q, len(t)), start_q, np.asarray(target_mm, dtype=float) * 1e-3
+    # along an entry line the tip ends where the needle's length puts it on that line
+    tip = g.forward(q) if r.entry_mm else np.asarray(target_mm, dtype=float) * 1e-3
+    return hold(q, len(t)), start_q, tip
 
 
 def build_controller(setup: CaseSetup, plant: Plant) -> Controller:

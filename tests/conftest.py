@@ -1,0 +1,64 @@
+"""Shared fixtures and marks.
+
+Marks: ``slow`` (a test that runs whole experiments or kills processes; deselect with
+``-m "not slow"``), ``gl`` (needs a headless OpenGL back end; the ``gl_backend`` fixture skips
+without one, and fails under CI).
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pytest
+
+from needlebot.arx import ARXModel, PlantModel
+from needlebot.experiment.modelstore import CACHE_ENV
+from needlebot.plant import PlantParams
+
+#: Control period of the surrogate models (s).
+SURROGATE_TS_S = 0.01
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    config.addinivalue_line("markers", "slow: runs experiments or whole processes (seconds)")
+    config.addinivalue_line("markers", "gl: needs a headless OpenGL back end")
+
+
+def surrogate_axis(gain: float, poles: tuple[float, float] = (0.3, 0.1), nk: int = 1) -> ARXModel:
+    """A 2nd-order ARX axis with poles ``poles`` and static gain ``gain`` (m/rad)."""
+    a = np.array([-(poles[0] + poles[1]), poles[0] * poles[1]])
+    return ARXModel(a=a, b=np.array([gain * (1 + a.sum())]), nk=nk, ts_s=SURROGATE_TS_S)
+
+
+def surrogate_plant_model(gain: float | None = None, **kw: object) -> PlantModel:
+    """Four identical surrogate axes (default gain: the plant's m per rad), so that tests need
+    no identification run."""
+    g = PlantParams().m_per_rad if gain is None else gain
+    return PlantModel(axes=tuple(surrogate_axis(g, **kw) for _ in range(4)), ts_s=SURROGATE_TS_S)  # type: ignore[arg-type]
+
+
+@pytest.fixture()
+def surrogate_model() -> PlantModel:
+    return surrogate_plant_model()
+
+
+@pytest.fixture(scope="session")
+def gl_backend() -> str:
+    """The GL back end; skips only when the machine has none, and never under CI."""
+    from needlebot import render
+
+    try:
+        return render.select_gl_backend()
+    except render.GLBackendError as exc:
+        if os.environ.get("CI"):
+            pytest.fail(f"CI must provide a GL backend for headless rendering: {exc}")
+        pytest.skip(f"no OpenGL backend for headless rendering on this machine: {exc}")
+
+
+@pytest.fixture()
+def model_cache(tmp_path_factory: pytest.TempPathFactory, monkeypatch: pytest.MonkeyPatch):
+    """Identified models go to a per-session temporary cache, never to the home directory."""
+    path = tmp_path_factory.getbasetemp() / "needlebot-cache"
+    monkeypatch.setenv(CACHE_ENV, str(path))
+    return path
