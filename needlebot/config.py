@@ -202,9 +202,9 @@ def _convert_union(tp: Any, args: tuple, value: Any, path: str, ctx: _Ctx) -> An
         except ConfigError as exc:
             errors.append(exc)
     # a table that failed inside a dataclass arm has a more useful message than "must be X or Y"
-    for exc in errors:
-        if isinstance(value, Mapping) and exc.key != path:
-            raise exc
+    for err in errors:
+        if isinstance(value, Mapping) and err.key != path:
+            raise err
     raise ctx.error(path, f"'{path}' must be {_describe_type(tp)}, got {_describe_value(value)}")
 
 

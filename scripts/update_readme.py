@@ -18,6 +18,8 @@ import re
 import sys
 from pathlib import Path
 
+from needlebot import atomic
+
 ROOT = Path(__file__).resolve().parent.parent
 
 
@@ -33,7 +35,7 @@ def main(argv: list[str]) -> int:
             "",
             f"Measured by the run that wrote `results/{results.name}/`: "
             f"wall time {timing['total_s']:.1f} s in all (identification "
-            f"{timing['identification_s']:.1f} s, PID tuning {timing['tuning_s']:.1f} s, "
+            f"{timing['identification_s']:.1f} s, tuning {timing['tuning_s']:.1f} s, "
             f"runs {timing['runs_s']:.1f} s, report {timing['report_s']:.1f} s, video "
             f"{timing['video_s']:.1f} s).",
         ]
@@ -64,7 +66,7 @@ def main(argv: list[str]) -> int:
         )
         if n == 1:
             print(f"pasted the summary of {steps}")
-    readme.write_text(new)
+    atomic.write_text(readme, new)
     img = ROOT / "docs" / "img"
     img.mkdir(parents=True, exist_ok=True)
     from PIL import Image
@@ -76,7 +78,8 @@ def main(argv: list[str]) -> int:
         if src.exists():
             im = Image.open(src).convert("RGB")
             im = im.resize((width, round(im.height * width / im.width)), Image.LANCZOS)
-            im.quantize(colors=128, method=Image.Quantize.MEDIANCUT).save(dst, optimize=True)
+            with atomic.atomic_path(dst) as tmp:
+                im.quantize(colors=128, method=Image.Quantize.MEDIANCUT).save(tmp, optimize=True)
             print(f"wrote {dst}")
     print("updated README.md")
     return 0

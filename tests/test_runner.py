@@ -19,7 +19,6 @@ from needlebot.runner import (
     ARRAYS_KEY,
     Job,
     JobsFailed,
-    load_result,
     run_jobs,
 )
 

@@ -52,15 +52,19 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 def run(args: argparse.Namespace) -> int:
     from needlebot.bench import BenchParams, format_report, run_bench
     from needlebot.controllers.qp import available_backends
+    from needlebot.errors import UserError
 
     backends = tuple(b.strip() for b in args.backends.split(",") if b.strip())
     unknown = [b for b in backends if b not in available_backends()]
     if unknown:
-        raise ValueError(
+        raise UserError(
             f"unknown QP back end(s) {', '.join(unknown)}; installed: "
             f"{', '.join(available_backends())}"
         )
-    params = BenchParams(steps=args.steps, naive_steps=args.naive_steps, backends=backends)
+    try:
+        params = BenchParams(steps=args.steps, naive_steps=args.naive_steps, backends=backends)
+    except ValueError as exc:  # the bench's own checks of --steps / --naive-steps
+        raise UserError(str(exc)) from None
 
     def progress(msg: str) -> None:
         print(msg, file=sys.stderr)

@@ -119,13 +119,12 @@ def run(args: argparse.Namespace) -> int:
     _, _, result = identify(inputs, out, resume=False, log=lambda msg: None)
     assert result is not None  # resume=False always identifies
     files = {
-        "model": out / MODEL_FILE,
-        "details": out / SUMMARY_FILE,
-        "convergence": out / CONVERGENCE_FIG,
-        "validation": out / VALIDATION_FIG,
+        "model": str(out / MODEL_FILE),
+        "details": str(out / SUMMARY_FILE),
+        "convergence": str(out / CONVERGENCE_FIG),
+        "validation": str(out / VALIDATION_FIG),
     }
     wall_s = time.perf_counter() - t0
-    files = {k: str(v) for k, v in files.items()}
     if args.json:
         summary = {
             "axes": {

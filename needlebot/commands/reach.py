@@ -97,7 +97,6 @@ def run(args: argparse.Namespace) -> int:
         Case,
         ControllerSpec,
         ExperimentConfig,
-        LoopSpec,
         ReferenceSpec,
         VideoSpec,
         cached_model,
@@ -106,6 +105,7 @@ def run(args: argparse.Namespace) -> int:
     )
     from needlebot.experiment.modelstore import ModelInputs
     from needlebot.experiment.validate import check_references, check_timing
+    from needlebot.loop import LoopParams
     from needlebot.plant import SensorParams
 
     if args.target_mm is not None:
@@ -139,7 +139,7 @@ def run(args: argparse.Namespace) -> int:
         seed=seed,
         delays_ms=(delay,),
         sensors=SensorParams(encoder_noise_m=noise_um * 1e-6),
-        loop=LoopSpec(duration_s=duration),
+        loop=LoopParams(duration_s=duration),
         reference=ReferenceSpec(kind="tip-steps", targets_mm=(tip_mm,), entry_mm=entry_mm),
         video=VideoSpec(enabled=args.video is not None, camera="needle"),
         settle_tolerance_m=tol_mm * 1e-3,
@@ -187,7 +187,8 @@ def run(args: argparse.Namespace) -> int:
         "duration_s": duration,
         "seed": seed,
         "stopped_early": summary.error,
-        "controller_stats": {**summary.controller_stats, **summary.timing},
+        "controller_stats": {**summary.controller_stats, **summary.controller_timing},
+        "timing": dict(summary.timing),
     }
     if args.video is not None:
         out["video"] = str(args.video)

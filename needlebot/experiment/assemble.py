@@ -27,8 +27,8 @@ from needlebot.experiment.spec import (
     Case,
     ControllerSpec,
     ExperimentConfig,
-    LoopSpec,
     ReferenceSpec,
+    case_loop,
 )
 from needlebot.kinematics import Geometry
 from needlebot.loop import LoopError, LoopLog, LoopParams, run_loop
@@ -50,7 +50,7 @@ class CaseSetup:
     geometry: Geometry
     plant: PlantParams
     sensors: SensorParams
-    loop: LoopSpec
+    loop: LoopParams
     reference: ReferenceSpec
     settle_tolerance_m: float
     model: PlantModel | None = None
@@ -82,7 +82,7 @@ class CaseSetup:
         return {**self.controller.settings, **self.tuned}
 
     def loop_params(self) -> LoopParams:
-        return self.loop.params(self.case.delay_ms, self.seed, self.controller.lead_in_s)
+        return case_loop(self.loop, self.case.delay_ms, self.seed, self.controller.lead_in_s)
 
 
 def case_setup(

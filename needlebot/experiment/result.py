@@ -21,6 +21,10 @@ DEFAULT_TIMING_STATS = frozenset(
 )
 
 
+#: Prefix of the controller's timing stats in :attr:`CaseResult.timing`.
+STATS_PREFIX = "stats_"
+
+
 @dataclass(frozen=True)
 class CaseResult:
     """What one case produced.
@@ -52,6 +56,12 @@ class CaseResult:
     def complete(self) -> bool:
         """The run went to its end (a case that stopped early gets no table row)."""
         return self.error is None
+
+    @property
+    def controller_timing(self) -> dict[str, float]:
+        """The controller's own timing stats, under the names the controller gave them."""
+        n = len(STATS_PREFIX)
+        return {k[n:]: v for k, v in self.timing.items() if k.startswith(STATS_PREFIX)}
 
     def deterministic(self) -> dict[str, Any]:
         """The record written to ``results.json`` (key order fixed)."""
@@ -125,5 +135,5 @@ def split_stats(
 ) -> tuple[dict[str, float], dict[str, float]]:
     """(deterministic counters, timing stats as ``stats_<name>``) of a controller's stats."""
     det = {k: float(v) for k, v in stats.items() if k not in timing_names}
-    timing = {f"stats_{k}": float(v) for k, v in stats.items() if k in timing_names}
+    timing = {STATS_PREFIX + k: float(v) for k, v in stats.items() if k in timing_names}
     return det, timing

@@ -4,8 +4,8 @@ An experiment file (``experiments/*.toml``) is loaded into :class:`ExperimentCon
 :func:`load_experiment`; unknown keys and wrong types are errors naming the file line
 (:mod:`needlebot.config`). Its cases are every controller at every delay (and, for step
 experiments, every tip target). Every key is used: a case's command delay comes from the delay
-lists and the loop's random sources are seeded from the experiment's ``seed``, so ``[loop]`` has
-no ``command_delay_ms`` or ``seed`` of its own.
+lists and the loop's random sources are seeded from the experiment's ``seed``, so ``[loop]``
+refuses ``command_delay_ms`` and ``seed``.
 """
 
 from __future__ import annotations
@@ -17,11 +17,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
-from needlebot.config import load_config
+from needlebot.config import ConfigError, build, load_toml
 from needlebot.errors import UserError
 from needlebot.identification import IdentificationParams
 from needlebot.kinematics import Geometry
-from needlebot.loop import ImagingParams, LoopParams
+from needlebot.loop import LoopParams
 from needlebot.plant import PlantParams, SensorParams
 
 #: An experiment name: it names the folder ``results/<name>``, so no path separators.
@@ -161,52 +161,42 @@ def parse_video_case(text: str) -> tuple[str, float]:
     return label, value
 
 
-@dataclass(frozen=True)
-class LoopSpec:
-    """Timing of each run of an experiment (the loop settings that are not per case).
+#: ``[loop]`` keys an experiment does not take: the delay comes from the case, the seed from
+#: the experiment's ``seed``.
+PER_CASE_LOOP_KEYS = ("command_delay_ms", "seed")
 
-    Attributes:
-        ts_s: control period (s); a whole number of physics steps.
-        duration_s: run length (s), at most :data:`MAX_DURATION_S`.
-        measurement_delay_ms, measurement_jitter_ms, imaging, lead_in_s: as in
-            :class:`needlebot.loop.LoopParams`.
-    """
 
-    ts_s: float = 0.01
-    duration_s: float = 10.0
-    measurement_delay_ms: float = 0
-    measurement_jitter_ms: float = 0
-    imaging: ImagingParams = field(default_factory=ImagingParams)
-    lead_in_s: float = 0.0
-
-    def __post_init__(self) -> None:
-        for key in ("ts_s", "duration_s"):
-            v = getattr(self, key)
-            if not (math.isfinite(v) and v > 0):
-                raise UserError(f"loop.{key} must be a positive finite number of s, got {v!r}")
-        if self.duration_s > MAX_DURATION_S:
+def check_loop(loop: LoopParams) -> None:
+    """The experiment-level checks of ``[loop]``: finite, within :data:`MAX_DURATION_S`, no
+    per-case key set."""
+    for key in ("ts_s", "duration_s"):
+        v = getattr(loop, key)
+        if not (math.isfinite(v) and v > 0):
+            raise UserError(f"loop.{key} must be a positive finite number of s, got {v!r}")
+    if loop.duration_s > MAX_DURATION_S:
+        raise UserError(
+            f"loop.duration_s = {loop.duration_s:g} s is beyond the {MAX_DURATION_S:g} s limit"
+        )
+    if loop.lead_in_s > MAX_DURATION_S:
+        raise UserError(f"loop.lead_in_s = {loop.lead_in_s:g} s is beyond {MAX_DURATION_S:g} s")
+    for key in PER_CASE_LOOP_KEYS:
+        if getattr(loop, key):
             raise UserError(
-                f"loop.duration_s = {self.duration_s:g} s is beyond the {MAX_DURATION_S:g} s limit"
+                f"loop.{key} is not an experiment setting: the delay comes from delays_ms "
+                "(per controller or for all) and the seed from the experiment's seed"
             )
-        if not (math.isfinite(self.lead_in_s) and 0 <= self.lead_in_s <= MAX_DURATION_S):
-            raise UserError(f"loop.lead_in_s must be in 0..{MAX_DURATION_S:g} s")
-        self.params(0.0, 0)  # the loop's own checks (delay limits), with the key in the message
 
-    def params(self, command_delay_ms: float, seed: int, lead_in_s: float = -1.0) -> LoopParams:
-        """The :class:`LoopParams` of one case (its delay, the experiment's seed)."""
-        try:
-            return LoopParams(
-                ts_s=self.ts_s,
-                duration_s=self.duration_s,
-                command_delay_ms=command_delay_ms,
-                measurement_delay_ms=self.measurement_delay_ms,
-                measurement_jitter_ms=self.measurement_jitter_ms,
-                imaging=self.imaging,
-                lead_in_s=self.lead_in_s if lead_in_s < 0 else lead_in_s,
-                seed=seed,
-            )
-        except ValueError as exc:
-            raise UserError(f"loop: {exc}") from None
+
+def case_loop(loop: LoopParams, delay_ms: float, seed: int, lead_in_s: float = -1.0) -> LoopParams:
+    """The :class:`LoopParams` of one case: its delay, the experiment's seed, and the
+    controller's lead-in when it has one (``lead_in_s >= 0``)."""
+    changes: dict[str, float] = {"command_delay_ms": delay_ms, "seed": seed}
+    if lead_in_s >= 0:
+        changes["lead_in_s"] = lead_in_s
+    try:
+        return dataclasses.replace(loop, **changes)  # type: ignore[arg-type]
+    except ValueError as exc:
+        raise UserError(f"loop: {exc}") from None
 
 
 @dataclass(frozen=True)
@@ -221,7 +211,8 @@ class ExperimentConfig:
         jobs: parallel worker processes (the command line's ``--jobs`` overrides).
         geometry, plant, sensors: the robot (SI; see docs/plant.md).
         identification: identification settings (docs/identification.md).
-        loop: timing of each run (Ts, duration); the delay comes from the case.
+        loop: timing of each run (Ts, duration); no ``command_delay_ms`` or ``seed`` (refused:
+            the delay comes from the case, the seed from ``seed``).
         reference: what the cases track.
         controllers: the controllers compared.
         video: the video of selected cases.
@@ -241,22 +232,14 @@ class ExperimentConfig:
     plant: PlantParams = field(default_factory=PlantParams)
     sensors: SensorParams = field(default_factory=SensorParams)
     identification: IdentificationParams = field(default_factory=IdentificationParams)
-    loop: LoopSpec = field(default_factory=LoopSpec)
+    loop: LoopParams = field(default_factory=LoopParams)
     reference: ReferenceSpec = field(default_factory=ReferenceSpec)
     video: VideoSpec = field(default_factory=VideoSpec)
     settle_tolerance_m: float = 0.05e-3
     authors_reference: str = "../shared/reference"
 
     def __post_init__(self) -> None:
-        if isinstance(self.loop, LoopParams):  # the library API may pass the loop's own params
-            lp = self.loop
-            if lp.command_delay_ms or lp.seed:
-                raise UserError(
-                    "an experiment's loop has no command_delay_ms or seed: the delay comes from "
-                    "delays_ms and the seed from the experiment's seed"
-                )
-            spec = LoopSpec(**{f.name: getattr(lp, f.name) for f in dataclasses.fields(LoopSpec)})
-            object.__setattr__(self, "loop", spec)
+        check_loop(self.loop)
         check_name(self.name)
         if self.seed < 0:
             raise UserError(f"seed = {self.seed} must be a non-negative integer")
@@ -274,11 +257,10 @@ class ExperimentConfig:
             raise UserError("delays_ms = [] has no delay to run at; give at least one, e.g. [0]")
         if not (math.isfinite(self.settle_tolerance_m) and self.settle_tolerance_m > 0):
             raise UserError(f"settle_tolerance_m = {self.settle_tolerance_m!r} must be > 0")
-        for spec in self.controllers:
-            for key, delays in (("delays_ms", self.delays_ms), ("delays_ms", spec.delays_ms)):
-                for d in delays:
-                    if not (math.isfinite(d) and d >= 0):
-                        raise UserError(f"{key} must be non-negative numbers of ms, got {d}")
+        for delays in (self.delays_ms, *(c.delays_ms for c in self.controllers)):
+            for d in delays:
+                if not (math.isfinite(d) and d >= 0):
+                    raise UserError(f"delays_ms must be non-negative numbers of ms, got {d}")
         n = len(cases(self))
         if n > MAX_CASES:
             raise UserError(f"the experiment has {n} cases, beyond the {MAX_CASES} limit")
@@ -315,22 +297,34 @@ class Case:
 
 def load_experiment(path: str | Path) -> ExperimentConfig:
     """Load and validate an experiment file (errors name the key and the file line)."""
-    return load_config(ExperimentConfig, path)
+    doc = load_toml(path)
+    loop = doc.data.get("loop")
+    if isinstance(loop, dict):
+        for key in PER_CASE_LOOP_KEYS:
+            if key in loop:
+                raise ConfigError(
+                    doc.path,
+                    f"loop.{key}",
+                    doc.line(f"loop.{key}"),
+                    f"'loop.{key}' is not an experiment setting: the delay comes from "
+                    "delays_ms (per controller or for all), the seed from the experiment's seed",
+                )
+    return build(ExperimentConfig, doc.data, source=doc.path, lines=doc.lines)
 
 
 def cases(cfg: ExperimentConfig) -> list[Case]:
     """Every case of the experiment, in report order (controller, then delay, then target)."""
     out = []
-    targets = list(cfg.reference.targets_mm) if cfg.reference.kind == "tip-steps" else [None]
+    targets: list[tuple[float, float, float] | None] = (
+        list(cfg.reference.targets_mm) if cfg.reference.kind == "tip-steps" else [None]
+    )
     for spec in cfg.controllers:
         for delay in spec.delays_ms or cfg.delays_ms:
             for target in targets:
-                out.append(
-                    Case(spec.label, float(delay), None if target is None else tuple(target))
-                )
+                out.append(Case(spec.label, float(delay), target))
     return out
 
 
 def first_target(cfg: ExperimentConfig) -> tuple[float, float, float] | None:
     """The first tip target of a step experiment, None for paper-sines."""
-    return tuple(cfg.reference.targets_mm[0]) if cfg.reference.kind == "tip-steps" else None
+    return cfg.reference.targets_mm[0] if cfg.reference.kind == "tip-steps" else None

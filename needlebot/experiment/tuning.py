@@ -166,7 +166,7 @@ def tune(
             f"tuning {spec.label}: coordinate search on {', '.join(names)} against the physics "
             "(delay 0) ..."
         )
-        start = build(info.settings_type, spec.settings, source=f"controller {spec.label!r}")
+        start: Any = build(info.settings_type, spec.settings, source=f"controller {spec.label!r}")
 
         def cost(settings: Any, spec: ControllerSpec = spec) -> float:
             full = {f.name: getattr(settings, f.name) for f in dataclasses.fields(settings)}

@@ -13,7 +13,7 @@ from needlebot.config import build
 from needlebot.controllers import registry
 from needlebot.errors import UserError
 from needlebot.experiment.assemble import case_reference, plan_target
-from needlebot.experiment.spec import ExperimentConfig, cases
+from needlebot.experiment.spec import ExperimentConfig, case_loop, cases
 from needlebot.experiment.tuning import tunable_info
 from needlebot.experiment.video import video_cases, video_path
 
@@ -46,7 +46,7 @@ def check_timing(cfg: ExperimentConfig) -> None:
     for case in cases(cfg):
         key = f"delays_ms ({case.label})"
         try:
-            loop.params(case.delay_ms, cfg.seed)
+            case_loop(loop, case.delay_ms, cfg.seed)
         except UserError as exc:
             raise UserError(f"{key}: {exc}") from None
         _whole_steps(case.delay_ms * 1e-3, dt, f"{key} {case.delay_ms:g}", allow_zero=True)
