@@ -154,8 +154,8 @@ def test_small_table1_runs_end_to_end(tiny_run):
         "fig9_tip_z.png",
         "fig10_ya_error.png",
         "identification/model.json",
-        "identification/fig6_parameter_convergence.png",
-        "identification/fig7_validation.png",
+        "identification/convergence.png",
+        "identification/validation.png",
     ):
         assert (out / name).exists(), name
     timing = json.loads((out / "timing.json").read_text())
@@ -424,3 +424,24 @@ def _raising_controller(context, **settings):
     ctrl = make_open_loop(context)
     ctrl.step = lambda *a, **k: (_ for _ in ()).throw(ArithmeticError("controller bug"))
     return ctrl
+
+
+@pytest.mark.gl
+def test_video_of_two_cases_side_by_side(tmp_path, gl_backend):
+    text = TINY.replace("duration_s = 1.0", "duration_s = 0.3").replace("jobs = 1", "jobs = 2")
+    video = tmp_path / "v.mp4"
+    text = text.replace(
+        "[video]\nenabled = false",
+        f"[video]\ncases = ['pid-paper@0', 'open-loop@0']\npath = '{video}'\n"
+        "width = 96\nheight = 64\nshadows = false",
+    )
+    path = tmp_path / "v.toml"
+    path.write_text(text.replace('name = "zz-paper-formulation"\n', ""))
+    cfg = load_experiment(path)
+    cfg = dataclasses.replace(cfg, controllers=cfg.controllers[2:4])
+    outcome = run_experiment(cfg, tmp_path / "out", progress=False, log=quiet)
+    assert outcome.files["video"] == video and video.read_bytes()[4:8] == b"ftyp"
+    from PIL import Image
+
+    with Image.open(video.with_suffix(".png")) as im:
+        assert im.size[0] >= 2 * 96 and im.size[1] == 64  # two cases side by side

@@ -1,7 +1,7 @@
 """Identify the plant, or reuse a model identified before: the only identification path.
 
 A store folder holds ``model.json``, ``identification.json`` (``{"key", "summary"}``) and the
-figures ``fig6_parameter_convergence.png`` and ``fig7_validation.png``, every file written
+figures ``convergence.png`` (paper Fig. 6) and ``validation.png`` (Fig. 7), every file written
 atomically. The key is a hash of everything the identification depends on; a folder whose key
 differs, or whose files cannot be read, is identified again (a damaged file is named in a
 warning). ``needlebot reach`` and the bench keep one store per plant in the user cache
@@ -30,8 +30,8 @@ from needlebot.plant import Plant, PlantParams, SensorParams
 CACHE_ENV = "NEEDLEBOT_CACHE_DIR"
 MODEL_FILE = "model.json"
 SUMMARY_FILE = "identification.json"
-CONVERGENCE_FIG = "fig6_parameter_convergence.png"
-VALIDATION_FIG = "fig7_validation.png"
+CONVERGENCE_FIG = "convergence.png"
+VALIDATION_FIG = "validation.png"
 
 Log = Callable[[str], None]
 
