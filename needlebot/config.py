@@ -131,6 +131,13 @@ def _build_dataclass(cls: type, data: Any, path: str, ctx: _Ctx) -> Any:
     except ConfigError:
         raise
     except ValueError as exc:
+        # a check that names its key (``exc.key``, relative to ``cls``) points at that key's line
+        key = getattr(exc, "key", None)
+        at = path
+        for part in key.split(".") if isinstance(key, str) and key else ():
+            at = key_path(at, part)
+        if at != path:
+            raise ctx.error(at, str(exc)) from exc
         what = f"'{path}'" if path else "the document"
         raise ctx.error(path, f"invalid {what}: {exc}") from exc
 

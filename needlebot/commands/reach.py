@@ -146,7 +146,11 @@ def run(args: argparse.Namespace) -> int:
     )
     # plan and check the timing first: an unreachable target or a delay that is not a whole
     # number of physics steps is reported before any identification or simulation
-    check_references(cfg)
+    flag = "--target-mm" if entry_mm else "--tip-mm"
+    try:
+        check_references(cfg)
+    except UserError as exc:
+        raise UserError(f"{flag}: {str(exc).split(': ', 1)[-1]}") from None
     try:
         check_timing(cfg)
     except UserError as exc:

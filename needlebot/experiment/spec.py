@@ -24,6 +24,16 @@ from needlebot.kinematics import Geometry
 from needlebot.loop import LoopParams
 from needlebot.plant import PlantParams, SensorParams
 
+
+class SpecError(UserError):
+    """A bad value in an experiment's schema; ``key`` (dotted, relative to the table checked)
+    lets the file loader point at the key's line."""
+
+    def __init__(self, key: str, message: str) -> None:
+        self.key = key
+        super().__init__(message)
+
+
 #: An experiment name: it names the folder ``results/<name>``, so no path separators.
 _NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*\Z")
 #: Longest simulated run of one case (s): beyond it the logs would not fit in memory.
@@ -35,9 +45,10 @@ MAX_CASES = 10_000
 def check_name(name: str, what: str = "name") -> str:
     """``name`` if it is a plain name (letters, digits, ``._-``, no ``/``, not ``..``)."""
     if not _NAME_RE.match(name) or name in (".", ".."):
-        raise UserError(
+        raise SpecError(
+            what.rsplit(".", 1)[-1],
             f"{what} = {name!r} must be a plain name (letters, digits, '.', '_', '-'; "
-            "no '/', no '..', not absolute): it names the output folder"
+            "no '/', no '..', not absolute): it names the output folder",
         )
     return name
 
@@ -138,11 +149,11 @@ class VideoSpec:
         for key in ("width", "height"):
             v = getattr(self, key)
             if not 16 <= v <= 4096 or v % 2:
-                raise UserError(f"video.{key} = {v} must be an even number of px in 16..4096")
+                raise SpecError(key, f"video.{key} = {v} must be an even number of px in 16..4096")
         if not (math.isfinite(self.fps) and 1.0 <= self.fps <= 240.0):
-            raise UserError(f"video.fps = {self.fps!r} must be in 1..240")
+            raise SpecError("fps", f"video.fps = {self.fps!r} must be in 1..240")
         if not self.path.endswith(".mp4"):
-            raise UserError(f"video.path = {self.path!r} must end in .mp4")
+            raise SpecError("path", f"video.path = {self.path!r} must end in .mp4")
         for text in self.cases:
             parse_video_case(text)
 
@@ -172,13 +183,19 @@ def check_loop(loop: LoopParams) -> None:
     for key in ("ts_s", "duration_s"):
         v = getattr(loop, key)
         if not (math.isfinite(v) and v > 0):
-            raise UserError(f"loop.{key} must be a positive finite number of s, got {v!r}")
+            raise SpecError(
+                f"loop.{key}", f"loop.{key} must be a positive finite number of s, got {v!r}"
+            )
     if loop.duration_s > MAX_DURATION_S:
-        raise UserError(
-            f"loop.duration_s = {loop.duration_s:g} s is beyond the {MAX_DURATION_S:g} s limit"
+        raise SpecError(
+            "loop.duration_s",
+            f"loop.duration_s = {loop.duration_s:g} s is beyond the {MAX_DURATION_S:g} s limit",
         )
     if loop.lead_in_s > MAX_DURATION_S:
-        raise UserError(f"loop.lead_in_s = {loop.lead_in_s:g} s is beyond {MAX_DURATION_S:g} s")
+        raise SpecError(
+            "loop.lead_in_s",
+            f"loop.lead_in_s = {loop.lead_in_s:g} s is beyond {MAX_DURATION_S:g} s",
+        )
     for key in PER_CASE_LOOP_KEYS:
         if getattr(loop, key):
             raise UserError(
@@ -242,9 +259,9 @@ class ExperimentConfig:
         check_loop(self.loop)
         check_name(self.name)
         if self.seed < 0:
-            raise UserError(f"seed = {self.seed} must be a non-negative integer")
+            raise SpecError("seed", f"seed = {self.seed} must be a non-negative integer")
         if not 0 <= self.jobs <= 256:
-            raise UserError(f"jobs = {self.jobs} must be in 0..256 (0 = every CPU)")
+            raise SpecError("jobs", f"jobs = {self.jobs} must be in 0..256 (0 = every CPU)")
         labels = [c.label for c in self.controllers]
         if not labels:
             raise UserError("an experiment needs at least one [[controllers]] entry")
@@ -254,9 +271,14 @@ class ExperimentConfig:
         if self.reference.kind == "tip-steps" and not self.reference.targets_mm:
             raise UserError("reference.kind = 'tip-steps' needs reference.targets_mm")
         if not self.delays_ms:
-            raise UserError("delays_ms = [] has no delay to run at; give at least one, e.g. [0]")
+            raise SpecError(
+                "delays_ms", "delays_ms = [] has no delay to run at; give at least one, e.g. [0]"
+            )
         if not (math.isfinite(self.settle_tolerance_m) and self.settle_tolerance_m > 0):
-            raise UserError(f"settle_tolerance_m = {self.settle_tolerance_m!r} must be > 0")
+            raise SpecError(
+                "settle_tolerance_m",
+                f"settle_tolerance_m = {self.settle_tolerance_m!r} must be > 0",
+            )
         for delays in (self.delays_ms, *(c.delays_ms for c in self.controllers)):
             for d in delays:
                 if not (math.isfinite(d) and d >= 0):

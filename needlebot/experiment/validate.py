@@ -44,12 +44,12 @@ def check_timing(cfg: ExperimentConfig) -> None:
             f"loop.duration_s / loop.ts_s = {n:.3g} samples is beyond the {MAX_SAMPLES} limit"
         )
     for case in cases(cfg):
-        key = f"delays_ms ({case.label})"
+        key = f"delays_ms of {case.label!r}"
         try:
             case_loop(loop, case.delay_ms, cfg.seed)
         except UserError as exc:
             raise UserError(f"{key}: {exc}") from None
-        _whole_steps(case.delay_ms * 1e-3, dt, f"{key} {case.delay_ms:g}", allow_zero=True)
+        _whole_steps(case.delay_ms * 1e-3, dt, key, allow_zero=True)
 
 
 def check_references(cfg: ExperimentConfig) -> None:
@@ -76,9 +76,10 @@ def check_controllers(cfg: ExperimentConfig) -> None:
             tunable_info(spec)
 
 
-def check_video(cfg: ExperimentConfig) -> None:
-    """The video's cases are cases of the experiment; its path can be made."""
-    if not (cfg.video.enabled and cfg.video.cases):
+def check_video(cfg: ExperimentConfig, writing: bool) -> None:
+    """The video's cases are cases of the experiment (checked with ``--no-video`` too); its
+    path can be made (when ``writing``)."""
+    if not cfg.video.cases:
         return
     try:
         path = video_path(cfg)
@@ -92,7 +93,8 @@ def check_video(cfg: ExperimentConfig) -> None:
             raise UserError(
                 f"video.cases: {case.label}@{case.delay_ms:g} is not a case of the experiment"
             )
-    check_writable(path.parent, "video.path")
+    if writing and cfg.video.enabled:
+        check_writable(path.parent, "video.path")
 
 
 def check_writable(folder: Path, what: str) -> None:
@@ -111,6 +113,5 @@ def validate(cfg: ExperimentConfig, out: Path, video: bool) -> None:
     check_controllers(cfg)
     check_timing(cfg)
     check_references(cfg)
-    if video:
-        check_video(cfg)
+    check_video(cfg, writing=video)
     check_writable(out, "--out")
