@@ -4,6 +4,7 @@ and the faults a run must survive (stale results, damaged files, a second run, b
 import dataclasses
 import json
 import textwrap
+from typing import Literal
 
 import numpy as np
 import pytest
@@ -445,3 +446,46 @@ def test_video_of_two_cases_side_by_side(tmp_path, gl_backend):
 
     with Image.open(video.with_suffix(".png")) as im:
         assert im.size[0] >= 2 * 96 and im.size[1] == 64  # two cases side by side
+
+
+@dataclasses.dataclass(frozen=True)
+class TypedSettings:
+    mode: Literal["fast", "exact"] = "fast"
+    steps: int = 3
+
+
+@pytest.mark.parametrize(
+    "settings,words",
+    [
+        ('{ mode = "exakt" }', ["settings.mode", "'fast', 'exact'", "did you mean 'exact'"]),
+        ("{ steps = 10.5 }", ["settings.steps", "must be an integer", "float 10.5"]),
+        ("{ stepz = 1 }", ["unknown key", "did you mean 'steps'"]),
+    ],
+)
+def test_controller_settings_are_checked_by_their_declared_type_first(tmp_path, settings, words):
+    from needlebot.controllers.open_loop import make_open_loop
+
+    registry.register(
+        "zz-typed", lambda ctx, **kw: make_open_loop(ctx), settings_type=TypedSettings
+    )
+    try:
+        path = tiny_with(
+            tmp_path,
+            'label = "open-loop"\n',
+            f'label = "open-loop"\nname = "zz-typed"\nsettings = {settings}\n',
+        )
+        with pytest.raises(ConfigError) as info:  # at load, with the file line
+            load_experiment(path)
+        line = path.read_text().splitlines().index('name = "zz-typed"') + 2
+        assert str(info.value).startswith(f"{path}:{line}: ")
+        for w in words:
+            assert w in str(info.value), (w, str(info.value))
+        # a config made in Python is checked before any work: nothing written
+        cfg = load_experiment(tiny_with(tmp_path, "zz", "zz"))
+        spec = dataclasses.replace(cfg.controllers[3], name="zz-typed", settings={"steps": 1.5})
+        cfg = dataclasses.replace(cfg, controllers=(*cfg.controllers[:3], spec))
+        with pytest.raises(UserError, match="controller 'open-loop'.*settings.steps"):
+            run_experiment(cfg, tmp_path / "out", video=False, progress=False, log=quiet)
+        assert not (tmp_path / "out").exists()
+    finally:
+        registry.unregister("zz-typed")

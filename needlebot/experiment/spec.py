@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from needlebot.config import ConfigError, build, load_toml
+from needlebot.controllers import registry
 from needlebot.errors import UserError
 from needlebot.identification import IdentificationParams
 from needlebot.kinematics import Geometry
@@ -331,7 +332,16 @@ def load_experiment(path: str | Path) -> ExperimentConfig:
                     f"'loop.{key}' is not an experiment setting: the delay comes from "
                     "delays_ms (per controller or for all), the seed from the experiment's seed",
                 )
-    return build(ExperimentConfig, doc.data, source=doc.path, lines=doc.lines)
+    cfg = build(ExperimentConfig, doc.data, source=doc.path, lines=doc.lines)
+    known = registry.available()  # an unknown name is refused by the run's checks
+    for i, spec in enumerate(cfg.controllers):  # settings checked by their declared type
+        if spec.registry_name not in known:
+            continue
+        settings_type = registry.info(spec.registry_name).settings_type
+        if settings_type is not None:
+            prefix = f"controllers[{i}].settings"
+            build(settings_type, spec.settings, source=doc.path, lines=doc.lines, prefix=prefix)
+    return cfg
 
 
 def cases(cfg: ExperimentConfig) -> list[Case]:

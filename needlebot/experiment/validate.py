@@ -71,7 +71,12 @@ def check_controllers(cfg: ExperimentConfig) -> None:
     for spec in cfg.controllers:
         info = registry.info(spec.registry_name)
         if info.settings_type is not None:
-            build(info.settings_type, spec.settings, source=f"controller {spec.label!r} settings")
+            build(
+                info.settings_type,
+                spec.settings,
+                source=f"controller {spec.label!r}",
+                prefix="settings",
+            )
         if spec.tune:
             tunable_info(spec)
 
