@@ -18,6 +18,7 @@ from needlebot.config import (
     stable_hash,
     to_dict,
 )
+from needlebot.errors import UserError
 
 
 @dataclass(frozen=True)
@@ -250,3 +251,27 @@ def test_to_dict_round_trips_and_hash_is_stable(tmp_path: Path) -> None:
     )
     other = load_config(Experiment, write(tmp_path, GOOD.replace("kp = 3.5", "kp = 3.6")))
     assert stable_hash(other) != stable_hash(cfg)
+
+
+@dataclass(frozen=True)
+class Checked:
+    low: float = 0.0
+    high: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.high <= self.low:
+            err = UserError(f"high = {self.high} must be above low = {self.low}")
+            err.key = "high"  # type: ignore[attr-defined]
+            raise err
+
+
+@dataclass(frozen=True)
+class CheckedDoc:
+    range: Checked = Checked()
+
+
+def test_config_errors_are_user_errors_pointing_at_the_checked_key(tmp_path: Path) -> None:
+    path = tmp_path / "c.toml"
+    path.write_text("[range]\nlow = 2.0\n\nhigh = 1.0\n")
+    with pytest.raises(UserError, match=r"c.toml:4: high = 1.0 must be above low = 2.0"):
+        load_config(CheckedDoc, path)
