@@ -419,12 +419,19 @@ def test_case_that_stops_early_gets_no_row_and_a_rerun_leaves_nothing_stale(tmp_
         registry.unregister("zz-gone")
 
 
+_FACTORY_CALLS: list[int] = []
+
+
 def _raising_controller(context, **settings):
+    """A plug-in whose factory works for the up-front check (its first call) and fails when the
+    case is run, so the job itself fails; a controller that raises in ``step`` instead ends its
+    case early with the log kept."""
     from needlebot.controllers.open_loop import make_open_loop
 
-    ctrl = make_open_loop(context)
-    ctrl.step = lambda *a, **k: (_ for _ in ()).throw(ArithmeticError("controller bug"))
-    return ctrl
+    _FACTORY_CALLS.append(1)
+    if len(_FACTORY_CALLS) > 1:
+        raise ArithmeticError("controller bug")
+    return make_open_loop(context)
 
 
 @pytest.mark.gl

@@ -54,7 +54,6 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 def run(args: argparse.Namespace) -> int:
     from needlebot.bench import BenchParams, format_report, run_bench
     from needlebot.controllers.qp import available_backends
-    from needlebot.errors import UserError
 
     backends = tuple(b.strip() for b in args.backends.split(",") if b.strip())
     unknown = [b for b in backends if b not in available_backends()]

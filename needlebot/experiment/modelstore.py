@@ -1,9 +1,9 @@
 """Identify the plant, or reuse a model identified before: the only identification path.
 
 A store folder holds ``model.json``, ``identification.json`` (``{"key", "summary"}``) and the
-figures of :data:`needlebot.identification.figures.FIGURE_FILES` (paper Figs. 6 and 7), every file
-written atomically. The key is a hash of everything the identification depends on; a folder whose key
-differs, or whose files cannot be read, is identified again (a damaged file is named in a
+figures of :data:`needlebot.identification.figures.FIGURE_FILES` (paper Figs. 6 and 7), every
+file written atomically. The key is a hash of everything the identification depends on; a folder
+whose key differs, or whose files cannot be read, is identified again (a damaged file is named in a
 warning). ``needlebot reach`` and the bench keep one store per plant in the user cache
 (:func:`cache_dir`); an experiment keeps its own in ``<out>/identification``.
 """
