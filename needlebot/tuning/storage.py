@@ -1,0 +1,93 @@
+"""Where a study lives: by default a journal file in the output folder, else any RDB URL.
+
+Optuna's journal file storage is safe for several processes on one machine (it appends to one
+log under a file lock); Optuna advises against SQLite for parallel workers. An RDB URL (e.g.
+``postgresql://user@host:5432/db``) lets workers on many machines share a study; it runs with a
+heartbeat, so a trial whose worker was killed is marked failed instead of staying "running".
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import optuna
+
+from needlebot.errors import UserError
+
+#: The default storage's file in the output folder.
+JOURNAL_NAME = "study.journal"
+
+
+@dataclass(frozen=True)
+class StorageSpec:
+    """How to open a study's storage (picklable, so worker processes open their own).
+
+    Attributes:
+        url: an SQLAlchemy RDB URL, or None for the journal file ``journal_path``.
+        journal_path: the journal file (when ``url`` is None).
+        heartbeat_s: RDB heartbeat interval (s); a trial is failed after two missed beats.
+    """
+
+    url: str | None
+    journal_path: Path | None
+    heartbeat_s: int = 10
+
+    def display(self) -> str:
+        """The storage for people and study.json: no password."""
+        if self.url is None:
+            return f"journal:{self.journal_path}"
+        return display_url(self.url)
+
+
+def storage_spec(url: str | None, out_dir: Path, heartbeat_s: int) -> StorageSpec:
+    """The storage of a run: ``url`` (``--storage``) or the journal file in ``out_dir``."""
+    if url is None:
+        return StorageSpec(None, Path(out_dir) / JOURNAL_NAME, heartbeat_s)
+    if "://" not in url:
+        raise UserError(
+            f"--storage {url!r} is not a database URL (e.g. postgresql://user@host:5432/db); "
+            "leave --storage out for the journal file in --out"
+        )
+    return StorageSpec(url, None, heartbeat_s)
+
+
+def display_url(url: str) -> str:
+    """``url`` without its password (user, host, port and database kept)."""
+    from sqlalchemy.engine import make_url
+    from sqlalchemy.exc import ArgumentError
+
+    try:
+        parsed = make_url(url)
+    except ArgumentError:
+        return url.split("://", 1)[0] + "://<unparsable URL>"
+    query = {k: v for k, v in parsed.query.items() if "password" not in k.lower()}
+    return parsed.set(password=None, query=query).render_as_string(hide_password=False)
+
+
+def open_storage(spec: StorageSpec) -> optuna.storages.BaseStorage:
+    """Open (and for an RDB, create the tables of) the storage.
+
+    Raises:
+        UserError: the database cannot be reached, its driver is missing, or the URL is bad.
+    """
+    if spec.url is None:
+        assert spec.journal_path is not None
+        spec.journal_path.parent.mkdir(parents=True, exist_ok=True)
+        backend = optuna.storages.journal.JournalFileBackend(str(spec.journal_path))
+        return optuna.storages.JournalStorage(backend)
+    from sqlalchemy.exc import SQLAlchemyError
+
+    engine_kwargs = {"pool_pre_ping": True}
+    if spec.url.startswith("postgresql"):
+        engine_kwargs["connect_args"] = {"connect_timeout": 10}
+    try:
+        return optuna.storages.RDBStorage(
+            spec.url,
+            engine_kwargs=engine_kwargs,
+            heartbeat_interval=spec.heartbeat_s,
+            grace_period=2 * spec.heartbeat_s,
+        )
+    except (SQLAlchemyError, ImportError, ValueError) as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise UserError(f"--storage {spec.display()}: cannot open the storage: {first}") from None

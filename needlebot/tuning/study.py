@@ -1,0 +1,291 @@
+"""Create or resume a study and run its trials in N local worker processes.
+
+:func:`prepare` checks everything before any trial runs (the space against the controller, the
+metric, the sampler, the storage, the controller built at the space's corners), identifies the
+plant once when the controller needs a model, measures the baseline (the controller's default
+settings on the same objective) and creates or loads the study. :func:`run_trials` then runs
+``trials`` new trials: in this process for one worker, else in ``workers`` spawned processes
+that share the study through its storage and draw trials from one shared budget.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib.util
+import multiprocessing as mp
+import queue
+import sys
+import traceback
+import warnings
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import optuna
+
+from needlebot.arx import PlantModel
+from needlebot.config import stable_hash
+from needlebot.controllers import registry
+from needlebot.controllers.registry import SearchParam
+from needlebot.errors import RunError, UserError
+from needlebot.tuning.definition import Search, TuningDefinition
+from needlebot.tuning.objective import (
+    CaseFailedError,
+    Evaluation,
+    TrialObjective,
+    evaluate,
+    hardest_first,
+)
+from needlebot.tuning.protocol import (
+    CaseRunner,
+    ProtocolCase,
+    objective_metrics,
+    protocol_cases,
+    protocol_model,
+    protocol_record,
+)
+from needlebot.tuning.space import check_setting_names, corner_settings, describe_space, resolve_space
+from needlebot.tuning.storage import StorageSpec, open_storage
+
+#: Study user attribute holding the hash of the definition the study was created from.
+DEFINITION_KEY = "definition_hash"
+#: What a trial event carries: (trial number, state name, value or None).
+TrialEvent = tuple[int, str, float | None]
+
+
+@dataclass(frozen=True)
+class Prepared:
+    """Everything a worker needs (picklable: spawned workers receive it)."""
+
+    definition: TuningDefinition
+    space: dict[str, SearchParam]
+    storage: StorageSpec
+    study_name: str
+    model: PlantModel | None
+    cases: tuple[ProtocolCase, ...]
+    order: tuple[int, ...]
+    first_trial: int
+
+
+def definition_hash(defn: TuningDefinition, space: dict[str, SearchParam]) -> str:
+    """Hash of what a study's trial values depend on (protocol, controller, space, objective)."""
+    return stable_hash(
+        {
+            "protocol": protocol_record(defn.protocol),
+            "controller": defn.controller.name,
+            "settings": defn.controller.settings,
+            "space": describe_space(space),
+            "objective": dataclasses.asdict(defn.objective),
+        }
+    )
+
+
+def check_sampler(search: Search) -> None:
+    """Fail when the sampler's optional dependency is missing."""
+    needs = {"cmaes": "cmaes", "gp": "torch"}.get(search.sampler)
+    if needs and importlib.util.find_spec(needs) is None:
+        raise UserError(
+            f"search.sampler = {search.sampler!r} needs the Python package {needs!r}, "
+            f"which is not installed (pip install {needs})"
+        )
+
+
+def make_sampler(search: Search, seed: int) -> optuna.samplers.BaseSampler:
+    """The definition's sampler, seeded with ``seed``."""
+    n = search.startup_trials
+    if search.sampler == "tpe":
+        return optuna.samplers.TPESampler(seed=seed, n_startup_trials=n)
+    if search.sampler == "cmaes":
+        return optuna.samplers.CmaEsSampler(seed=seed, n_startup_trials=n)
+    if search.sampler == "gp":
+        return optuna.samplers.GPSampler(seed=seed, n_startup_trials=n)
+    if search.sampler == "random":
+        return optuna.samplers.RandomSampler(seed=seed)
+    raise UserError(f"unknown sampler {search.sampler!r}; valid: tpe, cmaes, gp, random")
+
+
+def make_pruner(search: Search) -> optuna.pruners.BasePruner:
+    """The Wilcoxon pruner over the cases, or none."""
+    if search.pruner == "wilcoxon":
+        return optuna.pruners.WilcoxonPruner(p_threshold=search.p_threshold)
+    return optuna.pruners.NopPruner()
+
+
+def quiet_optuna() -> None:
+    """No per-trial log lines and no experimental-feature warnings (the bar shows progress)."""
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
+
+
+def prepare(
+    defn: TuningDefinition,
+    storage: StorageSpec,
+    study_name: str | None,
+    log: Callable[[str], None],
+) -> tuple[Prepared, Evaluation]:
+    """Check the definition, open the study, identify once, measure the baseline.
+
+    Raises:
+        UserError: a bad definition or an unreachable storage (before any trial runs).
+    """
+    quiet_optuna()
+    info = registry.info(defn.controller.name)
+    space = resolve_space(defn.space, info)
+    fixed = dict(defn.controller.settings)
+    check_setting_names(fixed, info, what="controller.settings")
+    both = sorted(set(space) & set(fixed))
+    if both:
+        raise UserError(f"setting {both[0]!r} is both in controller.settings and in space")
+    metrics = objective_metrics(defn.protocol)
+    if defn.objective.metric not in metrics:
+        raise UserError(
+            f"objective.metric {defn.objective.metric!r} is not a case metric; "
+            f"valid: {', '.join(metrics)}"
+        )
+    check_sampler(defn.search)
+    name = study_name or defn.name
+    study = optuna.create_study(
+        storage=open_storage(storage), study_name=name, direction="minimize", load_if_exists=True
+    )
+    key = definition_hash(defn, space)
+    stored = study.user_attrs.get(DEFINITION_KEY)
+    if stored is None:
+        study.set_user_attr(DEFINITION_KEY, key)
+    elif stored != key:
+        raise UserError(
+            f"study {name!r} in {storage.display()} was created from another definition "
+            "(protocol, controller, space or objective differ); use another --out or --study"
+        )
+    model = protocol_model(defn.protocol, info.needs_model, log)
+    runner = CaseRunner(defn.protocol, defn.controller.name, model)
+    runner.check(fixed)
+    for corner in corner_settings(space):
+        runner.check({**fixed, **corner})
+    cases = protocol_cases(defn.protocol)
+    try:
+        baseline = evaluate(runner, cases, fixed, defn.objective)
+    except CaseFailedError as exc:
+        raise RunError(f"the baseline (default settings) failed: {exc}") from exc
+    prepared = Prepared(
+        definition=defn,
+        space=space,
+        storage=storage,
+        study_name=name,
+        model=model,
+        cases=cases,
+        order=hardest_first(cases, baseline),
+        first_trial=len(study.trials),
+    )
+    return prepared, baseline
+
+
+def worker_seed(prepared: Prepared, index: int) -> int:
+    """The sampler seed of worker ``index``: from the definition's seed, the study's size at the
+    start of this run (a resumed study does not repeat its first samples) and the worker."""
+    seq = np.random.SeedSequence([prepared.definition.search.seed, prepared.first_trial, index])
+    return int(seq.generate_state(1)[0])
+
+
+def run_worker(
+    prepared: Prepared,
+    index: int,
+    claim: Callable[[], bool],
+    report: Callable[[TrialEvent], None],
+) -> None:
+    """Run trials until ``claim()`` says the budget is spent; ``report`` each finished one."""
+    quiet_optuna()
+    defn = prepared.definition
+    study = optuna.load_study(
+        study_name=prepared.study_name,
+        storage=open_storage(prepared.storage),
+        sampler=make_sampler(defn.search, worker_seed(prepared, index)),
+        pruner=make_pruner(defn.search),
+    )
+    runner = CaseRunner(defn.protocol, defn.controller.name, prepared.model)
+    objective = TrialObjective(
+        runner, prepared.cases, prepared.order, prepared.space, defn.controller.settings,
+        defn.objective,
+    )
+
+    def callback(_study: optuna.Study, trial: optuna.trial.FrozenTrial) -> None:
+        report((trial.number, trial.state.name, trial.value))
+
+    while claim():
+        study.optimize(
+            objective, n_trials=1, catch=(CaseFailedError,), callbacks=[callback],
+            gc_after_trial=False,
+        )
+
+
+def _process_main(
+    prepared: Prepared, index: int, budget: Any, events: Any
+) -> None:  # pragma: no cover - runs in a spawned process; covered by the multi-worker tests
+    def claim() -> bool:
+        with budget.get_lock():
+            if budget.value <= 0:
+                return False
+            budget.value -= 1
+            return True
+
+    try:
+        run_worker(prepared, index, claim, events.put)
+    except BaseException:
+        events.put(("crash", index, traceback.format_exc()))
+        raise
+
+
+def run_trials(
+    prepared: Prepared,
+    trials: int,
+    workers: int,
+    report: Callable[[TrialEvent], None],
+) -> None:
+    """Run ``trials`` new trials with ``workers`` workers (1: in this process)."""
+    if workers == 1:
+        left = [trials]
+
+        def claim() -> bool:
+            left[0] -= 1
+            return left[0] >= 0
+
+        run_worker(prepared, 0, claim, report)
+        return
+    ctx = mp.get_context("spawn")
+    budget = ctx.Value("i", trials)
+    events = ctx.Queue()
+    procs = [
+        ctx.Process(target=_process_main, args=(prepared, i, budget, events), daemon=True)
+        for i in range(workers)
+    ]
+    crash: str | None = None
+    try:
+        for p in procs:
+            p.start()
+        while True:
+            try:
+                event = events.get(timeout=0.2)
+            except queue.Empty:
+                if not any(p.is_alive() for p in procs):
+                    break
+                continue
+            if event[0] == "crash":
+                crash = crash or f"worker {event[1]} failed:\n{event[2]}"
+                continue
+            report(event)
+    finally:
+        for p in procs:
+            if p.is_alive() and crash is not None:
+                p.terminate()
+            p.join()
+    if crash is not None:
+        print(crash, file=sys.stderr)
+        raise RunError(crash.rstrip().splitlines()[-1] + " (traceback above)")
+    bad = [p.exitcode for p in procs if p.exitcode != 0]
+    if bad:
+        raise RunError(f"a worker process ended with exit status {bad[0]}")
+
+
+def load(prepared: Prepared) -> optuna.Study:
+    """The study, as its storage has it now."""
+    return optuna.load_study(study_name=prepared.study_name, storage=open_storage(prepared.storage))
