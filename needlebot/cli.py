@@ -16,7 +16,8 @@ import sys
 from collections.abc import Sequence
 
 #: Subcommand modules, in the order ``needlebot --help`` lists them.
-COMMANDS: tuple[str, ...] = ("workspace", "render", "identify", "reach", "experiment", "tune", "bench")
+COMMANDS: tuple[str, ...] = ("workspace", "render", "identify", "reach", "experiment", "bench")
+COMMANDS += ("tune",)
 
 
 class UsageError(ValueError):

@@ -207,7 +207,8 @@ def _search_param(entry: dict[str, Any], key: str, doc: TomlDocument) -> SearchP
             isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v)
         ):
             raise UserError(
-                _where(doc, f"{key}.{bound}") + f"'{key}.{bound}' must be a finite number, got {v!r}"
+                _where(doc, f"{key}.{bound}")
+                + f"'{key}.{bound}' must be a finite number, got {v!r}"
             )
     choices = entry.get("choices", [])
     if not isinstance(choices, list):
@@ -215,7 +216,8 @@ def _search_param(entry: dict[str, Any], key: str, doc: TomlDocument) -> SearchP
     if "choices" in entry and not choices:
         raise UserError(_where(doc, f"{key}.choices") + f"'{key}.choices' is empty")
     if entry.get("int") and any(
-        isinstance(entry.get(b), float) and not float(entry[b]).is_integer() for b in ("low", "high")
+        isinstance(entry.get(b), float) and not float(entry[b]).is_integer()
+        for b in ("low", "high")
     ):
         raise UserError(_where(doc, key) + f"'{key}': int = true needs whole low and high")
     try:

@@ -9,6 +9,8 @@ itself in its first cases.
 from __future__ import annotations
 
 import math
+import os
+import socket
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -75,9 +77,8 @@ def evaluate(
 ) -> Evaluation:
     """Every case with ``settings`` (no trial, no pruning): e.g. the controller's defaults."""
     values = [case_value(runner, c, settings, objective.metric) for c in cases]
-    return Evaluation(
-        aggregate(values, objective.aggregate), {c.key: v for c, v in zip(cases, values)}
-    )
+    per_case = {c.key: v for c, v in zip(cases, values, strict=True)}
+    return Evaluation(aggregate(values, objective.aggregate), per_case)
 
 
 def hardest_first(cases: Sequence[ProtocolCase], baseline: Evaluation) -> tuple[int, ...]:
@@ -114,6 +115,7 @@ class TrialObjective:
         self.objective = objective
 
     def __call__(self, trial: optuna.trial.Trial) -> float:
+        trial.set_user_attr("worker", f"{socket.gethostname()}:{os.getpid()}")
         settings = {**self.fixed, **suggest(trial, self.space)}
         values: dict[int, float] = {}
         for idx in self.order:

@@ -61,7 +61,7 @@ def study_summary(
         "baseline_cases": dict(baseline_cases),
         "improvement": (
             1.0 - best.value / baseline_value
-            if best and baseline_value and math.isfinite(baseline_value)
+            if best and best.value is not None and baseline_value and math.isfinite(baseline_value)
             else None
         ),
         **dict(run),
@@ -85,7 +85,9 @@ def toml_value(v: Any) -> str:
     if isinstance(v, list | tuple):
         return "[" + ", ".join(toml_value(x) for x in v) + "]"
     if isinstance(v, Mapping):
-        return "{ " + ", ".join(f"{json.dumps(str(k))} = {toml_value(x)}" for k, x in v.items()) + " }"
+        return (
+            "{ " + ", ".join(f"{json.dumps(str(k))} = {toml_value(x)}" for k, x in v.items()) + " }"
+        )
     raise TypeError(f"no TOML literal for {type(v).__name__} {v!r}")
 
 
@@ -123,7 +125,7 @@ def write_plots(study: optuna.Study, out_dir: Path) -> dict[str, str | None]:
         if complete:
             ax = ovm.plot_optimization_history(study)
             files["history"] = str(_save(ax.figure, out_dir / HISTORY_PNG))
-            plt.close(ax.figure)
+            plt.close("all")
         else:
             notes.append("no completed trial: no optimisation history")
         n_params = len({k for t in complete for k in t.params})
@@ -134,11 +136,9 @@ def write_plots(study: optuna.Study, out_dir: Path) -> dict[str, str | None]:
                 notes.append(f"parameter importances not computed: {exc}")
             else:
                 files["importances"] = str(_save(ax.figure, out_dir / IMPORTANCES_PNG))
-                plt.close(ax.figure)
+                plt.close("all")
         else:
-            notes.append(
-                "parameter importances need >= 2 tuned settings and >= 2 completed trials"
-            )
+            notes.append("parameter importances need >= 2 tuned settings and >= 2 completed trials")
     if notes:
         files["notes"] = "; ".join(notes)
     return files

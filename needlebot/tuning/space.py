@@ -16,9 +16,7 @@ from needlebot.controllers.registry import ControllerInfo, SearchParam
 from needlebot.errors import UserError
 
 
-def resolve_space(
-    space: Mapping[str, SearchParam], info: ControllerInfo
-) -> dict[str, SearchParam]:
+def resolve_space(space: Mapping[str, SearchParam], info: ControllerInfo) -> dict[str, SearchParam]:
     """The definition's space, or the controller's declared default when it gives none.
 
     Raises:

@@ -10,8 +10,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import optuna
+import optuna.storages.journal
 
 from needlebot.errors import UserError
 
@@ -78,7 +80,7 @@ def open_storage(spec: StorageSpec) -> optuna.storages.BaseStorage:
         return optuna.storages.JournalStorage(backend)
     from sqlalchemy.exc import SQLAlchemyError
 
-    engine_kwargs = {"pool_pre_ping": True}
+    engine_kwargs: dict[str, Any] = {"pool_pre_ping": True}
     if spec.url.startswith("postgresql"):
         engine_kwargs["connect_args"] = {"connect_timeout": 10}
     try:

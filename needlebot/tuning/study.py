@@ -45,7 +45,12 @@ from needlebot.tuning.protocol import (
     protocol_model,
     protocol_record,
 )
-from needlebot.tuning.space import check_setting_names, corner_settings, describe_space, resolve_space
+from needlebot.tuning.space import (
+    check_setting_names,
+    corner_settings,
+    describe_space,
+    resolve_space,
+)
 from needlebot.tuning.storage import StorageSpec, open_storage
 
 #: Study user attribute holding the hash of the definition the study was created from.
@@ -144,19 +149,9 @@ def prepare(
             f"valid: {', '.join(metrics)}"
         )
     check_sampler(defn.search)
-    name = study_name or defn.name
-    study = optuna.create_study(
-        storage=open_storage(storage), study_name=name, direction="minimize", load_if_exists=True
-    )
-    key = definition_hash(defn, space)
-    stored = study.user_attrs.get(DEFINITION_KEY)
-    if stored is None:
-        study.set_user_attr(DEFINITION_KEY, key)
-    elif stored != key:
-        raise UserError(
-            f"study {name!r} in {storage.display()} was created from another definition "
-            "(protocol, controller, space or objective differ); use another --out or --study"
-        )
+    # a database is reached now (an unreachable one fails before any work); the journal file
+    # is created only once everything else has been checked, so bad input writes nothing
+    store = open_storage(storage) if storage.url is not None else None
     model = protocol_model(defn.protocol, info.needs_model, log)
     runner = CaseRunner(defn.protocol, defn.controller.name, model)
     runner.check(fixed)
@@ -167,6 +162,22 @@ def prepare(
         baseline = evaluate(runner, cases, fixed, defn.objective)
     except CaseFailedError as exc:
         raise RunError(f"the baseline (default settings) failed: {exc}") from exc
+    name = study_name or defn.name
+    study = optuna.create_study(
+        storage=store or open_storage(storage),
+        study_name=name,
+        direction="minimize",
+        load_if_exists=True,
+    )
+    key = definition_hash(defn, space)
+    stored = study.user_attrs.get(DEFINITION_KEY)
+    if stored is None:
+        study.set_user_attr(DEFINITION_KEY, key)
+    elif stored != key:
+        raise UserError(
+            f"study {name!r} in {storage.display()} was created from another definition "
+            "(protocol, controller, space or objective differ); use another --out or --study"
+        )
     prepared = Prepared(
         definition=defn,
         space=space,
@@ -204,7 +215,11 @@ def run_worker(
     )
     runner = CaseRunner(defn.protocol, defn.controller.name, prepared.model)
     objective = TrialObjective(
-        runner, prepared.cases, prepared.order, prepared.space, defn.controller.settings,
+        runner,
+        prepared.cases,
+        prepared.order,
+        prepared.space,
+        defn.controller.settings,
         defn.objective,
     )
 
@@ -213,7 +228,10 @@ def run_worker(
 
     while claim():
         study.optimize(
-            objective, n_trials=1, catch=(CaseFailedError,), callbacks=[callback],
+            objective,
+            n_trials=1,
+            catch=(CaseFailedError,),
+            callbacks=[callback],
             gc_after_trial=False,
         )
 

@@ -1,0 +1,48 @@
+"""Running ``needlebot tune`` in the tests: in-process and as separate processes."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import optuna
+
+from needlebot.cli import main
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def tune_json(capsys, *args: str) -> dict:
+    """``needlebot tune ... --json --quiet`` in this process; its JSON object."""
+    assert main(["tune", *args, "--json", "--quiet"]) == 0
+    return json.loads(capsys.readouterr().out)
+
+
+def tune_process(*args: str) -> subprocess.Popen:
+    """``needlebot tune ... --quiet --json`` as a separate process."""
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    return subprocess.Popen(
+        [sys.executable, "-m", "needlebot", "tune", *args, "--quiet", "--json"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+        cwd=REPO,
+    )
+
+
+def finish(proc: subprocess.Popen, timeout_s: float = 120.0) -> dict:
+    out, err = proc.communicate(timeout=timeout_s)
+    assert proc.returncode == 0, err
+    return json.loads(out)
+
+
+def trials_of(storage: str | optuna.storages.BaseStorage, name: str) -> list:
+    return optuna.load_study(study_name=name, storage=storage).trials
+
+
+def journal(path: Path) -> optuna.storages.JournalStorage:
+    return optuna.storages.JournalStorage(optuna.storages.journal.JournalFileBackend(str(path)))
