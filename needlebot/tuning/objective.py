@@ -21,7 +21,7 @@ import optuna
 from needlebot.controllers.registry import SearchParam
 from needlebot.errors import RunError
 from needlebot.tuning.definition import Objective
-from needlebot.tuning.protocol import CaseRunner, ProtocolCase
+from needlebot.tuning.protocol import CaseRunner, ProtocolCase, SettingsRefusedError
 from needlebot.tuning.space import suggest
 
 
@@ -58,9 +58,13 @@ def case_value(
     """The metric of one case run with ``settings``.
 
     Raises:
-        CaseFailedError: the run stopped early or the metric is not finite.
+        CaseFailedError: the controller refused the settings, the run stopped early or the
+            metric is not finite.
     """
-    result = runner.run(case, settings)
+    try:
+        result = runner.run(case, settings)
+    except SettingsRefusedError as exc:
+        raise CaseFailedError(f"case {case.key}: {exc}") from exc
     if result["error"]:
         raise CaseFailedError(f"case {case.key} stopped early: {result['error']}")
     value = float(result[metric])

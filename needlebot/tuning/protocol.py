@@ -24,6 +24,7 @@ import numpy as np
 from needlebot.arx import PlantModel
 from needlebot.config import ConfigError, build, to_dict
 from needlebot.controllers import registry
+from needlebot.controllers.base import Controller
 from needlebot.errors import UserError
 from needlebot.experiment import (
     ExperimentConfig,
@@ -42,6 +43,10 @@ from needlebot.plant import Plant
 _SLOT = "tuned"
 #: Experiment keys that are not part of a protocol (the tuning file says them elsewhere).
 _NOT_PROTOCOL = ("name", "description", "controllers", "video", "jobs", "authors_reference")
+
+
+class SettingsRefusedError(UserError):
+    """The controller's factory refused the settings (an unknown setting or a bad value)."""
 
 
 @dataclass(frozen=True)
@@ -177,24 +182,34 @@ class CaseRunner:
         plant.rng = np.random.default_rng(seed)  # the same noise as a fresh plant's
         return plant
 
-    def check(self, settings: Mapping[str, Any]) -> None:
-        """Build the controller once with ``settings`` (raises the controller's error for a
-        setting it does not have or a bad value)."""
-        case = protocol_cases(self.protocol)[0]
-        plant = self._plant(case.seed)
-        ctx = make_context(self._config(case.seed), plant, self.model, case.delay_ms)
+    def _controller(
+        self, cfg: ExperimentConfig, plant: Plant, delay_ms: float, settings: Mapping[str, Any]
+    ) -> Controller:
+        ctx = make_context(cfg, plant, self.model, delay_ms)
         try:
-            registry.create(self.controller, ctx, **dict(settings))
+            return registry.create(self.controller, ctx, **dict(settings))
         except (TypeError, ValueError) as exc:
-            raise UserError(f"controller {self.controller!r}: {exc}") from exc
+            raise SettingsRefusedError(f"controller {self.controller!r}: {exc}") from exc
+
+    def check(self, settings: Mapping[str, Any]) -> None:
+        """Build the controller once with ``settings``.
+
+        Raises:
+            SettingsRefusedError: a setting the controller does not have, or a bad value.
+        """
+        case = protocol_cases(self.protocol)[0]
+        self._controller(self._config(case.seed), self._plant(case.seed), case.delay_ms, settings)
 
     def run(self, case: ProtocolCase, settings: Mapping[str, Any]) -> dict[str, Any]:
         """Run ``case`` with the controller built from ``settings``; returns its metrics (see
-        :func:`objective_metrics`) and ``error`` (None, or why the run stopped early)."""
+        :func:`objective_metrics`) and ``error`` (None, or why the run stopped early).
+
+        Raises:
+            SettingsRefusedError: the controller refused ``settings``.
+        """
         cfg = self._config(case.seed)
         plant = self._plant(case.seed)
-        ctx = make_context(cfg, plant, self.model, case.delay_ms)
-        ctrl = registry.create(self.controller, ctx, **dict(settings))
+        ctrl = self._controller(cfg, plant, case.delay_ms, settings)
         ref, q0, tip_target = case_reference(cfg, case.target_mm)
         params = dataclasses.replace(cfg.loop, command_delay_ms=case.delay_ms, seed=case.seed)
         error = None

@@ -64,7 +64,9 @@ def display_url(url: str) -> str:
     except ArgumentError:
         return url.split("://", 1)[0] + "://<unparsable URL>"
     query = {k: v for k, v in parsed.query.items() if "password" not in k.lower()}
-    return parsed.set(password=None, query=query).render_as_string(hide_password=False)
+    # URL.set(password=None) keeps the password (None means "unchanged"); the URL is a
+    # named tuple, so _replace drops it
+    return parsed.set(query=query)._replace(password=None).render_as_string(hide_password=False)
 
 
 def open_storage(spec: StorageSpec) -> optuna.storages.BaseStorage:
