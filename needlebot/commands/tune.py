@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -53,7 +54,7 @@ def run(args: argparse.Namespace) -> int:
     check_options(opts)
     defn = load_definition(args.file)
     out = args.out if args.out is not None else Path("results") / defn.name
-    summary = tune(defn, TuneOptions(**{**opts.__dict__, "out_dir": out}))
+    summary = tune(defn, dataclasses.replace(opts, out_dir=out))
     if args.json:
         print(json.dumps(jsonable(summary), indent=2))
         return 0

@@ -8,6 +8,7 @@ heartbeat, so a trial whose worker was killed is marked failed instead of stayin
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -19,6 +20,8 @@ from needlebot.errors import UserError
 
 #: The default storage's file in the output folder.
 JOURNAL_NAME = "study.journal"
+#: Tries at opening an RDB whose tables other workers may be creating at the same moment.
+_CREATE_ATTEMPTS = 5
 
 
 @dataclass(frozen=True)
@@ -80,18 +83,32 @@ def open_storage(spec: StorageSpec) -> optuna.storages.BaseStorage:
         spec.journal_path.parent.mkdir(parents=True, exist_ok=True)
         backend = optuna.storages.journal.JournalFileBackend(str(spec.journal_path))
         return optuna.storages.JournalStorage(backend)
-    from sqlalchemy.exc import SQLAlchemyError
+    from sqlalchemy.exc import IntegrityError, ProgrammingError, SQLAlchemyError
 
     engine_kwargs: dict[str, Any] = {"pool_pre_ping": True}
     if spec.url.startswith("postgresql"):
         engine_kwargs["connect_args"] = {"connect_timeout": 10}
-    try:
-        return optuna.storages.RDBStorage(
-            spec.url,
-            engine_kwargs=engine_kwargs,
-            heartbeat_interval=spec.heartbeat_s,
-            grace_period=2 * spec.heartbeat_s,
-        )
-    except (SQLAlchemyError, ImportError, ValueError) as exc:
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise UserError(f"--storage {spec.display()}: cannot open the storage: {first}") from None
+    for attempt in range(_CREATE_ATTEMPTS):
+        try:
+            return optuna.storages.RDBStorage(
+                spec.url,
+                engine_kwargs=engine_kwargs,
+                heartbeat_interval=spec.heartbeat_s,
+                grace_period=2 * spec.heartbeat_s,
+            )
+        except (IntegrityError, ProgrammingError) as exc:
+            # workers starting at once on a fresh database race to create Optuna's tables
+            # (PostgreSQL: a duplicate pg_type key); the loser finds them made on a retry
+            if attempt == _CREATE_ATTEMPTS - 1:
+                raise UserError(f"--storage {spec.display()}: {_first_line(exc)}") from None
+            time.sleep(0.2 * (attempt + 1))
+        except (SQLAlchemyError, ImportError, ValueError) as exc:
+            raise UserError(
+                f"--storage {spec.display()}: cannot open the storage: {_first_line(exc)}"
+            ) from None
+    raise AssertionError("unreachable")
+
+
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip()
+    return text.splitlines()[0] if text else type(exc).__name__

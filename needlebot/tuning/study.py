@@ -248,6 +248,8 @@ def _process_main(
 
     try:
         run_worker(prepared, index, claim, events.put)
+    except KeyboardInterrupt:  # the parent was interrupted too and reports it
+        return
     except BaseException:
         events.put(("crash", index, traceback.format_exc()))
         raise

@@ -119,16 +119,15 @@ def test_the_wilcoxon_pruner_stops_poor_trials_early(pruner, tmp_path, capsys):
 
 def test_two_processes_share_one_journal_study(tiny_definition, tmp_path):
     out = tmp_path / "out"
-    # create the study first, then two processes add trials to it at the same time
-    finish(tune_process(str(tiny_definition), "--out", str(out), "--trials", "1"))
+    # both processes start at once: one creates the study, the other loads it
     procs = [
         tune_process(str(tiny_definition), "--out", str(out), "--trials", "4") for _ in range(2)
     ]
     results = [finish(p) for p in procs]
     trials = trials_of(journal(out / "study.journal"), "tiny")
-    assert len(trials) == 9 and sorted(t.number for t in trials) == list(range(9))
-    assert len({t.user_attrs["worker"] for t in trials[1:]}) == 2
-    assert max(r["n_trials"] for r in results) >= 5
+    assert len(trials) == 8 and sorted(t.number for t in trials) == list(range(8))
+    assert len({t.user_attrs["worker"] for t in trials}) == 2
+    assert max(r["n_trials"] for r in results) == 8
 
 
 def test_workers_run_in_separate_processes(tmp_path, capsys):

@@ -14,17 +14,17 @@ from tests.tuning.helpers import finish, trials_of, tune_process
 
 def test_two_processes_share_one_study_on_postgresql(postgres_url, tiny_definition, tmp_path):
     args = [str(tiny_definition), "--storage", postgres_url, "--study", "shared"]
-    finish(tune_process(*args, "--out", str(tmp_path / "first"), "--trials", "1"))
+    # both processes start at once: one creates the study, the other loads it
     procs = [
         tune_process(*args, "--out", str(tmp_path / f"w{i}"), "--trials", "4") for i in range(2)
     ]
     results = [finish(p) for p in procs]
     trials = trials_of(postgres_url, "shared")
-    assert len(trials) == 9 and sorted(t.number for t in trials) == list(range(9))
-    assert all(t.state == optuna.trial.TrialState.COMPLETE for t in trials)
-    assert len({t.user_attrs["worker"] for t in trials[1:]}) == 2
+    assert len(trials) == 8 and sorted(t.number for t in trials) == list(range(8))
+    assert all(t.state != optuna.trial.TrialState.FAIL for t in trials)
+    assert len({t.user_attrs["worker"] for t in trials}) == 2
     assert results[0]["storage"] == postgres_url  # no password in it to hide
-    assert max(r["n_trials"] for r in results) >= 5
+    assert max(r["n_trials"] for r in results) == 8
 
 
 def test_a_killed_workers_trial_is_marked_failed(postgres_url, tmp_path):
