@@ -236,18 +236,25 @@ def run_worker(
         )
 
 
+class _SharedBudget:
+    """Trials left to start, shared by the processes of one run (``claim`` takes one)."""
+
+    def __init__(self, value: Any) -> None:
+        self.value = value
+
+    def claim(self) -> bool:
+        with self.value.get_lock():
+            if self.value.value <= 0:
+                return False
+            self.value.value -= 1
+            return True
+
+
 def _process_main(
     prepared: Prepared, index: int, budget: Any, events: Any
 ) -> None:  # pragma: no cover - runs in a spawned process; covered by the multi-worker tests
-    def claim() -> bool:
-        with budget.get_lock():
-            if budget.value <= 0:
-                return False
-            budget.value -= 1
-            return True
-
     try:
-        run_worker(prepared, index, claim, events.put)
+        run_worker(prepared, index, _SharedBudget(budget).claim, events.put)
     except KeyboardInterrupt:  # the parent was interrupted too and reports it
         return
     except BaseException:
@@ -261,7 +268,8 @@ def run_trials(
     workers: int,
     report: Callable[[TrialEvent], None],
 ) -> None:
-    """Run ``trials`` new trials with ``workers`` workers (1: in this process)."""
+    """Run ``trials`` new trials with ``workers`` workers: this process is worker 0, the others
+    are spawned processes; all draw from one budget, so exactly ``trials`` trials start."""
     if workers == 1:
         left = [trials]
 
@@ -276,31 +284,40 @@ def run_trials(
     events = ctx.Queue()
     procs = [
         ctx.Process(target=_process_main, args=(prepared, i, budget, events), daemon=True)
-        for i in range(workers)
+        for i in range(1, workers)
     ]
-    crash: str | None = None
+    crash: list[str] = []
+
+    def drain(block: bool) -> None:
+        while True:
+            try:
+                event = events.get(timeout=0.2) if block else events.get_nowait()
+            except queue.Empty:
+                return
+            if event[0] == "crash":
+                crash.append(f"worker {event[1]} failed:\n{event[2]}")
+            else:
+                report(event)
+
+    def report_own(event: TrialEvent) -> None:
+        report(event)
+        drain(block=False)
+
     try:
         for p in procs:
             p.start()
-        while True:
-            try:
-                event = events.get(timeout=0.2)
-            except queue.Empty:
-                if not any(p.is_alive() for p in procs):
-                    break
-                continue
-            if event[0] == "crash":
-                crash = crash or f"worker {event[1]} failed:\n{event[2]}"
-                continue
-            report(event)
+        run_worker(prepared, 0, _SharedBudget(budget).claim, report_own)
+        while any(p.is_alive() for p in procs):
+            drain(block=True)
+        drain(block=False)
     finally:
         for p in procs:
-            if p.is_alive() and crash is not None:
+            if p.is_alive():  # only after an exception in this process
                 p.terminate()
             p.join()
-    if crash is not None:
-        print(crash, file=sys.stderr)
-        raise RunError(crash.rstrip().splitlines()[-1] + " (traceback above)")
+    if crash:
+        print(crash[0], file=sys.stderr)
+        raise RunError(crash[0].rstrip().splitlines()[-1] + " (traceback above)")
     bad = [p.exitcode for p in procs if p.exitcode != 0]
     if bad:
         raise RunError(f"a worker process ended with exit status {bad[0]}")
