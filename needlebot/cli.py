@@ -24,6 +24,7 @@ from needlebot.errors import RunError, UserError
 
 #: Subcommand modules, in the order ``needlebot --help`` lists them.
 COMMANDS: tuple[str, ...] = ("workspace", "render", "identify", "reach", "experiment", "bench")
+COMMANDS += ("tune",)
 
 #: Old name of :class:`needlebot.errors.UserError`.
 UsageError = UserError
