@@ -105,7 +105,7 @@ def write_json(path: str | os.PathLike[str], obj: Any, *, indent: int | None = 2
 
 def savez(path: str | os.PathLike[str], **arrays: Any) -> Path:
     """Write numeric arrays as an uncompressed ``.npz`` atomically; object arrays are refused."""
-    converted = {}
+    converted: dict[str, Any] = {}
     for name, value in arrays.items():
         arr = np.asarray(value)
         if arr.dtype == object:
