@@ -55,6 +55,38 @@ def check_name(name: str, what: str = "name") -> str:
 
 
 @dataclass(frozen=True)
+class TuneSpec:
+    """How a controller marked ``tune = true`` is tuned (its ``[controllers.tuning]`` table):
+    an Optuna study (one worker, seeded) over the controller's declared search space, on this
+    experiment's plant, loop, reference and seed.
+
+    Attributes:
+        trials: trials of the study (a rerun into the same folder reuses those already run).
+        delays_ms: command delays (ms) the trials run at.
+        metric: the deterministic case metric minimised, e.g. ``ya_error_std_cm``.
+        aggregate: ``mean``, ``median``, ``p95`` or ``max`` of the metric over the delays.
+        seed: seeds the sampler.
+    """
+
+    trials: int = 40
+    delays_ms: tuple[float, ...] = (0.0,)
+    metric: str = "ya_error_std_cm"
+    aggregate: Literal["mean", "median", "p95", "max"] = "mean"
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if not 1 <= self.trials <= 10_000:
+            raise SpecError("trials", f"tuning.trials = {self.trials} must be in 1..10000")
+        if not self.delays_ms or not all(math.isfinite(d) and d >= 0 for d in self.delays_ms):
+            raise SpecError(
+                "delays_ms",
+                f"tuning.delays_ms = {list(self.delays_ms)} must be non-negative ms, at least one",
+            )
+        if self.seed < 0:
+            raise SpecError("seed", f"tuning.seed = {self.seed} must be >= 0")
+
+
+@dataclass(frozen=True)
 class ControllerSpec:
     """One controller of an experiment.
 
@@ -64,9 +96,9 @@ class ControllerSpec:
         settings: keyword settings for the controller's factory (checked against the
             controller's declared settings type before any run).
         delays_ms: delays to run this controller at; empty: the experiment's ``delays_ms``.
-        tune: tune the controller's declared search space on the physics (delay 0, the
-            experiment's reference) before the runs, starting from ``settings``; the search is
-            written to tuning.json.
+        tune: tune the controller's declared search space on the physics before the runs
+            (``tuning`` says how; the study and its summary go to ``tuning/`` and tuning.json).
+        tuning: how it is tuned (delays, objective, trials, seed).
         lead_in_s: this controller's lead-in (s) before t = 0 (see ``LoopParams.lead_in_s``);
             negative: the experiment's ``loop.lead_in_s``.
         supplementary: a variant shown for comparison: its rows go to ``results.json``'s
@@ -79,11 +111,16 @@ class ControllerSpec:
     settings: dict[str, Any] = field(default_factory=dict)
     delays_ms: tuple[float, ...] = ()
     tune: bool = False
+    tuning: TuneSpec = field(default_factory=TuneSpec)
     lead_in_s: float = -1.0
     supplementary: bool = False
 
     def __post_init__(self) -> None:
         check_name(self.label, "controllers.label")
+        if self.tuning != TuneSpec() and not self.tune:
+            raise SpecError(
+                "tuning", f"controller {self.label!r}: a tuning table needs tune = true"
+            )
         if not math.isfinite(self.lead_in_s):
             raise UserError(f"lead_in_s must be finite, got {self.lead_in_s!r}")
 

@@ -69,7 +69,8 @@ class Objective:
 
     def describe(self, n_cases: int) -> str:
         """The objective in words, e.g. ``mean of ya_error_std_cm over 4 cases (minimised)``."""
-        return f"{self.aggregate} of {self.metric} over {n_cases} cases (minimised)"
+        cases = "case" if n_cases == 1 else "cases"
+        return f"{self.aggregate} of {self.metric} over {n_cases} {cases} (minimised)"
 
 
 @dataclass(frozen=True)

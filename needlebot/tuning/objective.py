@@ -19,7 +19,7 @@ import numpy as np
 import optuna
 
 from needlebot.controllers.registry import SearchParam
-from needlebot.errors import RunError
+from needlebot.errors import RunError, UserError
 from needlebot.tuning.definition import Objective
 from needlebot.tuning.protocol import CaseRunner, ProtocolCase, SettingsRefusedError
 from needlebot.tuning.space import suggest
@@ -55,19 +55,25 @@ class Evaluation:
 def case_value(
     runner: CaseRunner, case: ProtocolCase, settings: Mapping[str, Any], metric: str
 ) -> float:
-    """The metric of one case run with ``settings``.
+    """The deterministic metric ``metric`` of one case run with ``settings``.
 
     Raises:
         CaseFailedError: the controller refused the settings, the run stopped early or the
             metric is not finite.
+        UserError: ``metric`` is not one of the case's deterministic metrics.
     """
     try:
         result = runner.run(case, settings)
     except SettingsRefusedError as exc:
         raise CaseFailedError(f"case {case.key}: {exc}") from exc
-    if result["error"]:
-        raise CaseFailedError(f"case {case.key} stopped early: {result['error']}")
-    value = float(result[metric])
+    if result.error:
+        raise CaseFailedError(f"case {case.key} stopped early: {result.error}")
+    if metric not in result.metrics:
+        raise UserError(
+            f"objective.metric {metric!r} is not a deterministic case metric; "
+            f"valid: {', '.join(result.metrics)}"
+        )
+    value = float(result.metrics[metric])
     if not math.isfinite(value):
         raise CaseFailedError(f"case {case.key}: {metric} = {value}")
     return value

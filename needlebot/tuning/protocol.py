@@ -1,46 +1,38 @@
 """The tuning layer's one door into the experiment layer: the protocol a study's trials run.
 
-Everything :mod:`needlebot.tuning` needs from experiments goes through this module, so that the
-rest of the package does not depend on how experiments are built:
+Everything :mod:`needlebot.tuning` needs from experiments goes through this module, and this
+module uses only the experiment layer's public pieces (:mod:`needlebot.experiment.spec`,
+:mod:`~needlebot.experiment.assemble`, :mod:`~needlebot.experiment.modelstore`,
+:mod:`~needlebot.experiment.result`):
 
 - :func:`load_protocol`: the ``[protocol]`` table of a tuning file, read with the experiment
   schema (plant, sensors, geometry, identification, loop, reference, delays) plus ``seeds``;
+- :func:`experiment_protocol`: the protocol of an experiment's own settings (its ``tune = true``
+  controllers);
 - :func:`protocol_cases`: the protocol's cases (each delay x seed x tip target);
-- :func:`objective_metrics`: the deterministic case metrics an objective may use;
 - :func:`protocol_model`: the identified plant model, once per study (cached on disk);
-- :class:`CaseRunner`: runs one case with given controller settings and returns its metrics,
-  reusing one physics plant per noise seed within a process.
+- :class:`CaseRunner`: runs one case with given controller settings through the experiment's
+  own assembly (:func:`~needlebot.experiment.assemble.run_setup`, a fresh plant per case) and
+  returns its :class:`~needlebot.experiment.result.CaseResult`, whose deterministic
+  ``metrics`` are what an objective may aggregate.
 """
 
 from __future__ import annotations
 
-import dataclasses
-from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, replace
 from typing import Any
-
-import numpy as np
 
 from needlebot.arx import PlantModel
 from needlebot.config import ConfigError, build, to_dict
-from needlebot.controllers import registry
-from needlebot.controllers.base import Controller
 from needlebot.errors import UserError
-from needlebot.experiment import (
-    ExperimentConfig,
-    cached_model,
-    case_reference,
-    cases,
-    make_context,
-    make_plant,
-)
-from needlebot.kinematics import AXIS_NAMES
-from needlebot.loop import LoopError, run_loop
-from needlebot.metrics import step_metrics, tracking_metrics
-from needlebot.plant import Plant
+from needlebot.experiment.assemble import CaseSetup, build_controller, make_plant, run_setup
+from needlebot.experiment.modelstore import cached_model
+from needlebot.experiment.result import CaseResult
+from needlebot.experiment.spec import Case, ControllerSpec, ExperimentConfig, VideoSpec, cases
 
 #: Label of the one controller slot of the experiment config behind a protocol.
-_SLOT = "tuned"
+SLOT = "tuned"
 #: Experiment keys that are not part of a protocol (the tuning file says them elsewhere).
 _NOT_PROTOCOL = ("name", "description", "controllers", "video", "jobs", "authors_reference")
 
@@ -76,6 +68,18 @@ class ProtocolCase:
         return key
 
 
+def _check_seeds(raw: Any, where: str) -> tuple[int, ...]:
+    if (
+        not isinstance(raw, list | tuple)
+        or not raw
+        or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in raw)
+    ):
+        raise UserError(f"{where} must be a non-empty list of integers >= 0, got {raw!r}")
+    if len(set(raw)) != len(raw):
+        raise UserError(f"{where} repeats a seed: {list(raw)}")
+    return tuple(raw)
+
+
 def load_protocol(
     table: Mapping[str, Any],
     *,
@@ -99,7 +103,7 @@ def load_protocol(
     try:
         config = build(
             ExperimentConfig,
-            {**data, "name": "tuning", "controllers": [{"label": _SLOT}]},
+            {**data, "name": "tuning", "controllers": [{"label": SLOT}]},
             source=source,
             lines=lines,
             prefix=prefix,
@@ -107,21 +111,23 @@ def load_protocol(
     except ConfigError as exc:
         raise UserError(str(exc)) from exc
     if raw_seeds is None:
-        seeds: tuple[int, ...] = (config.seed,)
-    else:
-        if (
-            not isinstance(raw_seeds, list)
-            or not raw_seeds
-            or not all(isinstance(s, int) and not isinstance(s, bool) for s in raw_seeds)
-        ):
-            raise UserError(
-                f"{source}: '{prefix}.seeds' must be a non-empty list of integers, "
-                f"got {raw_seeds!r}"
-            )
-        seeds = tuple(raw_seeds)
-        if len(set(seeds)) != len(seeds):
-            raise UserError(f"{source}: '{prefix}.seeds' repeats a seed: {list(seeds)}")
-    return Protocol(config, seeds)
+        return Protocol(config, (config.seed,))
+    return Protocol(config, _check_seeds(raw_seeds, f"{source}: '{prefix}.seeds'"))
+
+
+def experiment_protocol(
+    cfg: ExperimentConfig, delays_ms: Sequence[float], seeds: Sequence[int]
+) -> Protocol:
+    """The protocol of an experiment's own plant, loop and reference at ``delays_ms`` (ms) and
+    noise ``seeds`` (the experiment's controllers and video are not part of it)."""
+    config = replace(
+        cfg,
+        name="tuning",
+        controllers=(ControllerSpec(label=SLOT),),
+        delays_ms=tuple(float(d) for d in delays_ms),
+        video=VideoSpec(enabled=False),
+    )
+    return Protocol(config, _check_seeds(list(seeds), "tune.seeds"))
 
 
 def protocol_cases(protocol: Protocol) -> tuple[ProtocolCase, ...]:
@@ -131,16 +137,6 @@ def protocol_cases(protocol: Protocol) -> tuple[ProtocolCase, ...]:
         for seed in protocol.seeds:
             out.append(ProtocolCase(case.delay_ms, seed, case.target_mm))
     return tuple(sorted(out, key=lambda c: (c.delay_ms, c.seed)))
-
-
-def objective_metrics(protocol: Protocol) -> tuple[str, ...]:
-    """The case metrics an objective may aggregate (deterministic ones; no timings)."""
-    names = ["ya_error_std_cm", "ya_error_var_cm2", "tip_rms_mm", "tip_max_mm"]
-    for axis in AXIS_NAMES:
-        names += [f"{axis}_rms_mm", f"{axis}_max_mm"]
-    if protocol.config.reference.kind == "tip-steps":
-        names += ["settle_time_s", "overshoot_pct", "static_tip_error_mm"]
-    return tuple(names)
 
 
 def protocol_record(protocol: Protocol) -> dict[str, Any]:
@@ -160,36 +156,32 @@ def protocol_model(
 
 
 class CaseRunner:
-    """Runs the protocol's cases for one controller in this process.
-
-    One physics plant per noise seed is built on first use and reused: every run resets it at
-    rest and reseeds its encoder noise, so a case gives the same result as on a fresh plant.
-    """
+    """Runs the protocol's cases for one controller in this process, each on a fresh plant
+    (the experiment's own :func:`~needlebot.experiment.assemble.run_setup`), so a case gives
+    the same result as the same case of an experiment."""
 
     def __init__(self, protocol: Protocol, controller: str, model: PlantModel | None) -> None:
         self.protocol = protocol
         self.controller = controller
         self.model = model
-        self._plants: dict[int, Plant] = {}
 
-    def _config(self, seed: int) -> ExperimentConfig:
-        return dataclasses.replace(self.protocol.config, seed=seed)
-
-    def _plant(self, seed: int) -> Plant:
-        plant = self._plants.get(seed)
-        if plant is None:
-            plant = self._plants[seed] = make_plant(self._config(seed))
-        plant.rng = np.random.default_rng(seed)  # the same noise as a fresh plant's
-        return plant
-
-    def _controller(
-        self, cfg: ExperimentConfig, plant: Plant, delay_ms: float, settings: Mapping[str, Any]
-    ) -> Controller:
-        ctx = make_context(cfg, plant, self.model, delay_ms)
-        try:
-            return registry.create(self.controller, ctx, **dict(settings))
-        except (TypeError, ValueError) as exc:
-            raise SettingsRefusedError(f"controller {self.controller!r}: {exc}") from exc
+    def setup(self, case: ProtocolCase, settings: Mapping[str, Any]) -> CaseSetup:
+        """The experiment's frozen setup of ``case`` with the controller built from
+        ``settings``."""
+        cfg = self.protocol.config
+        spec = ControllerSpec(label=SLOT, name=self.controller, settings=dict(settings))
+        return CaseSetup(
+            case=Case(SLOT, case.delay_ms, case.target_mm),
+            controller=spec,
+            seed=case.seed,
+            geometry=cfg.geometry,
+            plant=cfg.plant,
+            sensors=cfg.sensors,
+            loop=cfg.loop,
+            reference=cfg.reference,
+            settle_tolerance_m=cfg.settle_tolerance_m,
+            model=self.model,
+        )
 
     def check(self, settings: Mapping[str, Any]) -> None:
         """Build the controller once with ``settings``.
@@ -197,29 +189,21 @@ class CaseRunner:
         Raises:
             SettingsRefusedError: a setting the controller does not have, or a bad value.
         """
-        case = protocol_cases(self.protocol)[0]
-        self._controller(self._config(case.seed), self._plant(case.seed), case.delay_ms, settings)
+        setup = self.setup(protocol_cases(self.protocol)[0], settings)
+        try:
+            build_controller(setup, make_plant(setup))
+        except (TypeError, ValueError) as exc:
+            raise SettingsRefusedError(f"controller {self.controller!r}: {exc}") from exc
 
-    def run(self, case: ProtocolCase, settings: Mapping[str, Any]) -> dict[str, Any]:
-        """Run ``case`` with the controller built from ``settings``; returns its metrics (see
-        :func:`objective_metrics`) and ``error`` (None, or why the run stopped early).
+    def run(self, case: ProtocolCase, settings: Mapping[str, Any]) -> CaseResult:
+        """Run ``case`` with the controller built from ``settings``; ``result.error`` says why a
+        run stopped early (the loop's faults are caught by ``run_setup``).
 
         Raises:
-            SettingsRefusedError: the controller refused ``settings``.
+            SettingsRefusedError: the controller's factory refused ``settings``.
         """
-        cfg = self._config(case.seed)
-        plant = self._plant(case.seed)
-        ctrl = self._controller(cfg, plant, case.delay_ms, settings)
-        ref, q0, tip_target = case_reference(cfg, case.target_mm)
-        params = dataclasses.replace(cfg.loop, command_delay_ms=case.delay_ms, seed=case.seed)
-        error = None
         try:
-            log = run_loop(plant, ctrl, ref, params, q0_m=q0)
-        except LoopError as exc:
-            log, error = exc.log, str(exc)
-        out: dict[str, Any] = {"error": error}
-        if len(log.t_s) > 1:
-            out.update(tracking_metrics(log, cfg.geometry))
-            if tip_target is not None:
-                out.update(step_metrics(log, tip_target, cfg.settle_tolerance_m))
-        return out
+            result, _ = run_setup(self.setup(case, settings))
+        except (TypeError, ValueError) as exc:  # the factory's refusal (loop faults are caught)
+            raise SettingsRefusedError(f"controller {self.controller!r}: {exc}") from exc
+        return result

@@ -10,6 +10,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from needlebot.arx import PlantModel
 from needlebot.atomic import remove_stale_temps
 from needlebot.errors import UserError
 from needlebot.tuning.definition import TuningDefinition
@@ -29,6 +30,8 @@ class TuneOptions:
         storage_url: an RDB URL, or None for the journal file in ``out_dir``.
         study_name: the study's name (None: the definition's ``name``).
         progress: show a progress bar on stderr.
+        up_to: ``trials`` is the study's total of finished trials to reach (a rerun after an
+            interruption runs only the missing ones), not the number of trials to add.
     """
 
     out_dir: Path
@@ -37,6 +40,7 @@ class TuneOptions:
     storage_url: str | None = None
     study_name: str | None = None
     progress: bool = True
+    up_to: bool = False
 
 
 def check_options(opts: TuneOptions) -> None:
@@ -48,21 +52,27 @@ def check_options(opts: TuneOptions) -> None:
 
 
 def tune(
-    defn: TuningDefinition, opts: TuneOptions, log: Callable[[str], None] | None = None
+    defn: TuningDefinition,
+    opts: TuneOptions,
+    log: Callable[[str], None] | None = None,
+    model: PlantModel | None = None,
 ) -> dict[str, Any]:
     """Create or resume the study, add the trials, write study.json, best.toml and the plots;
-    returns study.json's object."""
+    returns study.json's object. ``model``: the protocol's identified plant when the caller
+    has it (else it is identified once, or reused from the model cache, when needed)."""
     log = log or (lambda msg: print(msg, file=sys.stderr))
     check_options(opts)
     spec = storage_spec(opts.storage_url, opts.out_dir, defn.search.heartbeat_s)
     t0 = time.perf_counter()
-    prepared, baseline = prepare(defn, spec, opts.study_name, log)
+    prepared, baseline = prepare(defn, spec, opts.study_name, log, model)
     t_prepared = time.perf_counter()
     opts.out_dir.mkdir(parents=True, exist_ok=True)
     remove_stale_temps(opts.out_dir)
     trials = opts.trials if opts.trials is not None else defn.trials
+    if opts.up_to:
+        trials = max(0, trials - prepared.n_finished)
     objective = defn.objective.describe(len(prepared.cases))
-    bar = _progress(trials, opts.progress, prepared.study_name)
+    bar = _progress(trials, opts.progress and trials > 0, prepared.study_name)
     best = [math.inf]
 
     def report(event: TrialEvent) -> None:
@@ -75,7 +85,8 @@ def tune(
                 bar.set_postfix_str(f"best {best[0]:.5g} (defaults {baseline.value:.5g})")
 
     try:
-        run_trials(prepared, trials, opts.workers, report)
+        if trials:
+            run_trials(prepared, trials, opts.workers, report)
     finally:
         if bar is not None:
             bar.close()
@@ -101,7 +112,7 @@ def tune(
             "workers": opts.workers,
             "trials_this_run": trials,
             "wall_time_s": {"prepare": t_prepared - t0, "trials": trial_s},
-            "trials_per_minute": 60.0 * trials / trial_s if trial_s > 0 else None,
+            "trials_per_minute": 60.0 * trials / trial_s if trials and trial_s > 0 else None,
             "plots": plots,
         },
     )

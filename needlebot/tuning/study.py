@@ -40,7 +40,6 @@ from needlebot.tuning.objective import (
 from needlebot.tuning.protocol import (
     CaseRunner,
     ProtocolCase,
-    objective_metrics,
     protocol_cases,
     protocol_model,
     protocol_record,
@@ -71,6 +70,12 @@ class Prepared:
     cases: tuple[ProtocolCase, ...]
     order: tuple[int, ...]
     first_trial: int
+    n_finished: int = 0
+
+
+class StudyMismatchError(UserError):
+    """The study in the storage was created from another definition (its trials' values would
+    not be comparable)."""
 
 
 def definition_hash(defn: TuningDefinition, space: dict[str, SearchParam]) -> str:
@@ -128,11 +133,14 @@ def prepare(
     storage: StorageSpec,
     study_name: str | None,
     log: Callable[[str], None],
+    model: PlantModel | None = None,
 ) -> tuple[Prepared, Evaluation]:
-    """Check the definition, open the study, identify once, measure the baseline.
+    """Check the definition, open the study, identify once (unless ``model``, the protocol's
+    identified plant, is given), measure the baseline.
 
     Raises:
         UserError: a bad definition or an unreachable storage (before any trial runs).
+        StudyMismatchError: the study exists and was created from another definition.
     """
     quiet_optuna()
     info = registry.info(defn.controller.name)
@@ -142,17 +150,12 @@ def prepare(
     both = sorted(set(space) & set(fixed))
     if both:
         raise UserError(f"setting {both[0]!r} is both in controller.settings and in space")
-    metrics = objective_metrics(defn.protocol)
-    if defn.objective.metric not in metrics:
-        raise UserError(
-            f"objective.metric {defn.objective.metric!r} is not a case metric; "
-            f"valid: {', '.join(metrics)}"
-        )
     check_sampler(defn.search)
     # a database is reached now (an unreachable one fails before any work); the journal file
     # is created only once everything else has been checked, so bad input writes nothing
     store = open_storage(storage) if storage.url is not None else None
-    model = protocol_model(defn.protocol, info.needs_model, log)
+    if model is None:
+        model = protocol_model(defn.protocol, info.needs_model, log)
     runner = CaseRunner(defn.protocol, defn.controller.name, model)
     runner.check(fixed)
     for corner in corner_settings(space):
@@ -174,7 +177,7 @@ def prepare(
     if stored is None:
         study.set_user_attr(DEFINITION_KEY, key)
     elif stored != key:
-        raise UserError(
+        raise StudyMismatchError(
             f"study {name!r} in {storage.display()} was created from another definition "
             "(protocol, controller, space or objective differ); use another --out or --study"
         )
@@ -187,6 +190,7 @@ def prepare(
         cases=cases,
         order=hardest_first(cases, baseline),
         first_trial=len(study.trials),
+        n_finished=sum(t.state.is_finished() for t in study.trials),
     )
     return prepared, baseline
 
@@ -237,12 +241,18 @@ def run_worker(
 
 
 class _SharedBudget:
-    """Trials left to start, shared by the processes of one run (``claim`` takes one)."""
+    """Trials left to start, shared by the processes of one run. Each worker's first trial is
+    reserved for it (the shared count excludes those), so every worker runs at least one trial
+    however fast the others are; later trials go to whichever worker asks first."""
 
     def __init__(self, value: Any) -> None:
         self.value = value
+        self.reserved = True
 
     def claim(self) -> bool:
+        if self.reserved:
+            self.reserved = False
+            return True
         with self.value.get_lock():
             if self.value.value <= 0:
                 return False
@@ -268,8 +278,10 @@ def run_trials(
     workers: int,
     report: Callable[[TrialEvent], None],
 ) -> None:
-    """Run ``trials`` new trials with ``workers`` workers: this process is worker 0, the others
-    are spawned processes; all draw from one budget, so exactly ``trials`` trials start."""
+    """Run ``trials`` new trials with ``workers`` workers (at most one per trial): this process
+    is worker 0, the others are spawned processes; each runs its own first trial, then all draw
+    from one budget, so exactly ``trials`` trials start and every worker runs one at least."""
+    workers = min(workers, trials)
     if workers == 1:
         left = [trials]
 
@@ -280,7 +292,7 @@ def run_trials(
         run_worker(prepared, 0, claim, report)
         return
     ctx = mp.get_context("spawn")
-    budget = ctx.Value("i", trials)
+    budget = ctx.Value("i", trials - workers)  # each worker's first trial is its own
     events = ctx.Queue()
     procs = [
         ctx.Process(target=_process_main, args=(prepared, i, budget, events), daemon=True)

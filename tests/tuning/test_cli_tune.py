@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+import socket
 import tomllib
 from pathlib import Path
 
@@ -131,13 +133,27 @@ def test_two_processes_share_one_journal_study(tiny_definition, tmp_path):
 
 
 def test_workers_run_in_separate_processes(tmp_path, capsys):
+    """Every worker runs its own first trial (the shared budget holds the rest), so two worker
+    processes each write trials into the one study however fast the trials are."""
     path = tmp_path / "w.toml"
-    path.write_text(TINY.format(duration_s=2.0, sampler="tpe"))
+    path.write_text(TINY.format(duration_s=0.5, sampler="tpe"))
     out = tmp_path / "out"
-    summary = tune_json(capsys, str(path), "--out", str(out), "--trials", "16", "--workers", "2")
-    assert summary["n_trials"] + summary["n_failed"] == 16
+    summary = tune_json(capsys, str(path), "--out", str(out), "--trials", "6", "--workers", "2")
+    assert summary["n_trials"] + summary["n_failed"] == 6
     trials = trials_of(journal(out / "study.journal"), "tiny")
-    assert len(trials) == 16
+    assert sorted(t.number for t in trials) == list(range(6))
+    workers = {t.user_attrs["worker"] for t in trials}
+    assert len(workers) == 2
+    assert f"{socket.gethostname()}:{os.getpid()}" in workers  # this process is worker 0
+
+
+def test_more_workers_than_trials_start_one_per_trial(tmp_path, capsys):
+    out = tmp_path / "out"
+    path = tmp_path / "w.toml"
+    path.write_text(TINY.format(duration_s=0.5, sampler="random"))
+    summary = tune_json(capsys, str(path), "--out", str(out), "--trials", "2", "--workers", "3")
+    trials = trials_of(journal(out / "study.journal"), "tiny")
+    assert summary["n_trials"] + summary["n_failed"] == len(trials) == 2
     assert len({t.user_attrs["worker"] for t in trials}) == 2
 
 

@@ -14,7 +14,7 @@ from needlebot.errors import UserError
 from needlebot.tuning.definition import load_definition, parse_space
 from needlebot.tuning.objective import aggregate
 from needlebot.tuning.outputs import best_toml, toml_value
-from needlebot.tuning.protocol import objective_metrics, protocol_cases
+from needlebot.tuning.protocol import CaseRunner, protocol_cases
 from needlebot.tuning.space import check_setting_names, resolve_space, suggest
 from needlebot.tuning.storage import display_url
 
@@ -124,6 +124,31 @@ def test_shipped_definitions_load():
     for name in ("tune_pid", "tune_mpc"):
         defn = load_definition(f"experiments/{name}.toml")
         assert [c.delay_ms for c in protocol_cases(defn.protocol)] == [0, 50, 150, 250]
-        assert defn.objective.metric in objective_metrics(defn.protocol)
+        assert defn.objective.metric == "ya_error_std_cm"
         info = registry.info(defn.controller.name)
         resolve_space(defn.space, info)
+
+
+def test_a_protocol_case_is_the_experiments_own_case():
+    """The runner goes through the experiment's assembly: the same case, the same metrics."""
+    from needlebot.config import build
+    from needlebot.experiment import Case, ExperimentConfig, run_case
+    from needlebot.tuning.protocol import ProtocolCase, experiment_protocol
+
+    cfg = build(
+        ExperimentConfig,
+        {
+            "name": "x",
+            "seed": 4,
+            "loop": {"duration_s": 0.3, "lead_in_s": 0.0},
+            "sensors": {"encoder_noise_m": 5e-6},
+            "controllers": [{"label": "p", "name": "pid", "settings": {"kp": 0.2}}],
+        },
+    )
+    expected, _ = run_case(cfg, Case("p", 50.0), None)
+    runner = CaseRunner(experiment_protocol(cfg, [50.0], [4]), "pid", None)
+    got = runner.run(ProtocolCase(50.0, 4), {"kp": 0.2})
+    assert got.metrics == expected.metrics and got.error is None
+    assert "ya_error_std_cm" in got.metrics and "step_time_max_us" not in got.metrics
+    other = runner.run(ProtocolCase(50.0, 4), {"kp": 0.4})
+    assert other.metrics["ya_error_std_cm"] != got.metrics["ya_error_std_cm"]
