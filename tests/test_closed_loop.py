@@ -23,9 +23,9 @@ from needlebot.experiment import (
     make_plant,
     run_case,
 )
+from needlebot.experiment.modelstore import CACHE_ENV, cache_dir
 from needlebot.kinematics import Geometry
 from needlebot.loop import LoopParams, run_loop
-from needlebot.model_cache import CACHE_ENV, cache_dir
 from needlebot.plant import SensorParams
 from needlebot.reference import hold
 

@@ -67,6 +67,7 @@ def test_unpacked_wheel_finds_its_files_from_another_folder(wheel: Path, tmp_pat
         "e = resources.experiment_file('paper_table1')\n"
         "mujoco.MjModel.from_xml_path(str(m))\n"
         "print(m); print(e); print(','.join(resources.shipped_experiments()))\n"
+        "print(','.join(resources.shipped_tunings()))\n"
     )
     env = {**os.environ, "PYTHONPATH": str(site)}
     done = subprocess.run(
@@ -77,11 +78,13 @@ def test_unpacked_wheel_finds_its_files_from_another_folder(wheel: Path, tmp_pat
         capture_output=True,
         text=True,
     )
-    model, experiment, shipped = done.stdout.splitlines()
+    model, experiment, shipped, tunings = done.stdout.splitlines()
     data = site / "needlebot" / "_data"
     assert Path(model) == data / "models" / "needlebot.xml"
     assert Path(experiment) == data / "experiments" / "paper_table1.toml"
-    assert shipped.split(",") == sorted(p.stem for p in (REPO / "experiments").glob("*.toml"))
+    every = sorted(p.stem for p in (REPO / "experiments").glob("*.toml"))
+    assert sorted(shipped.split(",") + tunings.split(",")) == every
+    assert "paper_table1" in shipped and "tune_pid" in tunings
 
 
 def test_experiment_file_by_name_and_by_path(tmp_path: Path) -> None:

@@ -18,7 +18,10 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         "resumes the study and adds --trials more. Writes best.toml (a [[controllers]] block), "
         "study.json and plots to --out.",
     )
-    p.add_argument("file", type=Path, help="tuning definition, e.g. experiments/tune_pid.toml")
+    p.add_argument(
+        "file",
+        help="tuning definition: a TOML path, or the name of a shipped one (e.g. tune_pid)",
+    )
     p.add_argument("--trials", type=int, default=None, help="trials to add (default: the file's)")
     p.add_argument("--workers", type=int, default=1, help="local worker processes (default 1)")
     p.add_argument(
@@ -40,6 +43,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> int:
     from needlebot.atomic import jsonable
+    from needlebot.resources import tuning_file
     from needlebot.tuning.definition import load_definition
     from needlebot.tuning.run import TuneOptions, check_options, tune
 
@@ -52,7 +56,7 @@ def run(args: argparse.Namespace) -> int:
         progress=not args.quiet,
     )
     check_options(opts)
-    defn = load_definition(args.file)
+    defn = load_definition(tuning_file(args.file))
     out = args.out if args.out is not None else Path("results") / defn.name
     summary = tune(defn, dataclasses.replace(opts, out_dir=out))
     if args.json:

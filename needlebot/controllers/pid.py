@@ -17,15 +17,13 @@ freezes while the output is saturated and the error drives it further) or
 ``"back-calculation"`` (the integrator is bled by ``tracking_gain_per_s`` times the saturation
 excess, never past zero; ``"none"`` for comparison).
 
-:func:`tune_pid` is a small coordinate search over the gains given a ``simulate(settings) ->
-cost`` callable, so that the tuned preset can be re-tuned against the physics plant.
+Tuning the gains against the physics is ``needlebot tune`` (:mod:`needlebot.tuning`), over the
+search space the PID declares in its registration.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
-from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -219,66 +217,3 @@ def make_pid(context: ControlContext, name: str = "pid", **settings: Any) -> PID
     """A :class:`PID` from keyword settings (names of :class:`PIDSettings` fields), checked by
     the package's one settings validator."""
     return PID(context, build(PIDSettings, settings, source=f"controller {name!r}"), name=name)
-
-
-@dataclass
-class TuningResult:
-    """The outcome of :func:`tune_pid`: the best settings, their cost and every evaluation."""
-
-    settings: PIDSettings
-    cost: float
-    history: list[tuple[dict[str, float], float]]
-
-
-def tune_pid(
-    simulate: Callable[[PIDSettings], float],
-    start: PIDSettings | None = None,
-    names: Sequence[str] = ("kp", "ki", "kd"),
-    factor: float = 2.0,
-    min_factor: float = 1.05,
-    max_evaluations: int = 200,
-    zero_probe: dict[str, float] | None = None,
-) -> TuningResult:
-    """Coordinate search on the gains ``names`` minimising ``simulate(settings)`` (a tracking
-    cost; return ``inf`` for an unstable or failed run).
-
-    Each gain in turn is multiplied and divided by ``factor``; an improvement is kept and the
-    same direction tried again; when a whole sweep brings nothing, ``factor`` is square-rooted,
-    until it is below ``min_factor`` or ``max_evaluations`` runs were spent. A gain at 0 is
-    probed at ``zero_probe[name]`` (default: kp 0.1, ki 1 1/s, kd 1e-3 s).
-    """
-    if factor <= 1 or min_factor <= 1:
-        raise PIDConfigError(f"factor and min_factor must be > 1, got {factor} and {min_factor}")
-    probes = {"kp": 0.1, "ki": 1.0, "kd": 1e-3, **(zero_probe or {})}
-    best = start or PIDSettings()
-    history: list[tuple[dict[str, float], float]] = []
-
-    def evaluate(cand: PIDSettings) -> float:
-        try:
-            cost = float(simulate(cand))
-        except (ValueError, FloatingPointError, np.linalg.LinAlgError):
-            cost = math.inf
-        if not math.isfinite(cost):
-            cost = math.inf
-        history.append(({n: getattr(cand, n) for n in names}, cost))
-        return cost
-
-    best_cost = evaluate(best)
-    while factor >= min_factor and len(history) < max_evaluations:
-        improved = False
-        for n in names:
-            value = getattr(best, n)
-            candidates = [value * factor, value / factor] if value > 0 else [probes[n]]
-            if value > 0 and n != "kp":
-                candidates.append(0.0)
-            for c in candidates:
-                if len(history) >= max_evaluations:
-                    break
-                cand = dataclasses.replace(best, **{n: c})  # type: ignore[arg-type]
-                cost = evaluate(cand)
-                if cost < best_cost:
-                    best, best_cost, improved = cand, cost, True
-                    break
-        if not improved:
-            factor = math.sqrt(factor)
-    return TuningResult(best, best_cost, history)

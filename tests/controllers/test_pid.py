@@ -7,14 +7,12 @@ import numpy as np
 from controllers.surrogate import (
     RHO,
     STEP,
-    TS,
     context,
     plant_model,
     run,
     step_ref,
 )
 from needlebot.controllers import create
-from needlebot.controllers.pid import PIDSettings, tune_pid
 
 
 def test_pid_reaches_setpoint():
@@ -53,23 +51,3 @@ def test_pid_anti_windup_limits_overshoot():
     for mode in ("clamp", "back-calculation"):
         assert overshoot[mode] < 0.3e-3
     assert overshoot["none"] > 2e-3  # the wound-up integrator holds the block at the stop
-
-
-def test_pid_tuning_improves_cost():
-    t = np.arange(150) * TS
-    R = np.array([step_ref(x) for x in t])
-    truth = plant_model(gain=0.8 * RHO)
-
-    def cost(s: PIDSettings) -> float:
-        Y, _ = run(
-            create("pid", context(), **{k: getattr(s, k) for k in ("kp", "ki", "kd")}),
-            truth,
-            step_ref,
-            150,
-        )
-        return float(np.sqrt(np.mean((Y - R) ** 2)))
-
-    start = PIDSettings(kp=0.05, ki=1.0, kd=0.0)
-    res = tune_pid(cost, start, max_evaluations=30)
-    assert res.cost < 0.7 * cost(start)
-    assert len(res.history) <= 30
