@@ -1,0 +1,117 @@
+"""An experiment's ``tune = true`` controller: an Optuna study on the experiment's own protocol,
+deterministic, kept in the output folder and resumed from it."""
+
+from __future__ import annotations
+
+import json
+import textwrap
+from pathlib import Path
+
+import pytest
+
+from needlebot.config import ConfigError
+from needlebot.errors import UserError
+from needlebot.experiment import load_experiment, run_experiment
+from needlebot.experiment.tuning import TUNING_DIR, TUNING_FILE
+from tests.tuning.helpers import journal, trials_of
+
+EXPERIMENT = textwrap.dedent(
+    """
+    name = "tuned"
+    seed = 2
+    delays_ms = [0, 50]
+    jobs = 1
+    [loop]
+    duration_s = 0.5
+    lead_in_s = 0.0
+    [[controllers]]
+    label = "pid-tuned"
+    name = "pid"
+    tune = true
+    tuning = {{ trials = {trials}, delays_ms = [0, 50], seed = 1 }}
+    [video]
+    enabled = false
+    """
+)
+
+
+def _run(tmp_path: Path, out: Path, trials: int = 4, extra: str = "") -> tuple[dict, list[str]]:
+    path = tmp_path / "e.toml"
+    path.write_text(EXPERIMENT.format(trials=trials) + extra)
+    lines: list[str] = []
+    run_experiment(load_experiment(path), out, video=False, progress=False, log=lines.append)
+    return json.loads((out / TUNING_FILE).read_text())["controllers"]["pid-tuned"], lines
+
+
+def test_the_study_is_deterministic_and_its_settings_are_used(tmp_path):
+    a, log = _run(tmp_path, tmp_path / "a")
+    b, _ = _run(tmp_path, tmp_path / "b")
+    assert a["settings"] == b["settings"] and a["best_value"] == b["best_value"]
+    assert a["study"]["n_trials"] == 4 and a["study"]["workers"] == 1
+    assert a["study"]["objective"] == "mean of ya_error_std_cm over 2 cases (minimised)"
+    assert (
+        a["study"]["run"]["cases"]
+        if "run" in a["study"]
+        else a["study"]["cases"]
+        == [
+            "0ms_seed2",
+            "50ms_seed2",
+        ]
+    )
+    assert any(line.startswith("tuning pid-tuned: 4 Optuna trials") for line in log)
+    trials = trials_of(
+        journal(tmp_path / "a" / TUNING_DIR / "pid-tuned" / "study.journal"), "pid-tuned"
+    )
+    assert [t.params for t in trials] == [
+        t.params
+        for t in trials_of(
+            journal(tmp_path / "b" / TUNING_DIR / "pid-tuned" / "study.journal"), "pid-tuned"
+        )
+    ]
+    # a trial beat the defaults (seeded: always the same), so the best trial's settings are used
+    assert a["best_value"] < a["baseline_value"] and a["source"] == "best trial"
+    assert a["settings"] == a["study"]["best_params"] and set(a["settings"]) == {"kp", "ki"}
+    # the cases ran with them: the best trial's per-case values are the runs' figures
+    rows = json.loads((tmp_path / "a" / "results.json").read_text())["cases"]
+    by_delay = {r["delay_ms"]: r["ya_error_std_cm"] for r in rows}
+    best_cases = a["study"]["best_cases"]
+    assert by_delay[0.0] == pytest.approx(best_cases["0ms_seed2"], rel=1e-12)
+    assert by_delay[50.0] == pytest.approx(best_cases["50ms_seed2"], rel=1e-12)
+
+
+def test_a_rerun_resumes_the_study_in_the_output_folder(tmp_path):
+    out = tmp_path / "out"
+    first, _ = _run(tmp_path, out, trials=2)
+    assert first["study"]["n_trials"] == 2
+    again, _ = _run(tmp_path, out, trials=2)
+    assert again["study"]["trials_this_run"] == 0 and again["settings"] == first["settings"]
+    more, _ = _run(tmp_path, out, trials=4)  # an interrupted or extended study: the missing ones
+    assert more["study"]["n_trials"] == 4 and more["study"]["trials_this_run"] == 2
+    _, log = _run(tmp_path, out, trials=4, extra="[sensors]\nencoder_noise_m = 2e-6\n")
+    assert any("the experiment changed" in line for line in log)
+    stored = trials_of(journal(out / TUNING_DIR / "pid-tuned" / "study.journal"), "pid-tuned")
+    assert len(stored) == 4  # the old study is gone, the new one has its own 4 trials
+
+
+def _refused(tmp_path: Path, text: str) -> str:
+    path = tmp_path / "e.toml"
+    path.write_text(text)
+    with pytest.raises((UserError, ConfigError)) as err:
+        run_experiment(load_experiment(path), tmp_path / "o", video=False, progress=False)
+    assert not (tmp_path / "o" / TUNING_FILE).exists()
+    return str(err.value)
+
+
+def test_bad_tuning_tables_are_refused(tmp_path):
+    text = EXPERIMENT.format(trials=3)
+    assert "a tuning table needs tune = true" in _refused(
+        tmp_path, text.replace("tune = true\n", "")
+    )
+    fixed = text.replace('name = "pid"\n', 'name = "pid"\nsettings = { kp = 0.1 }\n')
+    assert "settings.kp is tuned" in _refused(tmp_path, fixed)
+    assert "tuning.trials = 0 must be in 1..10000" in _refused(
+        tmp_path, EXPERIMENT.format(trials=0)
+    )
+    assert "tuning.delays_ms = [-5.0]" in _refused(
+        tmp_path, text.replace("delays_ms = [0, 50], seed", "delays_ms = [-5], seed")
+    )
