@@ -42,6 +42,11 @@ def test_a_killed_workers_trial_is_marked_failed(postgres_url, tmp_path):
             continue
         running = [t for t in trials if t.state == optuna.trial.TrialState.RUNNING]
     assert running, "the worker never started a trial"
+    # kill only once the worker's heartbeat thread has beaten for the trial: a trial killed
+    # before its first beat has no heartbeat to go stale (Optuna leaves it running)
+    while not _has_heartbeat(postgres_url, running[0]) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert _has_heartbeat(postgres_url, running[0]), "the worker never recorded a heartbeat"
     proc.send_signal(signal.SIGKILL)
     proc.wait(timeout=10)
     time.sleep(2.5)  # past the grace period: two missed heartbeats (heartbeat_s = 1)
@@ -52,3 +57,20 @@ def test_a_killed_workers_trial_is_marked_failed(postgres_url, tmp_path):
     assert killed.state == optuna.trial.TrialState.FAIL
     assert new.state in (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.PRUNED)
     assert summary["n_failed"] == 1 and summary["n_running"] == 0
+
+
+def _has_heartbeat(url: str, trial: optuna.trial.FrozenTrial, study: str = "killed") -> bool:
+    """Whether Optuna's heartbeat table has a beat for ``trial`` (read with SQL, as a second
+    worker's storage would see it)."""
+    import sqlalchemy
+
+    engine = sqlalchemy.create_engine(url)
+    try:
+        with engine.connect() as conn:
+            query = sqlalchemy.text(
+                "SELECT count(*) FROM trial_heartbeats h JOIN trials t USING (trial_id) "
+                "JOIN studies s USING (study_id) WHERE s.study_name = :s AND t.number = :n"
+            )
+            return bool(conn.execute(query, {"s": study, "n": trial.number}).scalar())
+    finally:
+        engine.dispose()
