@@ -452,7 +452,7 @@ def test_video_of_two_cases_side_by_side(tmp_path, gl_backend):
     from PIL import Image
 
     with Image.open(video.with_suffix(".png")) as im:
-        assert im.size[0] >= 2 * 96 and im.size[1] == 64  # two cases side by side
+        assert im.size[0] >= 2 * 96 and im.size[1] > 64  # two cases side by side, strip below
 
 
 @dataclasses.dataclass(frozen=True)

@@ -129,10 +129,12 @@ class VideoSpec:
 
     Attributes:
         enabled: write a video at all.
-        cases: the cases shown, as ``"label@delay_ms"``; two cases are put side by side.
+        cases: the cases shown, as ``"label@delay_ms"``, side by side in this order.
         path: the MP4 path (relative to the current directory); ``{name}`` is the experiment name.
-        camera: model camera to render from.
-        width, height: frame size of each case (px, even, 16..4096).
+        camera: model camera to render from when ``views`` is empty.
+        views: what each case's panel shows: model cameras (one above the other) and ``"tip"``
+            (the tip close-up inset); empty: ``(camera, "tip")``.
+        width, height: frame size of each camera view (px, even, 16..4096).
         fps: frames per second (1..240).
         shadows: render shadows (slower).
     """
@@ -140,11 +142,12 @@ class VideoSpec:
     enabled: bool = True
     cases: tuple[str, ...] = ()
     path: str = "renders/{name}.mp4"
-    camera: str = "needle"
+    camera: str = "robot"
+    views: tuple[str, ...] = ()
     width: int = 640
     height: int = 480
     fps: float = 30.0
-    shadows: bool = True
+    shadows: bool = False
 
     def __post_init__(self) -> None:
         for key in ("width", "height"):
@@ -157,6 +160,18 @@ class VideoSpec:
             raise SpecError("path", f"video.path = {self.path!r} must end in .mp4")
         for text in self.cases:
             parse_video_case(text)
+        cams = [v for v in self.views if v != "tip"]
+        if self.views and (not cams or len(set(self.views)) < len(self.views)):
+            raise SpecError(
+                "views",
+                f"video.views = {list(self.views)!r} must name at least one camera and each "
+                "view once ('tip' is the tip close-up)",
+            )
+
+    @property
+    def shown_views(self) -> tuple[str, ...]:
+        """The views of each panel (``views``, or ``(camera, "tip")`` when that is empty)."""
+        return self.views or (self.camera, "tip")
 
 
 def parse_video_case(text: str) -> tuple[str, float]:

@@ -1,13 +1,16 @@
-"""The experiment's video: selected cases re-run with a renderer attached, side by side.
+"""The experiment's video: the cases that ``[video]`` names re-run with renderers attached, side
+by side, with a title card, captions, the tip close-up and a strip plot of each case's y_a error.
 
-Runs are deterministic for a seed, so re-running a case with a recorder reproduces the logged
-run exactly; rendering happens only at the video frame rate. The render jobs run in the
-runner's process pool.
+Runs are deterministic for a seed, so re-running a case with renderers reproduces the logged run
+exactly. Each case renders in a worker of the one process pool (one set of renderers per case,
+frames only at the video's rate); the parent composes the frames and writes the MP4.
 """
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -15,56 +18,243 @@ import numpy as np
 
 from needlebot.arx import PlantModel
 from needlebot.errors import UserError
-from needlebot.experiment.assemble import CaseSetup, case_reference, case_setup, run_setup
+from needlebot.experiment.assemble import (
+    CaseSetup,
+    case_reference,
+    case_setup,
+    make_plant,
+    run_setup,
+)
 from needlebot.experiment.result import CaseResult
-from needlebot.experiment.spec import Case, ExperimentConfig, first_target, parse_video_case
+from needlebot.experiment.spec import (
+    Case,
+    ExperimentConfig,
+    VideoSpec,
+    first_target,
+    parse_video_case,
+)
 from needlebot.loop import LoopLog
 from needlebot.pool import pool_map
 
+#: The view name of the tip close-up inset in ``[video].views``.
+TIP_VIEW = "tip"
+#: Sites whose pixel positions each frame records (both blocks' pivots and the needle tip).
+SITES = ("pivot_a", "pivot_b", "tip")
+#: How long the title card is shown (s) and the tip trail in the close-up (s).
+TITLE_S = 3.0
+TRAIL_S = 1.0
+#: The close-up's camera distance from the target (m, as ``tip_inset``'s) and its narrowest
+#: and widest vertical field of view (deg).
+INSET_DISTANCE_M = 0.03
+INSET_FOVY_DEG = (45.0, 120.0)
+#: x264 speed preset of the experiment video (encoding runs beside the composing).
+PRESET = "veryfast"
 
-def render_setup(
-    setup: CaseSetup, video: Any
-) -> tuple[list[np.ndarray], float, CaseResult, LoopLog]:
-    """Frames (one per video frame) of a case, captioned with case, time and tip error; also
-    the render rate (frames/s), the run's result and its log. ``video``: a ``VideoSpec``."""
-    from needlebot.render import FrameRenderer, Marker, Recorder, RenderSettings
 
-    case = setup.case
-    ref, _, tip_target = case_reference(setup, case.target_mm)
+@dataclass(frozen=True)
+class CaseFrames:
+    """One case's rendered video frames and the history its strip plot needs.
+
+    Attributes:
+        label: the case as captioned (``"label, TD = 250 ms"``).
+        frame_t_s: (F,) time of each frame (s, 0 = end of the lead-in).
+        mains: F (H, W, 3) uint8 camera views (several cameras one above the other).
+        insets: F (h, w, 3) uint8 tip close-ups, or None without the ``tip`` view.
+        captions: F caption line tuples (case, TD, t, tip error).
+        sites_px: (F, len(SITES), 2) pixel positions of :data:`SITES` in the first camera view.
+        tip_inset_px: (F, 2) pixel position of the tip in the close-up (NaN without it).
+        t_s: (N,) control instants (s); ya_error_mm: (N,) reference minus block a's y (mm).
+        lead_in_s: the case's lead-in before t = 0 (s), not part of the frames.
+        render_fps: frames rendered per second of wall time.
+    """
+
+    label: str
+    frame_t_s: np.ndarray
+    mains: list[np.ndarray]
+    insets: list[np.ndarray] | None
+    captions: list[tuple[str, ...]]
+    sites_px: np.ndarray
+    tip_inset_px: np.ndarray
+    t_s: np.ndarray
+    ya_error_mm: np.ndarray
+    lead_in_s: float
+    render_fps: float
+
+
+def inset_fovy_deg(tip_error_mm: float) -> float:
+    """The close-up's field of view (deg): widened so that a tip ``tip_error_mm`` from its
+    target (at the centre) stays in view, within :data:`INSET_FOVY_DEG`."""
+    half = np.degrees(np.arctan(1.4 * tip_error_mm * 1e-3 / INSET_DISTANCE_M))
+    return float(np.clip(2 * half, *INSET_FOVY_DEG))
+
+
+def _targets(setup: CaseSetup) -> tuple[np.ndarray, np.ndarray]:
+    """(block reference (N, 4) m, tip target (N, 3) m) of a case, one row per control instant."""
+    ref, _, tip_target = case_reference(setup, setup.case.target_mm)
     targets = (
         setup.geometry.forward(ref) if tip_target is None else np.tile(tip_target, (len(ref), 1))
     )
-    frames: list[np.ndarray] = []
-    settings = RenderSettings(
-        width=video.width, height=video.height, camera=video.camera, shadows=video.shadows
-    )
-    holder: dict = {}
+    return ref, targets
 
-    def observer(plant: Any, k: int, t: float) -> None:
-        if "rec" not in holder:
-            holder["renderer"] = FrameRenderer(plant.model, settings)
-            holder["rec"] = Recorder(holder["renderer"], frames, fps=video.fps)
-        tip = plant.tip_m()
-        target = targets[min(k, len(targets) - 1)]
-        err_mm = float(np.linalg.norm(tip - target) * 1e3)
-        holder["rec"].record(
-            plant.data,
-            t,
-            markers=(Marker(tuple(target), radius_m=0.0015),),
-            caption=lambda: [
-                f"{case.label}, TD = {case.delay_ms:g} ms",
-                f"t = {t:5.2f} s",
-                f"tip error = {err_mm:6.3f} mm",
-            ],
+
+def render_case(setup: CaseSetup, video: VideoSpec) -> tuple[CaseFrames, CaseResult, LoopLog]:
+    """Run one case with renderers attached and render its frames at ``video.fps``; also the
+    run's result and log."""
+    from needlebot.render import CaseView, FrameRenderer, RenderSettings, stack
+
+    case = setup.case
+    views = video.shown_views
+    cameras = [v for v in views if v != TIP_VIEW]
+    with_tip = TIP_VIEW in views
+    ref, targets = _targets(setup)
+    n_frames = int(np.floor(setup.loop.duration_s * video.fps + 1e-9)) + 1
+    frame_t = np.arange(n_frames) / video.fps
+    label = f"{case.label}, TD = {case.delay_ms:g} ms"
+    out: dict[str, list[Any]] = {k: [] for k in ("main", "inset", "caption", "sites", "tip")}
+    t_hist: list[float] = []
+    err_hist: list[float] = []
+    state: dict[str, Any] = {"next": 0, "render_s": 0.0, "rendered": 0}
+
+    def settings(camera: str) -> RenderSettings:
+        return RenderSettings(
+            width=video.width, height=video.height, camera=camera, shadows=video.shadows
         )
+
+    def observer(plant: Any, k: int, t_s: float) -> None:
+        if "view" not in state:
+            state["view"] = CaseView(
+                plant.model, settings(cameras[0]), trail_s=TRAIL_S, ts_s=setup.loop.ts_s
+            )
+            state["extra"] = [FrameRenderer(plant.model, settings(c)) for c in cameras[1:]]
+            model = plant.model
+            state["site_ids"] = [model.site(name).id for name in SITES]
+        view = state["view"]
+        i = min(k, len(targets) - 1)
+        tip = plant.tip_m()
+        err_ya_mm = (ref[i, 1] - plant.blocks_m()[1]) * 1e3
+        view.observe(t_s, tip, err_ya_mm)
+        t_hist.append(t_s)
+        err_hist.append(err_ya_mm)
+        if state["next"] >= n_frames or t_s < frame_t[state["next"]] - 1e-9:
+            return
+        t0 = time.perf_counter()
+        target = targets[i]
+        tip_mm = float(np.linalg.norm(tip - target) * 1e3)
+        caption = (label, f"t = {t_s:5.2f} s", f"tip error = {tip_mm:6.3f} mm")
+        if with_tip:
+            panel = view.panel(label, plant.data, tip, target, caption, inset_fovy_deg(tip_mm))
+            main, inset = panel.main, panel.inset
+            out["tip"].append(view.inset.project(tip[None])[0])
+        else:
+            from needlebot.render import target_marker
+
+            main = view.main.render(plant.data, markers=(target_marker(target),))
+            inset = None
+            out["tip"].append(np.full(2, np.nan))
+        out["sites"].append(view.main.project(plant.data.site_xpos[state["site_ids"]]))
+        if state["extra"]:
+            from needlebot.render import target_marker
+
+            marks = (target_marker(target),)
+            main = stack([main, *(r.render(plant.data, markers=marks) for r in state["extra"])])
+        state["render_s"] += time.perf_counter() - t0
+        state["rendered"] += 1
+        # a frame per due frame time (repeated when control instants are sparser than frames)
+        while state["next"] < n_frames and t_s >= frame_t[state["next"]] - 1e-9:
+            out["main"].append(main)
+            out["inset"].append(inset)
+            out["caption"].append(caption)
+            state["next"] += 1
+        for extra in ("sites", "tip"):
+            while len(out[extra]) < len(out["main"]):
+                out[extra].append(out[extra][-1])
 
     try:
         result, log = run_setup(setup, observer=observer)
     finally:
-        if "renderer" in holder:
-            holder["renderer"].close()
-    fps = holder["rec"].render_fps if "rec" in holder else float("nan")
-    return frames, fps, result, log
+        if "view" in state:
+            state["view"].close()
+            for r in state["extra"]:
+                r.close()
+    n = len(out["main"])
+    if n == 0:
+        raise UserError(f"video: case {label} produced no frames")
+    frames = CaseFrames(
+        label=label,
+        frame_t_s=frame_t[:n],
+        mains=out["main"],
+        insets=out["inset"] if with_tip else None,
+        captions=out["caption"],
+        sites_px=np.asarray(out["sites"]),
+        tip_inset_px=np.asarray(out["tip"]),
+        t_s=np.asarray(t_hist),
+        ya_error_mm=np.asarray(err_hist),
+        lead_in_s=setup.loop_params().lead_in_s,
+        render_fps=state["rendered"] / max(state["render_s"], 1e-9),
+    )
+    return frames, result, log
+
+
+def _render_job(args: tuple[CaseSetup, VideoSpec]) -> CaseFrames:
+    """Process-pool entry: :func:`render_case`'s frames."""
+    return render_case(*args)[0]
+
+
+def compose_frames(
+    shown: list[CaseFrames], duration_s: float, fps: float
+) -> tuple[Callable[[int], np.ndarray], int]:
+    """(frame i -> composed (H, W, 3) uint8 frame, number of frames) of the cases side by
+    side, with the legend and the strip plot of every case's y_a error up to frame i."""
+    from needlebot.render import Layout, Panel, compose_frame
+
+    n = min(len(c.mains) for c in shown)
+    layout = Layout(
+        t_range_s=(0.0, duration_s),
+        strip_height_px=max(100, shown[0].mains[0].shape[0] // 3 // 2 * 2),
+        error_label="y_a error (mm)",
+        trail_s=TRAIL_S,
+    )
+    top = 1.08 * max(float(np.abs(c.ya_error_mm).max(initial=0.0)) for c in shown) or 1.0
+    layout = replace(layout, error_min_mm=-top, error_max_mm=top)  # fixed axis: no jumps
+    ends = [np.searchsorted(c.t_s, c.frame_t_s[:n] + 1e-9, side="right") for c in shown]
+
+    def frame(i: int) -> np.ndarray:
+        panels = [
+            Panel(
+                c.label,
+                c.mains[i],
+                None if c.insets is None else c.insets[i],
+                c.captions[i],
+                c.t_s[: e[i]],
+                c.ya_error_mm[: e[i]],
+            )
+            for c, e in zip(shown, ends, strict=True)
+        ]
+        return compose_frame(panels, float(shown[0].frame_t_s[i]), layout)
+
+    return frame, n
+
+
+def title_lines(cfg: ExperimentConfig, shown: list[CaseFrames]) -> tuple[str, list[str]]:
+    """The title card's title and lines: what is compared, what the marks and the plot mean,
+    and the lead-in."""
+    title = " vs ".join(c.label for c in shown)
+    lead = sorted({c.lead_in_s for c in shown})
+    lead_text = (
+        "no lead-in: t = 0 is the start"
+        if lead == [0.0]
+        else f"lead-in of {'/'.join(f'{v:g}' for v in lead)} s before t = 0 (reference held, "
+        "not shown): a controller with preview may already move"
+    )
+    lines = [
+        cfg.description or cfg.name,
+        f"{len(shown)} case(s) side by side, {cfg.loop.duration_s:g} s at Ts = "
+        f"{cfg.loop.ts_s * 1e3:g} ms",
+        "red dot = needle tip, green = its target; inset: tip close-up, trail, mm scale",
+        "plot: y_a error = reference - block a's y (mm) of every case over time",
+        lead_text,
+    ]
+    return title, lines
 
 
 def write_frames(path: Path, frames: list[np.ndarray], fps: float) -> Path:
@@ -82,10 +272,14 @@ def write_frames(path: Path, frames: list[np.ndarray], fps: float) -> Path:
     return path
 
 
-def _render_job(args: tuple[CaseSetup, Any]) -> tuple[np.ndarray, float]:
-    """Process-pool entry: render one case; (frames (F, H, W, 3), render fps)."""
-    frames, fps, _, _ = render_setup(*args)
-    return np.asarray(frames), float(fps)
+def render_setup(
+    setup: CaseSetup, video: VideoSpec
+) -> tuple[list[np.ndarray], float, CaseResult, LoopLog]:
+    """Composed frames of one case (its panel, legend and strip plot; no title card), the render
+    rate (frames/s), the run's result and its log."""
+    frames_of, result, log = render_case(setup, video)
+    frame, n = compose_frames([frames_of], setup.loop.duration_s, video.fps)
+    return [frame(i) for i in range(n)], frames_of.render_fps, result, log
 
 
 def video_path(cfg: ExperimentConfig) -> Path:
@@ -94,7 +288,8 @@ def video_path(cfg: ExperimentConfig) -> Path:
 
 
 def video_cases(cfg: ExperimentConfig) -> list[Case]:
-    """The cases the video shows (errors name an unknown label)."""
+    """The cases the video shows (errors name an unknown label or a view that is neither a
+    camera of the model nor ``tip``)."""
     out = []
     labels = {c.label for c in cfg.controllers}
     for text in cfg.video.cases:
@@ -102,6 +297,14 @@ def video_cases(cfg: ExperimentConfig) -> list[Case]:
         if label not in labels:
             raise UserError(f"video.cases: {text!r} names no controller labelled {label!r}")
         out.append(Case(label, delay, first_target(cfg)))
+    if out:
+        model = make_plant(cfg).model
+        cameras = [model.camera(i).name for i in range(model.ncam)]
+        for v in cfg.video.shown_views:
+            if v != TIP_VIEW and v not in cameras:
+                raise UserError(
+                    f"video.views: {v!r} is neither 'tip' nor a camera of the model ({cameras})"
+                )
     return out
 
 
@@ -112,29 +315,43 @@ def write_video(
     log: Callable[[str], None] = print,
     jobs: int = 1,
 ) -> Path:
-    """Render the cases named in ``cfg.video.cases`` and write the MP4 (two cases side by side,
-    otherwise one after the other) and a PNG of the middle frame. Returns the MP4 path."""
-    from needlebot.render import side_by_side
+    """Render the cases named in ``cfg.video.cases`` (each in a worker), write the MP4 (a title
+    card, then the cases side by side) and a PNG of the middle frame beside it. Returns the
+    MP4 path."""
+    from needlebot.render import VideoSettings, VideoWriter, title_card, write_png
 
     path = video_path(cfg)
-    shown = video_cases(cfg)
+    cases_shown = video_cases(cfg)
     log(
         "video: rendering "
-        + ", ".join(f"{c.label} at TD = {c.delay_ms:g} ms" for c in shown)
-        + (f" in {min(jobs, len(shown))} processes" if jobs > 1 else "")
+        + ", ".join(f"{c.label} at TD = {c.delay_ms:g} ms" for c in cases_shown)
+        + (f" in {min(jobs, len(cases_shown))} processes" if jobs > 1 else "")
         + " ..."
     )
-    args = [(case_setup(cfg, c, model, tuned), cfg.video) for c in shown]
-    outputs = pool_map(_render_job, args, n_workers=jobs)
-    all_frames = []
-    for case, (frames, fps) in zip(shown, outputs, strict=True):
-        log(f"  {case.label}: {len(frames)} frames, {fps:.1f} rendered frames/s")
-        all_frames.append(list(frames))
-    if len(all_frames) == 2:
-        n = min(len(f) for f in all_frames)
-        composed = [side_by_side([all_frames[0][i], all_frames[1][i]]) for i in range(n)]
-    else:
-        composed = [frame for frames in all_frames for frame in frames]
-    write_frames(path, composed, cfg.video.fps)
-    log(f"video: wrote {path} ({len(composed)} frames) and {path.with_suffix('.png')}")
+    args = [(case_setup(cfg, c, model, tuned), cfg.video) for c in cases_shown]
+    t0 = time.perf_counter()
+    shown: list[CaseFrames] = pool_map(_render_job, args, n_workers=jobs)
+    t_render = time.perf_counter()
+    for c in shown:
+        log(f"  {c.label}: {len(c.mains)} frames, {c.render_fps:.1f} rendered frames/s")
+    frame, n = compose_frames(shown, cfg.loop.duration_s, cfg.video.fps)
+    first = frame(0)
+    title, lines = title_lines(cfg, shown)
+    card = title_card(first.shape[1], first.shape[0], title, lines)
+    settings = VideoSettings(fps=cfg.video.fps, preset=PRESET)
+    with VideoWriter(path, settings) as writer:  # atomic: appears when closed
+        for _ in range(int(round(TITLE_S * cfg.video.fps))):
+            writer.append(card)
+        middle = first
+        for i in range(n):
+            composed = first if i == 0 else frame(i)
+            if i == n // 2:
+                middle = composed
+            writer.append(composed)
+    write_png(path.with_suffix(".png"), middle)
+    log(
+        f"video: wrote {path} ({writer.frame_count} frames: {TITLE_S:g} s title card, "
+        f"{n} of the run) and {path.with_suffix('.png')}; {t_render - t0:.1f} s running and "
+        f"rendering the cases, {time.perf_counter() - t_render:.1f} s composing and encoding"
+    )
     return path

@@ -79,6 +79,7 @@ def tip_inset(
     distance_m: float = 0.03,
     azimuth_deg: float = 90.0,
     elevation_deg: float = -40.0,
+    fovy_deg: float = 45.0,
 ) -> np.ndarray:
     """A close-up of the tip from ``renderer`` (sized for the inset; best with
     ``show_sites=False``), centred on the target: the target as a green ring, the tip as a red
@@ -90,6 +91,7 @@ def tip_inset(
         distance_m,
         azimuth_deg,
         elevation_deg,
+        fovy_deg,
     )
     frame = renderer.render(data, view=view)
     if len(trail_m) >= 2:
@@ -130,6 +132,7 @@ class Layout:
         strip_height_px: height of the strip plot (px; 0: no strip).
         error_label: y label of the strip plot.
         error_max_mm: top of its y axis (mm); None follows the data.
+        error_min_mm: bottom of its y axis (mm); None: 0, or the data's minimum if negative.
         trail_s: trail length named in the legend (s).
         legend: draw the marker legend on the first panel.
         gap_px: space between panels (px).
@@ -139,6 +142,7 @@ class Layout:
     strip_height_px: int = 150
     error_label: str = "y_a error (mm)"
     error_max_mm: float | None = None
+    error_min_mm: float | None = None
     trail_s: float = 1.0
     legend: bool = True
     gap_px: int = 4
@@ -177,6 +181,7 @@ def compose_frame(panels: Sequence[Panel], t_now_s: float, layout: Layout = Layo
                 layout.error_label,
                 t_now_s=t_now_s,
                 y_max=layout.error_max_mm,
+                y_min=layout.error_min_mm,
             )
         )
     out = stack(parts)
@@ -231,10 +236,13 @@ class CaseView:
         tip_m: np.ndarray,
         target_m: np.ndarray,
         caption: Sequence[str],
+        inset_fovy_deg: float = 45.0,
     ) -> Panel:
-        """The case's :class:`Panel` now: main view with the target, tip inset, history."""
+        """The case's :class:`Panel` now: main view with the target, tip inset (its field of
+        view ``inset_fovy_deg``), history."""
         main = self.main.render(data, markers=(target_marker(np.asarray(target_m, float)),))
-        inset = tip_inset(self.inset, data, tip_m, target_m, np.array(self._trail))
+        trail = np.array(self._trail)
+        inset = tip_inset(self.inset, data, tip_m, target_m, trail, fovy_deg=inset_fovy_deg)
         return Panel(label, main, inset, tuple(caption), np.array(self._t), np.array(self._err))
 
     def close(self) -> None:

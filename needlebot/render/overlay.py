@@ -116,13 +116,15 @@ def draw_polyline(
     pts = np.asarray(points_px, float).reshape(-1, 2)
     image, draw = _draw(frame)
     n = len(pts)
+    finite = np.isfinite(pts).all(axis=1)
+    ok = (finite[1:] & finite[:-1]).tolist()
+    coords = pts.tolist()
     for i in range(1, n):
-        a, b = pts[i - 1], pts[i]
-        if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
+        if not ok[i - 1]:
             continue
         k = 0.35 + 0.65 * i / (n - 1) if fade else 1.0
-        colour = tuple(int(round(c * k)) for c in rgb)
-        draw.line([tuple(a), tuple(b)], fill=colour, width=width_px)
+        colour = (int(round(rgb[0] * k)), int(round(rgb[1] * k)), int(round(rgb[2] * k)))
+        draw.line([tuple(coords[i - 1]), tuple(coords[i])], fill=colour, width=width_px)
     return np.asarray(image).copy()
 
 
@@ -223,10 +225,11 @@ def strip_plot(
     t_now_s: float | None = None,
     y_max: float | None = None,
     background_rgb: RGB = (250, 250, 250),
+    y_min: float | None = None,
 ) -> np.ndarray:
     """An (height, width, 3) uint8 plot of time series over ``t_range_s`` (s): axes with ticks,
-    a legend, a cursor at ``t_now_s``. The y axis runs from 0 (or the data's minimum, if
-    negative) to ``y_max`` (default: the data's maximum)."""
+    a legend, a cursor at ``t_now_s``. The y axis runs from ``y_min`` (default: 0, or the
+    data's minimum if negative) to ``y_max`` (default: the data's maximum)."""
     if width < 80 or height < 40:
         raise UserError(f"strip plot needs at least 80x40 px, got {width}x{height}")
     t0, t1 = t_range_s
@@ -237,7 +240,7 @@ def strip_plot(
     data_max = max((float(v.max()) for v in finite if v.size), default=1.0)
     data_min = min((float(v.min()) for v in finite if v.size), default=0.0)
     hi = y_max if y_max is not None else (data_max if data_max > 0 else 1.0)
-    lo = min(0.0, data_min)
+    lo = y_min if y_min is not None else min(0.0, data_min)
     hi = hi if hi > lo else lo + 1.0
     from PIL import Image, ImageDraw
 
@@ -253,7 +256,7 @@ def strip_plot(
         return np.column_stack([x, y])
 
     draw.rectangle([left, top, left + pw, top + ph], outline=(120, 120, 120))
-    for level in (lo, 0.5 * (lo + hi), hi):
+    for level in (lo, 0.0 if lo < 0.0 < hi else 0.5 * (lo + hi), hi):
         ((_, y),) = to_px(np.array([t0]), np.array([level]))
         draw.line([(left - 3, y), (left + pw, y)], fill=(215, 215, 215))
         draw.text((left - 5, y), f"{level:.3g}", font=f, fill=(60, 60, 60), anchor="rm")
