@@ -13,6 +13,7 @@ import scipy.linalg as sla
 
 from needlebot.config import build
 from needlebot.controllers.base import ControlContext, Measurement
+from needlebot.controllers.mpc.fastpath import FastPath
 from needlebot.controllers.mpc.naive import naive_moves
 from needlebot.controllers.mpc.prediction import build_axis, error_matrix
 from needlebot.controllers.mpc.settings import MPCConfigError, MPCSettings
@@ -125,6 +126,7 @@ class MPC:
         self._d = self._z[ns + 4 : ns + 8]
         self._r_g = self._z[ns + 8 :]
         self._travel_room = (self._u_min - self._u_prev, self._u_max - self._u_prev)
+        self._fast = FastPath.build(self)  # the unconstrained step as one product per axis
         self._fallbacks = 0
         self._qp_calls = 0
         self._times: list[float] = []
@@ -202,6 +204,11 @@ class MPC:
                 f"{self.name}: reference_m must have shape ({self.preview_steps}, 4), "
                 f"got {ref.shape}"
             )
+        if self._fast is not None and self._fast.step(measurement.blocks_m, ref.ravel()):
+            u = self._u_prev.copy()
+            self._last_time = dt = time.perf_counter() - t0
+            self._times.append(dt)
+            return u
         y = np.asarray(measurement.blocks_m, dtype=float)
         s = self._s
         if self.settings.offset_free:
