@@ -13,8 +13,8 @@ What is measured, on the MuJoCo plant in closed loop (no rendering):
 - the **real-time factor** (simulated s per wall s) of the physics alone (the same plant, the
   command held, no controller) and of the whole closed loop (``run_loop`` wall time, physics
   included) for the MPC (default back end) and the PID, all in the same run;
-- **render_fps**: frames per second of the default look at 640 x 480 (null, with the reason,
-  where no GL back end works).
+- **render_fps**: frames per second of the default look at 640 x 480, one renderer reused,
+  from the median frame time (null, with the reason, where no GL back end works).
 
 Every controller is first warmed up on a short run of its own (imports, solver set-up, caches),
 then timed on a fresh plant; the warm-up run's steps are not counted.
@@ -312,10 +312,12 @@ def kinematics_agreement(n_poses: int = 20, seed: int = 0, settle_s: float = 0.3
     return worst
 
 
-def render_fps(n_frames: int = 60, width: int = 640, height: int = 480) -> dict[str, Any]:
+def render_fps(n_frames: int = 90, width: int = 640, height: int = 480) -> dict[str, Any]:
     """Frames per second of :class:`needlebot.render.FrameRenderer` with the default look
-    (``RenderSettings()`` at ``width`` x ``height``), one renderer reused; ``{"fps": None,
-    "skipped": reason}`` where no GL back end works."""
+    (``RenderSettings()`` at ``width`` x ``height``), one renderer reused: ``fps`` from the
+    median frame time (a shared machine's noise hits single frames), ``fps_mean`` from the
+    total, ``fps_cpu`` from this process's CPU time (the renderer's threads included);
+    ``{"fps": None, "skipped": reason}`` where no GL back end works."""
     out: dict[str, Any] = {"fps": None, "width": width, "height": height, "frames": n_frames}
     try:
         from needlebot.render import FrameRenderer, RenderSettings
@@ -325,10 +327,17 @@ def render_fps(n_frames: int = 60, width: int = 640, height: int = 480) -> dict[
         settings = dataclasses.replace(RenderSettings(), width=width, height=height)
         with FrameRenderer(plant.model, settings) as renderer:
             renderer.render(plant.data)  # warm-up
-            t0 = time.perf_counter()
-            for _ in range(n_frames):
+            frame_s = np.empty(n_frames)
+            t0, c0 = time.perf_counter(), time.process_time()
+            for i in range(n_frames):
+                t = time.perf_counter()
                 renderer.render(plant.data)
-            out["fps"] = n_frames / (time.perf_counter() - t0)
+                frame_s[i] = time.perf_counter() - t
+            wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+            out["fps"] = float(1.0 / np.median(frame_s))
+            out["fps_mean"] = n_frames / wall
+            out["fps_cpu"] = n_frames / cpu
+            out["camera"] = renderer.camera_name
             out["backend"] = renderer.backend
     except Exception as exc:  # noqa: BLE001 - no GL here: the bench reports why and goes on
         out["fps"] = None

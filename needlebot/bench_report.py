@@ -120,8 +120,9 @@ def format_report(result: dict[str, Any]) -> str:
         lines.append(f"render: not measured ({rd['skipped']})")
     else:
         lines.append(
-            f"render {rd['width']}x{rd['height']}, default look ({rd['backend']}): "
-            f"{rd['fps']:.1f} fps"
+            f"render {rd['width']}x{rd['height']}, default look, camera {rd['camera']!r}, one "
+            f"renderer ({rd['backend']}): {rd['fps']:.1f} fps (median frame; "
+            f"{rd['fps_mean']:.1f} over all {rd['frames']} frames, {rd['fps_cpu']:.1f} per CPU s)"
         )
     lines.append(f"targets ({b}):")
     for name, t in result["targets"].items():

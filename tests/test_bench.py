@@ -144,7 +144,7 @@ def test_physics_and_render_measurements():
     if rd["fps"] is None:
         assert not os.environ.get("CI"), rd["skipped"]
         pytest.skip(rd["skipped"])
-    assert rd["fps"] > 0 and rd["width"] == 160
+    assert rd["fps"] > 0 and rd["fps_mean"] > 0 and rd["width"] == 160 and rd["camera"] == "robot"
 
 
 def test_render_fps_without_gl_is_null_with_the_reason(monkeypatch):
