@@ -77,7 +77,8 @@ class BenchParams:
         amplitude_m, clip_m: the paper's sine references (SPEC §6).
         backends: QP back ends to time; empty: every back end installed here.
         realtime_duration_s: simulated time of each real-time-factor run (s).
-        realtime_repeats: real-time-factor runs per controller; the median is reported.
+        realtime_repeats: rounds of real-time-factor runs (physics only, MPC, PID in turn);
+            medians over the rounds are reported.
         qp_heavy_max_motor_speed_rad_s: a second, QP-heavy timing per back end with this lower
             motor-speed limit (rad/s), so that the Δu bound is active in most steps and the back
             ends are compared where they work; 0 skips it.
@@ -96,7 +97,7 @@ class BenchParams:
     backends: tuple[str, ...] = ()
     realtime_duration_s: float = 10.0
     qp_heavy_max_motor_speed_rad_s: float = 110.0
-    realtime_repeats: int = 3
+    realtime_repeats: int = 7
 
     def __post_init__(self) -> None:
         if not isinstance(self.realtime_repeats, int) or self.realtime_repeats < 1:
@@ -228,38 +229,6 @@ def time_mpc(
     }
 
 
-def realtime_factor(
-    cfg: ExperimentConfig,
-    model: PlantModel | None,
-    params: BenchParams,
-    controller: str,
-    settings: dict[str, Any] | None = None,
-) -> dict[str, Any]:
-    """Simulated seconds per wall second of a whole closed-loop run (``run_loop``, physics
-    included, no rendering) of ``params.realtime_duration_s`` with ``controller``; the median
-    of ``params.realtime_repeats`` runs (a shared machine's noise hits single runs).
-
-    Returns {"factor" (the median), "factors" (each run), "simulated_s", "wall_s" (median)}.
-    """
-    settings = settings or {}
-    n = int(round(params.realtime_duration_s / params.ts_s)) + 1
-    ctrl = _warm(cfg, model, controller, settings, params)
-    factors, cpu_factors, walls = [], [], []
-    for _ in range(params.realtime_repeats):
-        _, log, (wall, cpu) = _run(cfg, model, controller, settings, params, n, ctrl=ctrl)
-        simulated = (len(log.t_s) - 1) * params.ts_s
-        factors.append(simulated / wall)
-        cpu_factors.append(simulated / cpu)
-        walls.append(wall)
-    return {
-        "factor": float(np.median(factors)),
-        "factors": factors,
-        "cpu_factor": float(np.median(cpu_factors)),
-        "simulated_s": simulated,
-        "wall_s": float(np.median(walls)),
-    }
-
-
 def machine_description() -> str:
     """Platform, CPU model, core count and the versions that matter for the timings."""
     cpu = platform.processor() or "unknown CPU"
@@ -345,27 +314,73 @@ def render_fps(n_frames: int = 90, width: int = 640, height: int = 480) -> dict[
     return out
 
 
-def physics_only_factor(cfg: ExperimentConfig, params: BenchParams) -> dict[str, Any]:
-    """Simulated seconds per wall second of the plant alone: the same plant and start as the
-    closed-loop runs, the command held, stepped one control period per call (no controller,
-    no loop); the median of ``params.realtime_repeats`` runs."""
+def realtime_factors(
+    cfg: ExperimentConfig, model: PlantModel | None, params: BenchParams
+) -> dict[str, dict[str, Any]]:
+    """Simulated seconds per wall second (and per CPU second of this process) of the physics
+    alone (the same plant and start as the closed-loop runs, the command held, stepped one
+    control period per call: no controller, no loop) and of whole closed-loop runs
+    (``run_loop``, physics included, no rendering) with the MPC and the PID, each of
+    ``params.realtime_duration_s``. The three are measured in turn, round after round
+    (``params.realtime_repeats`` rounds, after one warm-up of each), so that they share the
+    machine's load; each reports the median over the rounds.
+
+    Returns {"physics_only" | "mpc" | "pid": {"factor", "factors", "cpu_factor", ...}}.
+    """
     plant = make_plant(cfg)
     _, q0, _ = _reference(params, 2)
     n_sub = int(round(params.ts_s / plant.timestep_s))
     periods = int(round(params.realtime_duration_s / params.ts_s))
-    factors, cpu_factors = [], []
-    for _ in range(params.realtime_repeats + 1):  # the first run warms up
+
+    def physics() -> tuple[float, float, float]:
         plant.reset(q0)
         t0, c0 = time.perf_counter(), time.process_time()
         for _ in range(periods):
             plant.step(n_sub)
-        factors.append(periods * params.ts_s / (time.perf_counter() - t0))
-        cpu_factors.append(periods * params.ts_s / (time.process_time() - c0))
-    return {
-        "factor": float(np.median(factors[1:])),
-        "factors": factors[1:],
-        "cpu_factor": float(np.median(cpu_factors[1:])),
+        return periods * params.ts_s, time.perf_counter() - t0, time.process_time() - c0
+
+    n = periods + 1
+    loops = {
+        "mpc": (MPC_CONTROLLER, _mpc_settings(params)),
+        "pid": (PID_CONTROLLER, {}),
     }
+    ctrls = {k: _warm(cfg, model, name, st, params) for k, (name, st) in loops.items()}
+
+    def closed(key: str) -> tuple[float, float, float]:
+        name, st = loops[key]
+        _, log, (wall, cpu) = _run(cfg, model, name, st, params, n, ctrl=ctrls[key])
+        return (len(log.t_s) - 1) * params.ts_s, wall, cpu
+
+    measure = {"physics_only": physics, "mpc": lambda: closed("mpc"), "pid": lambda: closed("pid")}
+    for fn in measure.values():  # warm-up round
+        fn()
+    runs: dict[str, list[tuple[float, float, float]]] = {k: [] for k in measure}
+    for _ in range(params.realtime_repeats):
+        for key, fn in measure.items():
+            runs[key].append(fn())
+    out: dict[str, dict[str, Any]] = {}
+    base = (
+        np.array([r[1] for r in runs["physics_only"]]),
+        np.array([r[2] for r in runs["physics_only"]]),
+    )
+    for key, rows in runs.items():
+        sim = np.array([r[0] for r in rows])
+        wall = np.array([r[1] for r in rows])
+        cpu = np.array([r[2] for r in rows])
+        out[key] = {
+            "factor": float(np.median(sim / wall)),
+            "factors": (sim / wall).tolist(),
+            "cpu_factor": float(np.median(sim / cpu)),
+        }
+        if key != "physics_only":
+            # paired: the physics-only run of the same round over this one (equal sim time)
+            out[key].update(
+                simulated_s=float(sim[0]),
+                wall_s=float(np.median(wall)),
+                vs_physics_only=float(np.median(base[0] / wall)),
+                vs_physics_only_cpu=float(np.median(base[1] / cpu)),
+            )
+    return out
 
 
 def run_bench(
@@ -437,9 +452,8 @@ def run_bench(
     naive.pop("_commands")
 
     log(f"bench: real-time factor ({params.realtime_duration_s:g} s: physics only, MPC, PID) ...")
-    rtf_physics = physics_only_factor(cfg, params)
-    rtf_mpc = realtime_factor(cfg, model, params, MPC_CONTROLLER, _mpc_settings(params))
-    rtf_pid = realtime_factor(cfg, model, params, PID_CONTROLLER)
+    rtf = realtime_factors(cfg, model, params)
+    rtf_physics, rtf_mpc, rtf_pid = rtf["physics_only"], rtf["mpc"], rtf["pid"]
 
     log(
         "bench: physics speed, physics vs kinematics at rest"
@@ -473,12 +487,13 @@ def run_bench(
             "physics_only": rtf_physics,
             "mpc": rtf_mpc,
             "pid": rtf_pid,
-            "mpc_vs_physics_only": rtf_mpc["factor"] / rtf_physics["factor"],
-            "pid_vs_physics_only": rtf_pid["factor"] / rtf_physics["factor"],
+            # medians of the ratios within each round (the runs of a round share the load)
+            "mpc_vs_physics_only": rtf_mpc["vs_physics_only"],
+            "pid_vs_physics_only": rtf_pid["vs_physics_only"],
             # the same ratios from this process's CPU time: what other processes on a shared
             # machine do to the wall clock drops out
-            "mpc_vs_physics_only_cpu": rtf_mpc["cpu_factor"] / rtf_physics["cpu_factor"],
-            "pid_vs_physics_only_cpu": rtf_pid["cpu_factor"] / rtf_physics["cpu_factor"],
+            "mpc_vs_physics_only_cpu": rtf_mpc["vs_physics_only_cpu"],
+            "pid_vs_physics_only_cpu": rtf_pid["vs_physics_only_cpu"],
         },
         "skipped_backends": skipped,
         "physics": physics,
