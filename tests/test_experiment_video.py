@@ -14,7 +14,7 @@ from needlebot.experiment.spec import VideoSpec
 from needlebot.experiment.video import (
     SITES,
     compose_frames,
-    inset_fovy_deg,
+    inset_view,
     render_case,
     title_lines,
     video_cases,
@@ -85,10 +85,16 @@ def test_frames_show_both_blocks_and_the_tip_inset(small_cfg, gl_backend):
     assert any("lead-in of 0.1 s" in line for line in lines)
 
 
-def test_inset_widens_for_a_far_tip():
-    assert inset_fovy_deg(0.0) == 45.0
-    assert 45.0 < inset_fovy_deg(20.0) <= 120.0
-    assert inset_fovy_deg(1000.0) == 120.0
+@pytest.mark.parametrize("err_mm", [0.0, 1.0, 10.0, 25.0, 80.0])
+def test_close_up_keeps_tip_and_target_in_view(err_mm):
+    target = np.array([0.0, 0.0, -0.05])
+    for direction in np.eye(3):  # sideways, and along the close-up's line of sight too
+        tip = target + direction * err_mm * 1e-3
+        centre, distance, fovy = inset_view(tip, target)
+        assert np.allclose(centre, 0.5 * (tip + target)) and 45.0 <= fovy <= 120.0
+        # angle of either point from the line of sight, seen from anywhere at that distance
+        half = np.degrees(np.arctan(0.5 * err_mm * 1e-3 / (distance - 0.5 * err_mm * 1e-3)))
+        assert half < 0.5 * fovy
 
 
 def test_views_are_checked(small_cfg):

@@ -8,6 +8,8 @@ frames only at the video's rate); the parent composes the frames and writes the 
 
 from __future__ import annotations
 
+import multiprocessing
+import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
@@ -81,11 +83,17 @@ class CaseFrames:
     render_fps: float
 
 
-def inset_fovy_deg(tip_error_mm: float) -> float:
-    """The close-up's field of view (deg): widened so that a tip ``tip_error_mm`` from its
-    target (at the centre) stays in view, within :data:`INSET_FOVY_DEG`."""
-    half = np.degrees(np.arctan(1.4 * tip_error_mm * 1e-3 / INSET_DISTANCE_M))
-    return float(np.clip(2 * half, *INSET_FOVY_DEG))
+def inset_view(tip_m: np.ndarray, target_m: np.ndarray) -> tuple[np.ndarray, float, float]:
+    """(centre (3,) m, camera distance m, vertical field of view deg) of the close-up: centred
+    between tip and target; for a tip far from its target the camera moves back and the view
+    widens (within :data:`INSET_FOVY_DEG`) so that both stay in it."""
+    tip, target = np.asarray(tip_m, float), np.asarray(target_m, float)
+    err = float(np.linalg.norm(tip - target))
+    distance = max(INSET_DISTANCE_M, err)
+    # either point lies at most err / 2 from the centre, so at least distance - err / 2 deep
+    half = np.degrees(np.arctan(0.5 * err / (distance - 0.5 * err)))
+    fovy = float(np.clip(2.5 * half, *INSET_FOVY_DEG))
+    return 0.5 * (tip + target), distance, fovy
 
 
 def _targets(setup: CaseSetup) -> tuple[np.ndarray, np.ndarray]:
@@ -142,7 +150,8 @@ def render_case(setup: CaseSetup, video: VideoSpec) -> tuple[CaseFrames, CaseRes
         tip_mm = float(np.linalg.norm(tip - target) * 1e3)
         caption = (label, f"t = {t_s:5.2f} s", f"tip error = {tip_mm:6.3f} mm")
         if with_tip:
-            panel = view.panel(label, plant.data, tip, target, caption, inset_fovy_deg(tip_mm))
+            centre, distance, fovy = inset_view(tip, target)
+            panel = view.panel(label, plant.data, tip, target, caption, fovy, distance, centre)
             main, inset = panel.main, panel.inset
             out["tip"].append(view.inset.project(tip[None])[0])
         else:
@@ -197,6 +206,11 @@ def render_case(setup: CaseSetup, video: VideoSpec) -> tuple[CaseFrames, CaseRes
 
 def _render_job(args: tuple[CaseSetup, VideoSpec]) -> CaseFrames:
     """Process-pool entry: :func:`render_case`'s frames."""
+    if multiprocessing.parent_process() is not None:
+        # one rasteriser thread per worker (Mesa's llvmpipe reads this when the worker makes
+        # its first GL context): the pool runs a worker per core already, and llvmpipe's own
+        # threads wait on each other when they share the cores
+        os.environ.setdefault("LP_NUM_THREADS", "1")
     return render_case(*args)[0]
 
 

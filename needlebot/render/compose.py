@@ -80,14 +80,16 @@ def tip_inset(
     azimuth_deg: float = 90.0,
     elevation_deg: float = -40.0,
     fovy_deg: float = 45.0,
+    centre_m: np.ndarray | None = None,
 ) -> np.ndarray:
     """A close-up of the tip from ``renderer`` (sized for the inset; best with
-    ``show_sites=False``), centred on the target: the target as a green ring, the tip as a red
-    dot, its recent positions ``trail_m`` (K, 3) (m, oldest first) as a fading line, and a scale
-    bar in mm."""
+    ``show_sites=False``), centred on the target (or ``centre_m``): the target as a green ring,
+    the tip as a red dot, its recent positions ``trail_m`` (K, 3) (m, oldest first) as a fading
+    line, and a scale bar in mm (at the target's depth)."""
     target = np.asarray(target_m, float)
+    centre = target if centre_m is None else np.asarray(centre_m, float)
     view = LookAt(
-        (float(target[0]), float(target[1]), float(target[2])),
+        (float(centre[0]), float(centre[1]), float(centre[2])),
         distance_m,
         azimuth_deg,
         elevation_deg,
@@ -237,12 +239,24 @@ class CaseView:
         target_m: np.ndarray,
         caption: Sequence[str],
         inset_fovy_deg: float = 45.0,
+        inset_distance_m: float = 0.03,
+        inset_centre_m: np.ndarray | None = None,
     ) -> Panel:
-        """The case's :class:`Panel` now: main view with the target, tip inset (its field of
-        view ``inset_fovy_deg``), history."""
+        """The case's :class:`Panel` now: main view with the target, tip inset (its camera
+        ``inset_distance_m`` from ``inset_centre_m``, default the target, with a field of view
+        of ``inset_fovy_deg``), history."""
         main = self.main.render(data, markers=(target_marker(np.asarray(target_m, float)),))
         trail = np.array(self._trail)
-        inset = tip_inset(self.inset, data, tip_m, target_m, trail, fovy_deg=inset_fovy_deg)
+        inset = tip_inset(
+            self.inset,
+            data,
+            tip_m,
+            target_m,
+            trail,
+            distance_m=inset_distance_m,
+            fovy_deg=inset_fovy_deg,
+            centre_m=inset_centre_m,
+        )
         return Panel(label, main, inset, tuple(caption), np.array(self._t), np.array(self._err))
 
     def close(self) -> None:
