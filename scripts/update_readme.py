@@ -79,7 +79,7 @@ def main(argv: list[str]) -> int:
             im = Image.open(src).convert("RGB")
             im = im.resize((width, round(im.height * width / im.width)), Image.LANCZOS)
             with atomic.atomic_path(dst) as tmp:
-                im.quantize(colors=128, method=Image.Quantize.MEDIANCUT).save(tmp, optimize=True)
+                im.quantize(colors=256, method=Image.Quantize.FASTOCTREE).save(tmp, optimize=True)
             print(f"wrote {dst}")
     print("updated README.md")
     return 0
