@@ -317,16 +317,13 @@ def render_fps(n_frames: int = 90, width: int = 640, height: int = 480) -> dict[
 def realtime_factors(
     cfg: ExperimentConfig, model: PlantModel | None, params: BenchParams
 ) -> dict[str, dict[str, Any]]:
-    """Simulated seconds per wall second (and per CPU second of this process) of the physics
-    alone (the same plant and start as the closed-loop runs, the command held, stepped one
-    control period per call: no controller, no loop) and of whole closed-loop runs
-    (``run_loop``, physics included, no rendering) with the MPC and the PID, each of
-    ``params.realtime_duration_s``. The three are measured in turn, round after round
-    (``params.realtime_repeats`` rounds, after one warm-up of each), so that they share the
-    machine's load; each reports the median over the rounds.
-
-    Returns {"physics_only" | "mpc" | "pid": {"factor", "factors", "cpu_factor", ...}}.
-    """
+    """{"physics_only" | "mpc" | "pid": {"factor", "factors", "cpu_factor", ...}}: simulated
+    seconds per wall second (and per CPU second of this process) of the physics alone (the same
+    plant and start as the closed-loop runs, the command held, stepped one control period per
+    call: no controller, no loop) and of whole closed-loop runs (``run_loop``, physics included,
+    no rendering) with the MPC and the PID, each of ``params.realtime_duration_s``. The three
+    are measured in turn, round after round (``params.realtime_repeats`` rounds, after one
+    warm-up of each), so that they share the machine's load; medians over the rounds."""
     plant = make_plant(cfg)
     _, q0, _ = _reference(params, 2)
     n_sub = int(round(params.ts_s / plant.timestep_s))
@@ -340,10 +337,7 @@ def realtime_factors(
         return periods * params.ts_s, time.perf_counter() - t0, time.process_time() - c0
 
     n = periods + 1
-    loops = {
-        "mpc": (MPC_CONTROLLER, _mpc_settings(params)),
-        "pid": (PID_CONTROLLER, {}),
-    }
+    loops = {"mpc": (MPC_CONTROLLER, _mpc_settings(params)), "pid": (PID_CONTROLLER, {})}
     ctrls = {k: _warm(cfg, model, name, st, params) for k, (name, st) in loops.items()}
 
     def closed(key: str) -> tuple[float, float, float]:
@@ -359,14 +353,9 @@ def realtime_factors(
         for key, fn in measure.items():
             runs[key].append(fn())
     out: dict[str, dict[str, Any]] = {}
-    base = (
-        np.array([r[1] for r in runs["physics_only"]]),
-        np.array([r[2] for r in runs["physics_only"]]),
-    )
+    _, base_wall, base_cpu = np.array(runs["physics_only"]).T
     for key, rows in runs.items():
-        sim = np.array([r[0] for r in rows])
-        wall = np.array([r[1] for r in rows])
-        cpu = np.array([r[2] for r in rows])
+        sim, wall, cpu = np.array(rows).T  # (rounds,) each
         out[key] = {
             "factor": float(np.median(sim / wall)),
             "factors": (sim / wall).tolist(),
@@ -377,8 +366,8 @@ def realtime_factors(
             out[key].update(
                 simulated_s=float(sim[0]),
                 wall_s=float(np.median(wall)),
-                vs_physics_only=float(np.median(base[0] / wall)),
-                vs_physics_only_cpu=float(np.median(base[1] / cpu)),
+                vs_physics_only=float(np.median(base_wall / wall)),
+                vs_physics_only_cpu=float(np.median(base_cpu / cpu)),
             )
     return out
 
