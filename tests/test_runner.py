@@ -164,13 +164,16 @@ def test_interrupt_keeps_completed_files_and_reraises(
     with pytest.raises(KeyboardInterrupt):
         run_jobs(jobs, square_worker, out, n_jobs=n_jobs, progress=False)
     done = sorted(p.name for p in (out / "runs").iterdir())
-    assert "job-0.json" in done and "stop.error.json" not in done
+    assert "stop.error.json" not in done  # an interrupt is not recorded as the job's failure
     for name in done:  # every file that exists is complete
         if name.endswith(".json"):
             json.loads((out / "runs" / name).read_text())
     assert no_temp_files(tmp_path)
     if n_jobs == 1:
-        assert not (out / "runs/job-5.json").exists()  # pending work was not started
+        # in order: the jobs before the interrupt completed, the pending work was not started
+        # (with two workers the job beside the interrupt may or may not have finished)
+        assert "job-0.json" in done and "job-1.json" in done
+        assert not (out / "runs/job-5.json").exists()
 
 
 def test_damaged_stored_result_is_recomputed_with_a_warning(
