@@ -78,3 +78,23 @@ def step_metrics(
         "static_tip_error_mm": float(err[-1] * 1e3),
         "move_mm": dist * 1e3,
     }
+
+
+def static_tip_error_mm(log: LoopLog, geometry: Geometry, from_s: float) -> float:
+    """The static tip error (mm): the largest distance of the physics tip from the reference's
+    tip over the samples at ``t >= from_s`` (s) (a stretch where the reference is at rest)."""
+    keep = log.t_s >= from_s - 1e-9
+    if not keep.any():
+        raise ValueError(f"no sample at t >= {from_s:g} s (the run ends at {log.t_s[-1]:g} s)")
+    err = np.linalg.norm(log.tip_m[keep] - geometry.forward(log.reference_m[keep]), axis=1)
+    return float(np.max(err) * 1e3)
+
+
+def cold_start_floor_std_cm(reference_m: np.ndarray, ts_s: float, delay_s: float) -> float:
+    """The physical floor of Table 1's figure without a lead-in (cm): the std (N - 1) of the y_a
+    error if the block stays at its start during the first ``delay_s`` (nothing sent can act
+    before then) and tracks the reference (N, 4) (m, rows ``ts_s`` apart) exactly from then on."""
+    ya = np.asarray(reference_m, dtype=float)[:, 1]
+    t = np.arange(len(ya)) * ts_s
+    err = np.where(t < delay_s - 1e-9, ya - ya[0], 0.0)
+    return float(np.std(err, ddof=1) * 100.0)

@@ -40,10 +40,13 @@ TINY = textwrap.dedent(
     [[controllers]]
     label = "mpc-paper"
     name = "zz-paper-formulation"
+    delay_known = true
+    lead_in_s = 0.0
 
     [[controllers]]
     label = "mpc-delay-aware"
     name = "mpc"
+    delay_known = true
 
     [[controllers]]
     label = "pid-paper"
@@ -55,6 +58,7 @@ TINY = textwrap.dedent(
     [[controllers]]
     label = "mpc-delay-aware-cold"
     name = "mpc"
+    delay_known = true
     lead_in_s = 0.0
     delays_ms = [50]
     supplementary = true

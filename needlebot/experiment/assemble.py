@@ -17,6 +17,7 @@ from needlebot.arx import PlantModel
 from needlebot.config import to_plain
 from needlebot.controllers import registry
 from needlebot.controllers.base import ControlContext, Controller
+from needlebot.experiment.caseloop import case_loop
 from needlebot.experiment.result import (
     DEFAULT_TIMING_STATS,
     CaseResult,
@@ -28,11 +29,11 @@ from needlebot.experiment.spec import (
     ControllerSpec,
     ExperimentConfig,
     ReferenceSpec,
-    case_loop,
 )
 from needlebot.kinematics import Geometry
+from needlebot.link import LinkParams
 from needlebot.loop import LoopError, LoopLog, LoopParams, run_loop
-from needlebot.metrics import step_metrics, tracking_metrics
+from needlebot.metrics import static_tip_error_mm, step_metrics, tracking_metrics
 from needlebot.plant import Plant, PlantParams, SensorParams
 from needlebot.reference import check_reference, hold, paper_sines, sample_times
 
@@ -42,7 +43,15 @@ Observer = Callable[[Plant, int, float], None]
 @dataclass(frozen=True)
 class CaseSetup:
     """Everything one case's result depends on (and nothing else: not ``jobs``, not the
-    description, not the other controllers)."""
+    description, not the other controllers).
+
+    Attributes:
+        seed: the case's seed (sensor noise, loop and link draws).
+        plant: the plant the case runs on (perturbed by the experiment's mismatch for this
+            seed); the model was identified on the nominal plant.
+        link: the scenario's link, or None for a constant delay (``case.delay_ms``).
+        mismatch: {parameter: factor} applied to the nominal plant.
+    """
 
     case: Case
     controller: ControllerSpec
@@ -55,6 +64,8 @@ class CaseSetup:
     settle_tolerance_m: float
     model: PlantModel | None = None
     tuned: dict[str, Any] = field(default_factory=dict)
+    link: LinkParams | None = None
+    mismatch: dict[str, float] = field(default_factory=dict)
 
     def key_data(self) -> dict[str, Any]:
         """Plain data for the resume key (the model by its parameters)."""
@@ -71,6 +82,8 @@ class CaseSetup:
                 "reference",
                 "settle_tolerance_m",
                 "tuned",
+                "link",
+                "mismatch",
             )
         }
         plain["model"] = None if self.model is None else self.model.to_dict()
@@ -82,7 +95,15 @@ class CaseSetup:
         return {**self.controller.settings, **self.tuned}
 
     def loop_params(self) -> LoopParams:
-        return case_loop(self.loop, self.case.delay_ms, self.seed, self.controller.lead_in_s)
+        c = self.controller
+        return case_loop(
+            self.loop, self.case.delay_ms, self.seed, c.lead_in_s, self.link, c.live_reference
+        )
+
+    @property
+    def known_delay_ms(self) -> float | None:
+        """The delay the controller is told (``delay_known``), or None."""
+        return self.case.delay_ms if self.controller.delay_known else None
 
 
 def case_setup(
@@ -91,39 +112,48 @@ def case_setup(
     model: PlantModel | None = None,
     tuned: dict[str, dict] | None = None,
 ) -> CaseSetup:
-    """The :class:`CaseSetup` of ``case`` in ``cfg`` (``tuned``: label -> tuned settings)."""
+    """The :class:`CaseSetup` of ``case`` in ``cfg`` (``tuned``: label -> tuned settings): its
+    seed, its seed's perturbed plant and its scenario's link."""
     spec = cfg.controller(case.label)
+    seed = cfg.case_seeds[0] if case.seed is None else case.seed
     return CaseSetup(
         case=case,
         controller=spec,
-        seed=cfg.seed,
+        seed=seed,
         geometry=cfg.geometry,
-        plant=cfg.plant,
+        plant=cfg.mismatch.apply(cfg.plant, seed),
         sensors=cfg.sensors,
         loop=cfg.loop,
         reference=cfg.reference,
         settle_tolerance_m=cfg.settle_tolerance_m,
         model=model,
         tuned=dict((tuned or {}).get(case.label, {})),
+        link=cfg.scenario(case.scenario).link() if case.scenario else None,
+        mismatch=cfg.mismatch.factors(seed),
     )
 
 
 def make_plant(cfg: ExperimentConfig | CaseSetup) -> Plant:
-    """A fresh physics plant, its sensor noise seeded from the experiment's seed."""
+    """A fresh physics plant, its sensor noise seeded from the experiment's (or the case's)
+    seed; a case's plant is its perturbed one."""
     return Plant(params=cfg.plant, geometry=cfg.geometry, sensors=cfg.sensors, seed=cfg.seed)
 
 
 def make_context(
-    cfg: ExperimentConfig | CaseSetup, plant: Plant, model: PlantModel | None, delay_ms: float
+    cfg: ExperimentConfig | CaseSetup,
+    plant: Plant,
+    model: PlantModel | None,
+    delay_ms: float | None,
 ) -> ControlContext:
-    """The controller's view of the plant: Ts (s), geometry, limits (rad), delay (s), model."""
+    """The controller's view of the plant: Ts (s), geometry, limits (rad), model, and the delay
+    (s) when the controller is told it (None: it is not)."""
     u_min, u_max = plant.u_limits_rad()
     return ControlContext(
         ts_s=cfg.loop.ts_s,
         geometry=cfg.geometry,
         m_per_rad=plant.m_per_rad,
         model=model,
-        delay_s=delay_ms * 1e-3,
+        delay_s=None if delay_ms is None else delay_ms * 1e-3,  # type: ignore[arg-type]
         u_min_rad=u_min,
         u_max_rad=u_max,
     )
@@ -146,6 +176,8 @@ def case_reference(
     g, r = cfg.geometry, cfg.reference
     if r.kind == "paper-sines":
         ref = paper_sines(t, r.amplitude_m, r.clip_m)
+        if r.hold_s > 0:
+            ref[hold_start(cfg) :] = ref[hold_start(cfg)]
         return check_reference(ref, g), ref[0], None
     start_q = g.inverse(np.asarray(r.start_tip_mm) * 1e-3)
     q = plan_target(r, g, target_mm)
@@ -154,9 +186,15 @@ def case_reference(
     return hold(q, len(t)), start_q, tip
 
 
+def hold_start(cfg: ExperimentConfig | CaseSetup) -> int:
+    """Sample index at which a paper-sines reference's final hold (``reference.hold_s``)
+    starts."""
+    return int(round((cfg.loop.duration_s - cfg.reference.hold_s) / cfg.loop.ts_s))
+
+
 def build_controller(setup: CaseSetup, plant: Plant) -> Controller:
     """The case's controller, built for its context with its (tuned) settings."""
-    ctx = make_context(setup, plant, setup.model, setup.case.delay_ms)
+    ctx = make_context(setup, plant, setup.model, setup.known_delay_ms)
     return registry.create(setup.controller.registry_name, ctx, **setup.settings)
 
 
@@ -177,6 +215,10 @@ def run_setup(setup: CaseSetup, observer: Observer | None = None) -> tuple[CaseR
         metrics, timing = split_metrics(tracking_metrics(log, setup.geometry))
         if tip_target is not None:
             metrics.update(step_metrics(log, tip_target, setup.settle_tolerance_m))
+        if setup.reference.hold_s > 0:
+            settled = setup.loop.duration_s - setup.reference.hold_s / 2
+            metrics["tip_static_error_mm"] = static_tip_error_mm(log, setup.geometry, settled)
+        metrics.update({f"mismatch_{k}": v for k, v in setup.mismatch.items()})
     timing_names = frozenset(getattr(ctrl, "timing_stats", DEFAULT_TIMING_STATS))
     stats, stat_times = split_stats(log.stats, timing_names)
     timing.update(stat_times)
@@ -185,6 +227,8 @@ def run_setup(setup: CaseSetup, observer: Observer | None = None) -> tuple[CaseR
         controller=setup.case.label,
         registry_name=setup.controller.registry_name,
         delay_ms=setup.case.delay_ms,
+        scenario=setup.case.scenario,
+        seed=setup.seed,
         error=error,
         samples=len(log.t_s),
         target_mm=setup.case.target_mm,

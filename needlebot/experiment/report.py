@@ -21,7 +21,14 @@ import numpy as np
 from needlebot import atomic
 from needlebot.experiment.paper import find_authors_dir, paper_figures, table1_markdown
 from needlebot.experiment.result import CaseResult
+from needlebot.experiment.robustness import (
+    ROBUSTNESS_FIG,
+    ROBUSTNESS_MD,
+    distribution_figure,
+    robustness_markdown,
+)
 from needlebot.experiment.spec import Case, ExperimentConfig
+from needlebot.experiment.summary import summary_rows
 
 RESULTS_JSON = "results.json"
 RESULTS_CSV = "results.csv"
@@ -35,6 +42,8 @@ REPORT_FILES = (
     TABLE1,
     STEP_TABLE,
     TIMING_JSON,
+    ROBUSTNESS_MD,
+    ROBUSTNESS_FIG,
     "fig8_ya_trajectories.png",
     "fig9_tip_z.png",
     "fig10_ya_error.png",
@@ -80,12 +89,33 @@ def _write(
     main_rows = [r.deterministic() for r in results if r.controller not in supplementary]
     extra_rows = [r.deterministic() for r in results if r.controller in supplementary]
     files["results_csv"] = _write_csv(out / RESULTS_CSV, results)
+    summary = summary_rows(results)
     if cfg.reference.kind == "paper-sines":
         authors_dir = find_authors_dir(cfg)
         files["table1"] = atomic.write_text(
             out / TABLE1, table1_markdown(cfg, results, authors_dir)
         )
-        files.update(paper_figures(cfg, out, cases, results, arrays, authors_dir))
+        # the paper's figures: the constant-delay runs of the first seed (one curve per case)
+        shown = [
+            i
+            for i, c in enumerate(cases)
+            if c.scenario is None and c.seed in (None, cfg.case_seeds[0])
+        ]
+        files.update(
+            paper_figures(
+                cfg,
+                out,
+                [cases[i] for i in shown],
+                [results[i] for i in shown],
+                [arrays[i] for i in shown],
+                authors_dir,
+            )
+        )
+        if cfg.scenarios or len(cfg.case_seeds) > 1:
+            files["robustness"] = atomic.write_text(
+                out / ROBUSTNESS_MD, robustness_markdown(cfg, summary)
+            )
+            files["robustness_figure"] = distribution_figure(out, results)
     else:
         files["step_table"] = atomic.write_text(out / STEP_TABLE, step_table(results))
     atomic.write_json(
@@ -94,12 +124,14 @@ def _write(
             "experiment": cfg.name,
             "description": cfg.description,
             "seed": cfg.seed,
+            "seeds": list(cfg.case_seeds),
             "units": {
                 "ya_error_std_cm": "cm",
                 "*_mm": "mm",
                 "settle_time_s": "s",
                 "overshoot_pct": "%",
             },
+            "summary": summary,
             "cases": main_rows,
             "supplementary_cases": extra_rows,
             "tuned_settings": tuned,

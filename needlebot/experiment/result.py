@@ -32,7 +32,9 @@ class CaseResult:
     Attributes:
         controller: the case's controller label.
         registry_name: the controller's registry name.
-        delay_ms: command delay (ms).
+        delay_ms: command delay (ms); over a scenario, its nominal uplink delay.
+        scenario: the link scenario's name, or None for a constant delay.
+        seed: the case's seed.
         error: why the run stopped early, or None when it ran to the end.
         samples: logged samples.
         target_mm: the tip target (mm) of a step case, else None.
@@ -48,9 +50,16 @@ class CaseResult:
     error: str | None
     samples: int
     target_mm: tuple[float, float, float] | None = None
+    scenario: str | None = None
+    seed: int | None = None
     metrics: Mapping[str, float] = field(default_factory=dict)
     controller_stats: Mapping[str, float] = field(default_factory=dict)
     timing: Mapping[str, float] = field(default_factory=dict)
+
+    @property
+    def condition(self) -> str:
+        """The scenario's name, or the constant delay as ``"<delay>ms"``."""
+        return self.scenario or f"{self.delay_ms:g}ms"
 
     @property
     def complete(self) -> bool:
@@ -69,6 +78,8 @@ class CaseResult:
             "controller": self.controller,
             "registry_name": self.registry_name,
             "delay_ms": self.delay_ms,
+            "scenario": self.scenario,
+            "seed": self.seed,
             "error": self.error,
             "samples": self.samples,
         }
@@ -89,6 +100,8 @@ class CaseResult:
             "controller",
             "registry_name",
             "delay_ms",
+            "scenario",
+            "seed",
             "error",
             "samples",
             "target_mm",
@@ -103,6 +116,8 @@ class CaseResult:
             error=record["error"],
             samples=int(record["samples"]),
             target_mm=None if target is None else tuple(float(v) for v in target),  # type: ignore[arg-type]
+            scenario=record.get("scenario"),
+            seed=None if record.get("seed") is None else int(record["seed"]),
             metrics={k: v for k, v in record.items() if k not in fixed},
             controller_stats=dict(record.get("controller_stats") or {}),
             timing=dict(record.get("timing") or {}),

@@ -10,9 +10,7 @@ refuses ``command_delay_ms`` and ``seed``.
 
 from __future__ import annotations
 
-import dataclasses
 import math
-import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -20,38 +18,19 @@ from typing import Any, Literal
 from needlebot.config import ConfigError, build, load_toml
 from needlebot.controllers import registry
 from needlebot.errors import UserError
+from needlebot.experiment.caseloop import (
+    PER_CASE_LOOP_KEYS,
+    check_loop,
+)
+from needlebot.experiment.names import SpecError, check_name
+from needlebot.experiment.variation import MismatchSpec, ScenarioSpec
 from needlebot.identification import IdentificationParams
 from needlebot.kinematics import Geometry
 from needlebot.loop import LoopParams
 from needlebot.plant import PlantParams, SensorParams
 
-
-class SpecError(UserError):
-    """A bad value in an experiment's schema; ``key`` (dotted, relative to the table checked)
-    lets the file loader point at the key's line."""
-
-    def __init__(self, key: str, message: str) -> None:
-        self.key = key
-        super().__init__(message)
-
-
-#: An experiment name: it names the folder ``results/<name>``, so no path separators.
-_NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*\Z")
-#: Longest simulated run of one case (s): beyond it the logs would not fit in memory.
-MAX_DURATION_S = 3600.0
 #: Most cases in one experiment.
 MAX_CASES = 10_000
-
-
-def check_name(name: str, what: str = "name") -> str:
-    """``name`` if it is a plain name (letters, digits, ``._-``, no ``/``, not ``..``)."""
-    if not _NAME_RE.match(name) or name in (".", ".."):
-        raise SpecError(
-            what.rsplit(".", 1)[-1],
-            f"{what} = {name!r} must be a plain name (letters, digits, '.', '_', '-'; "
-            "no '/', no '..', not absolute): it names the output folder",
-        )
-    return name
 
 
 @dataclass(frozen=True)
@@ -63,7 +42,10 @@ class ControllerSpec:
         name: the registry name (``needlebot.controllers.registry``); defaults to ``label``.
         settings: keyword settings for the controller's factory (checked against the
             controller's declared settings type before any run).
-        delays_ms: delays to run this controller at; empty: the experiment's ``delays_ms``.
+        delays_ms: constant delays (ms) to run this controller at.
+        scenarios: names of the experiment's ``[[scenarios]]`` (links) to run it over. A
+            controller that gives neither ``delays_ms`` nor ``scenarios`` runs at every delay and
+            over every scenario of the experiment; one that gives either runs only what it gives.
         tune: tune the controller's declared search space on the physics (delay 0, the
             experiment's reference) before the runs, starting from ``settings``; the search is
             written to tuning.json.
@@ -72,20 +54,43 @@ class ControllerSpec:
         supplementary: a variant shown for comparison: its rows go to ``results.json``'s
             ``supplementary_cases`` (``cases`` keeps the experiment's main controllers) and are
             still in every table and figure.
+        delay_known: the controller is told the case's delay (``ControlContext.delay_s``: the
+            constant delay, or a scenario's nominal uplink delay), as the paper's authors assumed
+            theirs known; false: ``delay_s`` is None and a controller that needs the delay
+            learns it from the link.
+        live_reference: the operator streams the reference live: the controller sees no
+            preview of it (``LoopParams.live_reference``).
     """
 
     label: str
     name: str = ""
     settings: dict[str, Any] = field(default_factory=dict)
-    delays_ms: tuple[float, ...] = ()
+    delays_ms: tuple[float, ...] | None = None
+    scenarios: tuple[str, ...] | None = None
     tune: bool = False
     lead_in_s: float = -1.0
     supplementary: bool = False
+    delay_known: bool = False
+    live_reference: bool = False
 
     def __post_init__(self) -> None:
         check_name(self.label, "controllers.label")
         if not math.isfinite(self.lead_in_s):
-            raise UserError(f"lead_in_s must be finite, got {self.lead_in_s!r}")
+            raise SpecError("lead_in_s", f"lead_in_s must be finite, got {self.lead_in_s!r}")
+        for d in self.delays_ms or ():
+            if not (math.isfinite(d) and d >= 0):
+                raise SpecError(
+                    "delays_ms", f"delays_ms must be non-negative numbers of ms, got {d}"
+                )
+        if self.delays_ms is not None and self.scenarios is not None:
+            if not self.delays_ms and not self.scenarios:
+                raise SpecError(
+                    "delays_ms", f"controller {self.label!r} has no delay and no scenario to run"
+                )
+
+    def own_conditions(self) -> bool:
+        """Whether the controller names its own delays or scenarios."""
+        return self.delays_ms is not None or self.scenarios is not None
 
     @property
     def registry_name(self) -> str:
@@ -105,6 +110,9 @@ class ReferenceSpec:
         entry_mm: tip-steps only: when given, each target is reached with the needle along the
             line from this entry point (mm) to the target (``Geometry.inverse_line``); when
             empty, the planner's default needle pose (``Geometry.inverse``).
+        hold_s: paper-sines only: the last ``hold_s`` seconds of the run hold the reference at
+            rest (at its value when the hold starts); the static tip error
+            (``tip_static_error_mm``) is measured over the hold's second half.
     """
 
     kind: Literal["paper-sines", "tip-steps"] = "paper-sines"
@@ -113,8 +121,11 @@ class ReferenceSpec:
     targets_mm: tuple[tuple[float, float, float], ...] = ()
     start_tip_mm: tuple[float, float, float] = (0.0, 0.0, -50.0)
     entry_mm: tuple[float, ...] = ()
+    hold_s: float = 0.0
 
     def __post_init__(self) -> None:
+        if not (math.isfinite(self.hold_s) and self.hold_s >= 0):
+            raise SpecError("hold_s", f"reference.hold_s = {self.hold_s!r} must be >= 0 s")
         if self.entry_mm and len(self.entry_mm) != 3:
             raise UserError(f"entry_mm needs 3 coordinates, got {len(self.entry_mm)}")
         values = [self.amplitude_m, self.clip_m, *self.start_tip_mm, *self.entry_mm]
@@ -173,50 +184,6 @@ def parse_video_case(text: str) -> tuple[str, float]:
     return label, value
 
 
-#: ``[loop]`` keys an experiment does not take: the delay comes from the case, the seed from
-#: the experiment's ``seed``.
-PER_CASE_LOOP_KEYS = ("command_delay_ms", "seed")
-
-
-def check_loop(loop: LoopParams) -> None:
-    """The experiment-level checks of ``[loop]``: finite, within :data:`MAX_DURATION_S`, no
-    per-case key set."""
-    for key in ("ts_s", "duration_s"):
-        v = getattr(loop, key)
-        if not (math.isfinite(v) and v > 0):
-            raise SpecError(
-                f"loop.{key}", f"loop.{key} must be a positive finite number of s, got {v!r}"
-            )
-    if loop.duration_s > MAX_DURATION_S:
-        raise SpecError(
-            "loop.duration_s",
-            f"loop.duration_s = {loop.duration_s:g} s is beyond the {MAX_DURATION_S:g} s limit",
-        )
-    if loop.lead_in_s > MAX_DURATION_S:
-        raise SpecError(
-            "loop.lead_in_s",
-            f"loop.lead_in_s = {loop.lead_in_s:g} s is beyond {MAX_DURATION_S:g} s",
-        )
-    for key in PER_CASE_LOOP_KEYS:
-        if getattr(loop, key):
-            raise UserError(
-                f"loop.{key} is not an experiment setting: the delay comes from delays_ms "
-                "(per controller or for all) and the seed from the experiment's seed"
-            )
-
-
-def case_loop(loop: LoopParams, delay_ms: float, seed: int, lead_in_s: float = -1.0) -> LoopParams:
-    """The :class:`LoopParams` of one case: its delay, the experiment's seed, and the
-    controller's lead-in when it has one (``lead_in_s >= 0``)."""
-    changes: dict[str, float] = {"command_delay_ms": delay_ms, "seed": seed}
-    if lead_in_s >= 0:
-        changes["lead_in_s"] = lead_in_s
-    try:
-        return dataclasses.replace(loop, **changes)  # type: ignore[arg-type]
-    except ValueError as exc:
-        raise UserError(f"loop: {exc}") from None
-
-
 @dataclass(frozen=True)
 class ExperimentConfig:
     """A whole experiment (see ``experiments/paper_table1.toml`` for a commented example).
@@ -224,8 +191,13 @@ class ExperimentConfig:
     Attributes:
         name: a plain name, used for the default output folder ``results/<name>``.
         description: free text for the report.
-        seed: seeds the plant's sensor noise, the loop's random sources and the identification.
-        delays_ms: command transport delays (ms) at which each controller runs (not empty).
+        seed: seeds the identification and tuning; and the runs when ``seeds`` is empty.
+        seeds: the runs' seeds (sensor noise, the loop's and the link's draws, the plant
+            mismatch): every case runs once per seed; empty: once, with ``seed``.
+        delays_ms: constant command transport delays (ms) at which each controller runs.
+        scenarios: link scenarios (``[[scenarios]]``: name, preset, overrides) each controller
+            runs over; a case is a controller at a delay or over a scenario, at a seed.
+        mismatch: plant parameters perturbed per seed (the model stays the nominal plant's).
         jobs: parallel worker processes (the command line's ``--jobs`` overrides).
         geometry, plant, sensors: the robot (SI; see docs/plant.md).
         identification: identification settings (docs/identification.md).
@@ -244,7 +216,10 @@ class ExperimentConfig:
     controllers: tuple[ControllerSpec, ...]
     description: str = ""
     seed: int = 0
+    seeds: tuple[int, ...] = ()
     delays_ms: tuple[float, ...] = (0.0,)
+    scenarios: tuple[ScenarioSpec, ...] = ()
+    mismatch: MismatchSpec = field(default_factory=MismatchSpec)
     jobs: int = 2
     geometry: Geometry = field(default_factory=Geometry)
     plant: PlantParams = field(default_factory=PlantParams)
@@ -271,22 +246,83 @@ class ExperimentConfig:
             raise UserError(f"controller labels must be unique; repeated: {', '.join(dup)}")
         if self.reference.kind == "tip-steps" and not self.reference.targets_mm:
             raise UserError("reference.kind = 'tip-steps' needs reference.targets_mm")
-        if not self.delays_ms:
-            raise SpecError(
-                "delays_ms", "delays_ms = [] has no delay to run at; give at least one, e.g. [0]"
-            )
         if not (math.isfinite(self.settle_tolerance_m) and self.settle_tolerance_m > 0):
             raise SpecError(
                 "settle_tolerance_m",
                 f"settle_tolerance_m = {self.settle_tolerance_m!r} must be > 0",
             )
-        for delays in (self.delays_ms, *(c.delays_ms for c in self.controllers)):
-            for d in delays:
-                if not (math.isfinite(d) and d >= 0):
-                    raise UserError(f"delays_ms must be non-negative numbers of ms, got {d}")
+        for d in self.delays_ms:
+            if not (math.isfinite(d) and d >= 0):
+                raise SpecError(
+                    "delays_ms", f"delays_ms must be non-negative numbers of ms, got {d}"
+                )
+        self._check_seeds()
+        self._check_conditions()
+        self._check_hold()
+        self.mismatch.check(self.plant)
         n = len(cases(self))
         if n > MAX_CASES:
             raise UserError(f"the experiment has {n} cases, beyond the {MAX_CASES} limit")
+
+    def _check_seeds(self) -> None:
+        for s in self.seeds:
+            if s < 0:
+                raise SpecError("seeds", f"seeds: {s} must be a non-negative integer")
+        dup = sorted({s for s in self.seeds if self.seeds.count(s) > 1})
+        if dup:
+            raise SpecError("seeds", f"seeds repeats {', '.join(map(str, dup))}")
+
+    def _check_conditions(self) -> None:
+        names = [s.name for s in self.scenarios]
+        dup = sorted({x for x in names if names.count(x) > 1})
+        if dup:
+            raise SpecError("scenarios", f"scenario names must be unique; repeated: {dup}")
+        if not self.delays_ms and not self.scenarios:
+            raise SpecError(
+                "delays_ms",
+                "delays_ms = [] and no [[scenarios]]: nothing to run at; give a delay, e.g. [0], "
+                "or a scenario",
+            )
+        for i, spec in enumerate(self.controllers):
+            for name in spec.scenarios or ():
+                if name not in names:
+                    raise SpecError(
+                        f"controllers[{i}].scenarios",
+                        f"controllers[{i}].scenarios: {name!r} is not a scenario of the "
+                        f"experiment ({', '.join(names) or 'none'})",
+                    )
+            if spec.live_reference and self.reference.kind != "paper-sines":
+                raise SpecError(
+                    f"controllers[{i}].live_reference",
+                    "live_reference needs a moving reference (reference.kind = 'paper-sines')",
+                )
+            if not spec.own_conditions() and not self.delays_ms and not self.scenarios:
+                raise SpecError(f"controllers[{i}]", f"controller {spec.label!r} has no case")
+        if self.scenarios and self.reference.kind != "paper-sines":
+            raise SpecError("scenarios", "scenarios are for reference.kind = 'paper-sines'")
+
+    def _check_hold(self) -> None:
+        hold = self.reference.hold_s
+        if hold and self.reference.kind != "paper-sines":
+            raise SpecError("reference.hold_s", "reference.hold_s is for kind = 'paper-sines'")
+        if hold >= self.loop.duration_s:
+            raise SpecError(
+                "reference.hold_s",
+                f"reference.hold_s = {hold:g} s must be shorter than loop.duration_s = "
+                f"{self.loop.duration_s:g} s",
+            )
+
+    @property
+    def case_seeds(self) -> tuple[int, ...]:
+        """The runs' seeds: ``seeds``, or ``(seed,)``."""
+        return self.seeds or (self.seed,)
+
+    def scenario(self, name: str) -> ScenarioSpec:
+        """The scenario named ``name``."""
+        for spec in self.scenarios:
+            if spec.name == name:
+                return spec
+        raise UserError(f"no scenario named {name!r}")
 
     def controller(self, label: str) -> ControllerSpec:
         """The controller spec labelled ``label``."""
@@ -298,20 +334,35 @@ class ExperimentConfig:
 
 @dataclass(frozen=True)
 class Case:
-    """One run: a controller at a delay (and a tip target for step experiments)."""
+    """One run: a controller at a constant delay or over a link scenario (``delay_ms`` is then
+    the scenario's nominal delay), a tip target for step experiments, and a seed (None: the
+    experiment's single seed)."""
 
     label: str
     delay_ms: float
     target_mm: tuple[float, float, float] | None = None
+    scenario: str | None = None
+    seed: int | None = None
 
     @property
     def key(self) -> str:
-        """File-name key of the case's result, e.g. ``mpc-paper_250ms`` or
-        ``pid_0ms_tip_10_0_-40``."""
-        key = f"{self.label}_{self.delay_ms:g}ms"
+        """File-name key of the case's result, e.g. ``mpc-paper_250ms``,
+        ``pid_0ms_tip_10_0_-40`` or ``mpc_jittery-250_seed3``."""
+        key = (
+            f"{self.label}_{self.scenario}"
+            if self.scenario
+            else f"{self.label}_{self.delay_ms:g}ms"
+        )
         if self.target_mm is not None:
             key += "_tip_" + "_".join(f"{v:g}" for v in self.target_mm)
+        if self.seed is not None:
+            key += f"_seed{self.seed}"
         return key
+
+    @property
+    def condition(self) -> str:
+        """The scenario's name, or the constant delay as ``"<delay>ms"``."""
+        return self.scenario or f"{self.delay_ms:g}ms"
 
     @property
     def video_name(self) -> str:
@@ -329,10 +380,18 @@ def load_experiment(path: str | Path) -> ExperimentConfig:
                     doc.path,
                     f"loop.{key}",
                     doc.line(f"loop.{key}"),
-                    f"'loop.{key}' is not an experiment setting: the delay comes from "
-                    "delays_ms (per controller or for all), the seed from the experiment's seed",
+                    f"'loop.{key}' is not an experiment setting: the delay and the link come "
+                    "from delays_ms and [[scenarios]], the seed from the experiment's seed and "
+                    "seeds, the live reference from the controller",
                 )
-    cfg = build(ExperimentConfig, doc.data, source=doc.path, lines=doc.lines)
+    try:
+        cfg = build(ExperimentConfig, doc.data, source=doc.path, lines=doc.lines)
+    except ConfigError as exc:
+        # a cross-table check names an indexed key (controllers[2].scenarios): point at it
+        cause = exc.__cause__
+        if isinstance(cause, SpecError) and "[" in cause.key:
+            raise ConfigError(doc.path, cause.key, doc.line(cause.key), str(cause)) from None
+        raise
     known = registry.available()  # an unknown name is refused by the run's checks
     for i, spec in enumerate(cfg.controllers):  # settings checked by their declared type
         if spec.registry_name not in known:
@@ -345,15 +404,24 @@ def load_experiment(path: str | Path) -> ExperimentConfig:
 
 
 def cases(cfg: ExperimentConfig) -> list[Case]:
-    """Every case of the experiment, in report order (controller, then delay, then target)."""
+    """Every case of the experiment, in report order: controller, then its delays and
+    scenarios, then target, then seed."""
     out = []
     targets: list[tuple[float, float, float] | None] = (
         list(cfg.reference.targets_mm) if cfg.reference.kind == "tip-steps" else [None]
     )
+    seeds: list[int | None] = list(cfg.seeds) if cfg.seeds else [None]
     for spec in cfg.controllers:
-        for delay in spec.delays_ms or cfg.delays_ms:
+        if spec.own_conditions():
+            delays, names = spec.delays_ms or (), spec.scenarios or ()
+        else:
+            delays, names = cfg.delays_ms, tuple(s.name for s in cfg.scenarios)
+        conditions: list[tuple[float, str | None]] = [(float(d), None) for d in delays]
+        conditions += [(cfg.scenario(n).nominal_delay_ms, n) for n in names]
+        for delay, scenario in conditions:
             for target in targets:
-                out.append(Case(spec.label, float(delay), target))
+                for seed in seeds:
+                    out.append(Case(spec.label, delay, target, scenario, seed))
     return out
 
 

@@ -13,7 +13,8 @@ from needlebot.config import build
 from needlebot.controllers import registry
 from needlebot.errors import UserError
 from needlebot.experiment.assemble import case_reference, plan_target
-from needlebot.experiment.spec import ExperimentConfig, case_loop, cases
+from needlebot.experiment.caseloop import case_loop
+from needlebot.experiment.spec import ExperimentConfig, cases
 from needlebot.experiment.tuning import tunable_info
 from needlebot.experiment.video import video_cases, video_path
 
@@ -44,12 +45,18 @@ def check_timing(cfg: ExperimentConfig) -> None:
             f"loop.duration_s / loop.ts_s = {n:.3g} samples is beyond the {MAX_SAMPLES} limit"
         )
     for case in cases(cfg):
-        key = f"delays_ms of {case.label!r}"
+        spec = cfg.controller(case.label)
+        if case.scenario:
+            key = f"scenario {case.scenario!r} of {case.label!r}"
+            link = cfg.scenario(case.scenario).link()
+        else:
+            key, link = f"delays_ms of {case.label!r}", None
         try:
-            case_loop(loop, case.delay_ms, cfg.seed)
+            case_loop(loop, case.delay_ms, cfg.seed, spec.lead_in_s, link, spec.live_reference)
         except UserError as exc:
             raise UserError(f"{key}: {exc}") from None
-        _whole_steps(case.delay_ms * 1e-3, dt, key, allow_zero=True)
+        if not case.scenario:
+            _whole_steps(case.delay_ms * 1e-3, dt, key, allow_zero=True)
 
 
 def check_references(cfg: ExperimentConfig) -> None:
@@ -92,7 +99,7 @@ def check_video(cfg: ExperimentConfig, writing: bool) -> None:
         raise UserError(
             f"video.path = {cfg.video.path!r}: only {{name}} is filled in ({exc})"
         ) from None
-    known = {(c.label, c.delay_ms) for c in cases(cfg)}
+    known = {(c.label, c.delay_ms) for c in cases(cfg) if c.scenario is None}
     for case in video_cases(cfg):
         if (case.label, case.delay_ms) not in known:
             raise UserError(
@@ -113,9 +120,16 @@ def check_writable(folder: Path, what: str) -> None:
         raise UserError(f"{what}: {folder} is not writable ({p} does not allow writing)")
 
 
+def check_mismatch(cfg: ExperimentConfig) -> None:
+    """Every seed's perturbed plant is a valid plant."""
+    for seed in cfg.case_seeds:
+        cfg.mismatch.apply(cfg.plant, seed)
+
+
 def validate(cfg: ExperimentConfig, out: Path, video: bool) -> None:
     """Every check above, before any work."""
     check_controllers(cfg)
+    check_mismatch(cfg)
     check_timing(cfg)
     check_references(cfg)
     check_video(cfg, writing=video)

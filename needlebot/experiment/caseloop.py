@@ -1,0 +1,82 @@
+"""The loop parameters of one case (its delay or link, its seed, lead-in, live reference) and the
+experiment-level checks of ``[loop]``."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any
+
+from needlebot.errors import UserError
+from needlebot.experiment.names import SpecError
+from needlebot.link import LinkParams
+from needlebot.loop import LoopParams
+
+#: Longest simulated run of one case (s): beyond it the logs would not fit in memory.
+MAX_DURATION_S = 3600.0
+
+#: ``[loop]`` keys an experiment does not take: the delay and the link come from the case
+#: (``delays_ms``, ``[[scenarios]]``), the seed from the experiment's ``seeds``, the live
+#: reference from the controller.
+PER_CASE_LOOP_KEYS = ("command_delay_ms", "seed", "link", "live_reference")
+
+
+def check_loop(loop: LoopParams) -> None:
+    """The experiment-level checks of ``[loop]``: finite, within :data:`MAX_DURATION_S`, no
+    per-case key set."""
+    for key in ("ts_s", "duration_s"):
+        v = getattr(loop, key)
+        if not (math.isfinite(v) and v > 0):
+            raise SpecError(
+                f"loop.{key}", f"loop.{key} must be a positive finite number of s, got {v!r}"
+            )
+    if loop.duration_s > MAX_DURATION_S:
+        raise SpecError(
+            "loop.duration_s",
+            f"loop.duration_s = {loop.duration_s:g} s is beyond the {MAX_DURATION_S:g} s limit",
+        )
+    if loop.lead_in_s > MAX_DURATION_S:
+        raise SpecError(
+            "loop.lead_in_s",
+            f"loop.lead_in_s = {loop.lead_in_s:g} s is beyond {MAX_DURATION_S:g} s",
+        )
+    for key in PER_CASE_LOOP_KEYS:
+        if getattr(loop, key, None):
+            raise UserError(
+                f"loop.{key} is not an experiment setting: the delay and the link come from "
+                "delays_ms and [[scenarios]], the seed from seeds, the live reference from "
+                "the controller"
+            )
+
+
+def loop_fields() -> frozenset[str]:
+    """The fields this build's :class:`LoopParams` has."""
+    return frozenset(f.name for f in dataclasses.fields(LoopParams))
+
+
+def case_loop(
+    loop: LoopParams,
+    delay_ms: float,
+    seed: int,
+    lead_in_s: float = -1.0,
+    link: LinkParams | None = None,
+    live_reference: bool = False,
+) -> LoopParams:
+    """The :class:`LoopParams` of one case: its constant delay or its link (then no constant
+    delay), its seed, the controller's lead-in when it has one (``lead_in_s >= 0``) and the live
+    reference. A link or a live reference on a loop without those fields is refused."""
+    changes: dict[str, Any] = {"command_delay_ms": 0.0 if link else delay_ms, "seed": seed}
+    if lead_in_s >= 0:
+        changes["lead_in_s"] = lead_in_s
+    for key, value in (("link", link), ("live_reference", live_reference)):
+        if value:
+            if key not in loop_fields():
+                raise UserError(
+                    f"{key}: this build's loop has no LoopParams.{key} (the remote link in the "
+                    "loop is not installed), so the case cannot run as asked"
+                )
+            changes[key] = value
+    try:
+        return dataclasses.replace(loop, **changes)
+    except ValueError as exc:
+        raise UserError(f"loop: {exc}") from None
