@@ -92,9 +92,10 @@ def static_tip_error_mm(log: LoopLog, geometry: Geometry, from_s: float) -> floa
 
 def cold_start_floor_std_cm(reference_m: np.ndarray, ts_s: float, delay_s: float) -> float:
     """The physical floor of Table 1's figure without a lead-in (cm): the std (N - 1) of the y_a
-    error if the block stays at its start during the first ``delay_s`` (nothing sent can act
-    before then) and tracks the reference (N, 4) (m, rows ``ts_s`` apart) exactly from then on."""
+    error if the block stays at its start at every sample up to and including t = ``delay_s``
+    (the first command takes effect at t = delay_s, so nothing has moved the block by then) and
+    tracks the reference (N, 4) (m, rows ``ts_s`` apart) exactly after it."""
     ya = np.asarray(reference_m, dtype=float)[:, 1]
     t = np.arange(len(ya)) * ts_s
-    err = np.where(t < delay_s - 1e-9, ya - ya[0], 0.0)
+    err = np.where(t <= delay_s + 1e-9, ya - ya[0], 0.0)
     return float(np.std(err, ddof=1) * 100.0)

@@ -42,10 +42,10 @@ class ControllerSpec:
         name: the registry name (``needlebot.controllers.registry``); defaults to ``label``.
         settings: keyword settings for the controller's factory (checked against the
             controller's declared settings type before any run).
-        delays_ms: constant delays (ms) to run this controller at.
-        scenarios: names of the experiment's ``[[scenarios]]`` (links) to run it over. A
-            controller that gives neither ``delays_ms`` nor ``scenarios`` runs at every delay and
-            over every scenario of the experiment; one that gives either runs only what it gives.
+        delays_ms: constant delays (ms) to run this controller at; not given: the
+            experiment's ``delays_ms``.
+        scenarios: names of the experiment's ``[[scenarios]]`` (links) to run it over; not
+            given: every scenario of the experiment (``[]``: none).
         tune: tune the controller's declared search space on the physics (delay 0, the
             experiment's reference) before the runs, starting from ``settings``; the search is
             written to tuning.json.
@@ -87,10 +87,6 @@ class ControllerSpec:
                 raise SpecError(
                     "delays_ms", f"controller {self.label!r} has no delay and no scenario to run"
                 )
-
-    def own_conditions(self) -> bool:
-        """Whether the controller names its own delays or scenarios."""
-        return self.delays_ms is not None or self.scenarios is not None
 
     @property
     def registry_name(self) -> str:
@@ -274,9 +270,11 @@ class ExperimentConfig:
 
     def _check_conditions(self) -> None:
         names = [s.name for s in self.scenarios]
-        dup = sorted({x for x in names if names.count(x) > 1})
-        if dup:
-            raise SpecError("scenarios", f"scenario names must be unique; repeated: {dup}")
+        for i, name in enumerate(names):
+            if name in names[:i]:
+                raise SpecError(
+                    f"scenarios[{i}].name", f"scenario names must be unique; {name!r} repeats"
+                )
         if not self.delays_ms and not self.scenarios:
             raise SpecError(
                 "delays_ms",
@@ -296,8 +294,12 @@ class ExperimentConfig:
                     f"controllers[{i}].live_reference",
                     "live_reference needs a moving reference (reference.kind = 'paper-sines')",
                 )
-            if not spec.own_conditions() and not self.delays_ms and not self.scenarios:
-                raise SpecError(f"controllers[{i}]", f"controller {spec.label!r} has no case")
+            delays = self.delays_ms if spec.delays_ms is None else spec.delays_ms
+            if not delays and (spec.scenarios == () or not self.scenarios):
+                raise SpecError(
+                    f"controllers[{i}].label",
+                    f"controller {spec.label!r} has no delay and no scenario to run",
+                )
         if self.scenarios and self.reference.kind != "paper-sines":
             raise SpecError("scenarios", "scenarios are for reference.kind = 'paper-sines'")
 
@@ -412,10 +414,8 @@ def cases(cfg: ExperimentConfig) -> list[Case]:
     )
     seeds: list[int | None] = list(cfg.seeds) if cfg.seeds else [None]
     for spec in cfg.controllers:
-        if spec.own_conditions():
-            delays, names = spec.delays_ms or (), spec.scenarios or ()
-        else:
-            delays, names = cfg.delays_ms, tuple(s.name for s in cfg.scenarios)
+        delays = cfg.delays_ms if spec.delays_ms is None else spec.delays_ms
+        names = tuple(s.name for s in cfg.scenarios) if spec.scenarios is None else spec.scenarios
         conditions: list[tuple[float, str | None]] = [(float(d), None) for d in delays]
         conditions += [(cfg.scenario(n).nominal_delay_ms, n) for n in names]
         for delay, scenario in conditions:

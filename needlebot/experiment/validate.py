@@ -130,7 +130,7 @@ def validate(cfg: ExperimentConfig, out: Path, video: bool) -> None:
     """Every check above, before any work."""
     check_controllers(cfg)
     check_mismatch(cfg)
+    check_video(cfg, writing=video)
     check_timing(cfg)
     check_references(cfg)
-    check_video(cfg, writing=video)
     check_writable(out, "--out")

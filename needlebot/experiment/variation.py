@@ -139,17 +139,18 @@ class MismatchSpec:
 
     def check(self, plant: PlantParams) -> None:
         """Every parameter acts on ``plant``: a ``drive.`` one needs ``drive_limits``; nominal
-        values must be non-zero (a factor on zero changes nothing)."""
+        values must be non-zero (a factor on zero changes nothing). Errors are keyed relative to
+        the experiment (``mismatch.parameters``)."""
         for name in self.parameters:
             if name.startswith("drive.") and not plant.drive_limits:
                 raise SpecError(
-                    "parameters",
+                    "mismatch.parameters",
                     f"mismatch.parameters: {name!r} has no effect with plant.drive_limits = "
                     "false; switch the drive limits on or remove it",
                 )
             if _get(plant, name) == 0.0:
                 raise SpecError(
-                    "parameters",
+                    "mismatch.parameters",
                     f"mismatch.parameters: {name!r} is 0 on the nominal plant, so a relative "
                     "perturbation would change nothing",
                 )

@@ -1,0 +1,104 @@
+"""A tiny robustness study end to end: seeds × plant mismatch (× link scenarios where the loop
+has the link), results.json's summary, robustness.md and its figure, Table 1 as mean ± sd."""
+
+import json
+import textwrap
+
+import numpy as np
+import pytest
+
+from needlebot.experiment import load_experiment, run_experiment
+from needlebot.experiment.caseloop import loop_fields
+
+TINY = textwrap.dedent(
+    """
+    name = "tiny-robust"
+    seed = 0
+    seeds = [0, 1, 2]
+    delays_ms = [50]
+    jobs = 1
+
+    [identification]
+    duration_s = 20.0
+    compare_sine = false
+
+    [loop]
+    duration_s = 0.8
+
+    [reference]
+    kind = "paper-sines"
+    hold_s = 0.2
+
+    [mismatch]
+    parameters = ["screw_friction_n", "carriage_mass_kg"]
+
+    [[controllers]]
+    label = "pid-paper"
+    delay_known = true
+
+    [[controllers]]
+    label = "open-loop"
+    delays_ms = [0]
+    delay_known = true
+
+    [video]
+    enabled = false
+    """
+)
+
+#: The contract's link in the loop; without it the scenario study cannot run.
+HAS_LINK = {"link", "live_reference"} <= loop_fields()
+
+
+def run(tmp_path, text):
+    path = tmp_path / "exp.toml"
+    path.write_text(text)
+    out = tmp_path / "out"
+    cfg = load_experiment(path)
+    run_experiment(cfg, out, video=False, progress=False, log=lambda m: None)
+    return out, json.loads((out / "results.json").read_text())
+
+
+def test_seeds_and_mismatch_give_a_summary_with_spread(tmp_path):
+    out, results = run(tmp_path, TINY)
+    assert results["seeds"] == [0, 1, 2]
+    rows = {(r["controller"], r["delay_ms"]): r for r in results["summary"]}
+    assert set(rows) == {("pid-paper", 50.0), ("open-loop", 0.0)}
+    for (label, _), row in rows.items():
+        runs = [c for c in results["cases"] if c["controller"] == label]
+        assert [c["seed"] for c in runs] == [0, 1, 2] and row["n"] == 3
+        ya = np.array([c["ya_error_std_cm"] for c in runs])
+        tip = np.array([c["tip_static_error_mm"] for c in runs])
+        assert row["ya_error_std_cm_median"] == pytest.approx(np.median(ya))
+        assert row["ya_error_std_cm_max"] == pytest.approx(ya.max())
+        assert row["ya_error_std_cm_sd"] == pytest.approx(np.std(ya, ddof=1))
+        assert row["tip_static_error_mm_p95"] == pytest.approx(np.percentile(tip, 95))
+        assert row["ya_error_std_cm_sd"] > 0  # the seeds' plants and noise differ
+        # each seed's mismatch factors are recorded with its runs, within +-30 %
+        factors = [c["mismatch_screw_friction_n"] for c in runs]
+        assert len(set(factors)) == 3 and all(0.7 <= f <= 1.3 for f in factors)
+    table = (out / "table1.md").read_text()
+    assert "## The paper's protocol" in table
+    assert "| pid-paper-50 | 3 |" in table and " ± " in table.split("| pid-paper-50 | 3 |")[1]
+    assert "Robustness over seeds" in (out / "robustness.md").read_text()
+    assert (out / "robustness_ya_std.png").stat().st_size > 1000
+
+
+@pytest.mark.skipif(not HAS_LINK, reason="needs the link in the loop (LoopParams.link)")
+def test_scenarios_and_the_delay_unknown_mpc_run_over_the_link(tmp_path):
+    text = TINY.replace(
+        "[[controllers]]",
+        '[[scenarios]]\nname = "jitter"\npreset = "jittery-250"\n\n'
+        '[[controllers]]\nlabel = "mpc"\ndelays_ms = []\n\n'
+        '[[controllers]]\nlabel = "mpc-live"\nname = "mpc"\ndelays_ms = []\n'
+        "live_reference = true\n\n[[controllers]]",
+        1,
+    ).replace(
+        'label = "open-loop"\ndelays_ms = [0]',
+        'label = "open-loop"\ndelays_ms = [0]\nscenarios = []',
+    )
+    out, results = run(tmp_path, text)
+    rows = {(r["controller"], r["scenario"]) for r in results["summary"]}
+    assert {("mpc", "jitter"), ("mpc-live", "jitter"), ("pid-paper", "jitter")} <= rows
+    assert all(r["n"] == 3 and r["failed"] == 0 for r in results["summary"])
+    assert "## Over an uncertain link" in (out / "table1.md").read_text()
