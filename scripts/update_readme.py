@@ -1,14 +1,17 @@
-"""Refresh the measured parts of README.md from the outputs of the main job.
+"""Refresh the measured parts of README.md from the outputs of the experiments.
 
     .venv/bin/needlebot experiment experiments/paper_table1.toml
-    .venv/bin/needlebot experiment experiments/step_reach.toml        # optional
+    .venv/bin/needlebot experiment experiments/telesurgery.toml --no-video   # optional
+    .venv/bin/needlebot experiment experiments/step_reach.toml               # optional
     .venv/bin/python scripts/update_readme.py [results/paper_table1] [renders/paper_table1.png]
 
-Replaces the block between ``<!-- table1:start -->`` and ``<!-- table1:end -->`` with the table
-the experiment wrote (table1.md) and its wall times (timing.json); pastes the summary of
-results/step_reach/step_reach.md between ``<!-- steps:start -->`` and ``<!-- steps:end -->``
-when that experiment has run; copies the overlay figure and a video frame into docs/img/
-(downscaled) for the README.
+Replaces the block between ``<!-- table1:start -->`` and ``<!-- table1:end -->`` with the tables
+the experiment wrote (table1.md: Table 1 over seeds, by protocol) and its wall times
+(timing.json); pastes results/telesurgery/robustness.md and its wall time between
+``<!-- robustness:start -->`` and ``<!-- robustness:end -->``, and the summary of
+results/step_reach/step_reach.md between ``<!-- steps:start -->`` and ``<!-- steps:end -->``, when
+those experiments have run; copies the overlay figure, the robustness figure and a video frame
+into docs/img/ (downscaled) for the README. Every number pasted comes from those files.
 """
 
 from __future__ import annotations
@@ -21,58 +24,80 @@ from pathlib import Path
 from needlebot import atomic
 
 ROOT = Path(__file__).resolve().parent.parent
+#: The robustness figure's copy for the README.
+FIGURE = "docs/img/robustness_ya_std.png"
+
+
+def replace_block(text: str, name: str, block: str) -> tuple[str, bool]:
+    """``text`` with the block between ``<!-- name:start -->`` and ``<!-- name:end -->``
+    replaced by ``block``; whether the markers were found."""
+    new, n = re.subn(
+        rf"(<!-- {name}:start -->\n).*?(\n<!-- {name}:end -->)",
+        lambda m: m.group(1) + block + m.group(2),
+        text,
+        flags=re.S,
+    )
+    return new, n == 1
+
+
+def body(markdown: str) -> list[str]:
+    """The lines of a report after its title, its sections demoted one level (## -> ###)."""
+    lines = markdown.splitlines()[1:]
+    while lines and not lines[0].strip():
+        lines = lines[1:]
+    return [("#" + line) if line.startswith("## ") else line for line in lines]
+
+
+def wall_line(results: Path) -> str:
+    """The run's wall times from its timing.json."""
+    t = json.loads((results / "timing.json").read_text())["wall_time_s"]
+    return (
+        f"Measured by the run that wrote `results/{results.name}/`: "
+        f"wall time {t['total_s']:.1f} s in all (identification {t['identification_s']:.1f} s, "
+        f"tuning {t['tuning_s']:.1f} s, runs {t['runs_s']:.1f} s, report {t['report_s']:.1f} s, "
+        f"video {t['video_s']:.1f} s)."
+    )
 
 
 def main(argv: list[str]) -> int:
     results = Path(argv[1]) if len(argv) > 1 else ROOT / "results" / "paper_table1"
     frame = Path(argv[2]) if len(argv) > 2 else ROOT / "renders" / "paper_table1.png"
-    table = (results / "table1.md").read_text().splitlines()
-    rows = [line for line in table if line.startswith("|")]
-    timing = json.loads((results / "timing.json").read_text())["wall_time_s"]
-    block = "\n".join(
-        [
-            *rows,
-            "",
-            f"Measured by the run that wrote `results/{results.name}/`: "
-            f"wall time {timing['total_s']:.1f} s in all (identification "
-            f"{timing['identification_s']:.1f} s, tuning {timing['tuning_s']:.1f} s, "
-            f"runs {timing['runs_s']:.1f} s, report {timing['report_s']:.1f} s, video "
-            f"{timing['video_s']:.1f} s).",
-        ]
-    )
     readme = ROOT / "README.md"
     text = readme.read_text()
-    new, n = re.subn(
-        r"(<!-- table1:start -->\n).*?(\n<!-- table1:end -->)",
-        lambda m: m.group(1) + block + m.group(2),
-        text,
-        flags=re.S,
-    )
-    if n != 1:
+    table = body((results / "table1.md").read_text())
+    text, ok = replace_block(text, "table1", "\n".join([*table, "", wall_line(results)]))
+    if not ok:
         print(
             "README.md has no <!-- table1:start --> ... <!-- table1:end --> block", file=sys.stderr
         )
         return 1
+    robust = results.parent / "telesurgery"
+    if (robust / "robustness.md").exists():
+        block = [*body((robust / "robustness.md").read_text()), "", wall_line(robust)]
+        if (robust / "robustness_ya_std.png").exists():
+            block += ["", f"![y_a error std over the runs]({FIGURE})"]
+        text, ok = replace_block(text, "robustness", "\n".join(block))
+        if ok:
+            print(f"pasted {robust / 'robustness.md'}")
     steps = results.parent / "step_reach" / "step_reach.md"
     if steps.exists():
-        text = steps.read_text()
-        summary = text.split("## Summary over the targets", 1)[1].split("## Every case", 1)[0]
-        rows = [line for line in summary.splitlines() if line.startswith("|")]
-        new, n = re.subn(
-            r"(<!-- steps:start -->\n).*?(\n<!-- steps:end -->)",
-            lambda m: m.group(1) + "\n".join(rows) + m.group(2),
-            new,
-            flags=re.S,
-        )
-        if n == 1:
+        summary = steps.read_text().split("## Summary over the targets", 1)[1]
+        rows = [
+            line
+            for line in summary.split("## Every case", 1)[0].splitlines()
+            if line.startswith("|")
+        ]
+        text, ok = replace_block(text, "steps", "\n".join(rows))
+        if ok:
             print(f"pasted the summary of {steps}")
-    atomic.write_text(readme, new)
+    atomic.write_text(readme, text)
     img = ROOT / "docs" / "img"
     img.mkdir(parents=True, exist_ok=True)
     from PIL import Image
 
     for src, dst, width in (
         (results / "overlay_authors.png", img / "overlay_authors.png", 800),
+        (robust / "robustness_ya_std.png", img / "robustness_ya_std.png", 900),
         (frame, img / "paper_table1_frame.png", 800),
     ):
         if src.exists():

@@ -187,3 +187,29 @@ def test_a_video_of_a_scenario_case_is_refused_before_anything_is_written(tmp_pa
     with pytest.raises(UserError, match="not a case"):
         run_experiment(cfg, out, video=False, progress=False, log=lambda m: None)
     assert not out.exists()
+
+
+def _mpc_takes_a_delay_mode() -> bool:
+    from needlebot.controllers.mpc.settings import MPCSettings
+
+    return isinstance(MPCSettings().delay_compensation, str)
+
+
+@pytest.mark.parametrize("name", ["telesurgery", "step_reach", "paper_table1"])
+def test_the_shipped_experiments_load(name):
+    """paper_table1 needs the MPC's delay modes (``delay_compensation = "known"``)."""
+    if name == "paper_table1" and not _mpc_takes_a_delay_mode():
+        pytest.skip("needs MPCSettings.delay_compensation = 'learned' | 'known' | 'off'")
+    from needlebot.resources import experiment_file
+
+    cfg = load_experiment(experiment_file(name))
+    if name == "telesurgery":
+        assert len(cfg.case_seeds) >= 5 and {s.preset for s in cfg.scenarios} >= {
+            "jittery-250",
+            "bursty-150",
+            "drift-100-300",
+        }
+        assert any(c.live_reference for c in cfg.controllers)
+        assert len(cfg.mismatch.parameters) >= 5 and cfg.mismatch.spread == 0.3
+    if name == "paper_table1":
+        assert len(cfg.case_seeds) >= 5
