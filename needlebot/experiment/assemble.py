@@ -7,6 +7,7 @@ it is a frozen dataclass, pickled to the worker processes and hashed for the res
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -38,6 +39,13 @@ from needlebot.plant import Plant, PlantParams, SensorParams
 from needlebot.reference import check_reference, hold, paper_sines, sample_times
 
 Observer = Callable[[Plant, int, float], None]
+
+#: Whether this build's controllers can be left without the delay (``ControlContext.delay_s``
+#: may be None: they learn it from the link). On a build where they cannot, a case whose
+#: controller is not told the delay gets it anyway, as before the link existed.
+UNKNOWN_DELAY_SUPPORTED = "None" in str(
+    next(f.type for f in dataclasses.fields(ControlContext) if f.name == "delay_s")
+)
 
 
 @dataclass(frozen=True)
@@ -102,8 +110,11 @@ class CaseSetup:
 
     @property
     def known_delay_ms(self) -> float | None:
-        """The delay the controller is told (``delay_known``), or None."""
-        return self.case.delay_ms if self.controller.delay_known else None
+        """The delay the controller is told (``delay_known``), or None (see
+        :data:`UNKNOWN_DELAY_SUPPORTED`)."""
+        if self.controller.delay_known or not UNKNOWN_DELAY_SUPPORTED:
+            return self.case.delay_ms
+        return None
 
 
 def case_setup(

@@ -9,7 +9,12 @@ import pytest
 from needlebot.config import ConfigError
 from needlebot.errors import UserError
 from needlebot.experiment import cases, load_experiment, run_experiment
-from needlebot.experiment.assemble import case_setup, make_context, make_plant
+from needlebot.experiment.assemble import (
+    UNKNOWN_DELAY_SUPPORTED,
+    case_setup,
+    make_context,
+    make_plant,
+)
 from needlebot.experiment.caseloop import case_loop, loop_fields
 from needlebot.link import preset
 from needlebot.loop import LoopParams
@@ -119,6 +124,9 @@ def test_mismatch_is_drawn_per_seed_within_the_spread_and_the_same_for_every_con
     assert cfg.plant.screw_friction_n == 3.0  # the nominal plant (identification) untouched
 
 
+@pytest.mark.skipif(
+    not UNKNOWN_DELAY_SUPPORTED, reason="needs ControlContext.delay_s = None (the delay learned)"
+)
 def test_the_delay_is_given_only_to_a_controller_that_declares_it_known(tmp_path):
     cfg = load_experiment(write(tmp_path))
     known = case_setup(cfg, cases(cfg)[0])
