@@ -151,9 +151,9 @@ def table1_markdown(
         "Std (N-1) of the y_a block error over the run, cm (Table 1's figure; the paper's caption",
         "says variance, cm², which is its square), as mean ± sd over the seeds "
         f"{', '.join(map(str, cfg.case_seeds))} (sensor noise and link draws).",
-        "Cold-start floor: the std if the block stood still for the first TD (nothing sent can",
-        "act before then) and tracked the reference exactly afterwards; no controller without a",
-        "lead-in can go below it.",
+        "Cold-start floor: the std if the block stood still up to t = TD (the first command acts",
+        "at TD) and tracked the reference exactly afterwards; no controller without a lead-in",
+        "can go below it.",
         "",
         "## The paper's protocol: no lead-in, the delay known (as the authors' was)",
         "",
