@@ -19,6 +19,19 @@ from needlebot.experiment.run import LOCK_FILE, locked
 #: A plug-in name that is none of the built-ins': it gets what it declares, nothing from its name.
 PAPER_PLUGIN = "zz-paper-formulation"
 
+
+def _known_delay_setting() -> str:
+    """The MPC setting that makes it use the delay it is told: with delay modes
+    (``delay_compensation = "learned" | "known" | "off"``) "known"; before them, its default."""
+    from needlebot.controllers.mpc.settings import MPCSettings
+
+    if isinstance(MPCSettings().delay_compensation, str):
+        return 'settings = { delay_compensation = "known" }'
+    return ""
+
+
+KNOWN = _known_delay_setting()
+
 TINY = textwrap.dedent(
     """
     name = "tiny"
@@ -47,6 +60,7 @@ TINY = textwrap.dedent(
     label = "mpc-delay-aware"
     name = "mpc"
     delay_known = true
+    {KNOWN}
 
     [[controllers]]
     label = "pid-paper"
@@ -59,6 +73,7 @@ TINY = textwrap.dedent(
     label = "mpc-delay-aware-cold"
     name = "mpc"
     delay_known = true
+    {KNOWN}
     lead_in_s = 0.0
     delays_ms = [50]
     supplementary = true
@@ -66,7 +81,7 @@ TINY = textwrap.dedent(
     [video]
     enabled = false
     """
-)
+).replace("{KNOWN}", KNOWN)
 
 
 @pytest.fixture(scope="module", autouse=True)
