@@ -101,16 +101,17 @@ def _write(
             for i, c in enumerate(cases)
             if c.scenario is None and c.seed in (None, cfg.case_seeds[0])
         ]
-        files.update(
-            paper_figures(
-                cfg,
-                out,
-                [cases[i] for i in shown],
-                [results[i] for i in shown],
-                [arrays[i] for i in shown],
-                authors_dir,
+        if shown:  # a scenario-only study has no constant-delay curves to draw
+            files.update(
+                paper_figures(
+                    cfg,
+                    out,
+                    [cases[i] for i in shown],
+                    [results[i] for i in shown],
+                    [arrays[i] for i in shown],
+                    authors_dir,
+                )
             )
-        )
         if cfg.scenarios or len(cfg.case_seeds) > 1:
             files["robustness"] = atomic.write_text(
                 out / ROBUSTNESS_MD, robustness_markdown(cfg, summary)

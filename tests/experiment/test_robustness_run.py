@@ -102,3 +102,24 @@ def test_scenarios_and_the_delay_unknown_mpc_run_over_the_link(tmp_path):
     assert {("mpc", "jitter"), ("mpc-live", "jitter"), ("pid-paper", "jitter")} <= rows
     assert all(r["n"] == 3 and r["failed"] == 0 for r in results["summary"])
     assert "## Over an uncertain link" in (out / "table1.md").read_text()
+
+
+@pytest.mark.skipif(not HAS_LINK, reason="needs the link in the loop (LoopParams.link)")
+def test_a_scenario_only_study_reports_without_the_paper_figures(tmp_path):
+    text = (
+        TINY.replace("delays_ms = [50]", "delays_ms = []")
+        .replace(
+            "[[controllers]]",
+            '[[scenarios]]\nname = "drift"\npreset = "drift-100-300"\n\n[[controllers]]',
+            1,
+        )
+        .replace('label = "open-loop"\ndelays_ms = [0]', 'label = "open-loop"\ndelays_ms = []')
+    )
+    out, results = run(tmp_path, text)
+    assert {(r["controller"], r["scenario"]) for r in results["summary"]} == {
+        ("pid-paper", "drift"),
+        ("open-loop", "drift"),
+    }
+    assert (out / "robustness_ya_std.png").exists() and not (
+        out / "fig8_ya_trajectories.png"
+    ).exists()
