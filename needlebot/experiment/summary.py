@@ -73,9 +73,10 @@ def metric_spread(rs: Sequence[CaseResult], name: str) -> dict[str, float | int 
 
 
 def mean_sd_text(s: dict[str, Any], spec: str = ".4f") -> str:
-    """``"mean ± sd"`` (``"mean"`` for one run, ``"—"`` for none)."""
+    """``"mean ± sd"`` (``"mean"`` for one run, ``"—"`` for none): the mean in ``spec``, the sd
+    to two significant digits (so a small spread shows instead of rounding to zero)."""
     if s["mean"] is None:
         return "—"
     if s["sd"] is None:
         return format(s["mean"], spec)
-    return f"{format(s['mean'], spec)} ± {format(s['sd'], spec)}"
+    return f"{format(s['mean'], spec)} ± {s['sd']:.2g}"

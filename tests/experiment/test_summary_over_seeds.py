@@ -76,7 +76,8 @@ def test_constant_delay_rows_have_no_scenario_and_no_static_error_without_a_hold
 def test_mean_sd_text_over_seeds():
     values = [0.0123, 0.0150, 0.0101, 0.0177, 0.0139]
     mean, sd = statistics.mean(values), statistics.stdev(values)
-    assert mean_sd_text(spread(values)) == f"{mean:.4f} ± {sd:.4f}"
+    assert mean_sd_text(spread(values)) == f"{mean:.4f} ± {sd:.2g}"
+    assert mean_sd_text(spread([0.0079, 0.00792])) == "0.0079 ± 1.4e-05"
     assert mean_sd_text(spread([0.5])) == "0.5000"
     assert mean_sd_text(spread([])) == "—"
 
