@@ -19,6 +19,9 @@ MAX_DURATION_S = 3600.0
 #: (``delays_ms``, ``[[scenarios]]``), the seed from the experiment's ``seeds``, the live
 #: reference from the controller.
 PER_CASE_LOOP_KEYS = ("command_delay_ms", "seed", "link", "live_reference")
+#: Of those, the ones a programmatic configuration may not set either (``needlebot reach`` puts
+#: its link in ``LoopParams.link``: every case runs over it unless a scenario gives its own).
+CASE_ONLY_LOOP_KEYS = ("command_delay_ms", "seed")
 
 
 def check_loop(loop: LoopParams) -> None:
@@ -40,7 +43,7 @@ def check_loop(loop: LoopParams) -> None:
             "loop.lead_in_s",
             f"loop.lead_in_s = {loop.lead_in_s:g} s is beyond {MAX_DURATION_S:g} s",
         )
-    for key in PER_CASE_LOOP_KEYS:
+    for key in CASE_ONLY_LOOP_KEYS:
         if getattr(loop, key, None):
             raise UserError(
                 f"loop.{key} is not an experiment setting: the delay and the link come from "
@@ -62,10 +65,12 @@ def case_loop(
     link: LinkParams | None = None,
     live_reference: bool = False,
 ) -> LoopParams:
-    """The :class:`LoopParams` of one case: its constant delay or its link (then no constant
-    delay), its seed, the controller's lead-in when it has one (``lead_in_s >= 0``) and the live
-    reference. A link or a live reference on a loop without those fields is refused."""
-    changes: dict[str, Any] = {"command_delay_ms": 0.0 if link else delay_ms, "seed": seed}
+    """The :class:`LoopParams` of one case: its constant delay or its link (a scenario's, else
+    the loop's own; then no constant delay), its seed, the controller's lead-in when it has one
+    (``lead_in_s >= 0``) and the live reference. A link or a live reference on a loop without
+    those fields is refused."""
+    over_link = link is not None or getattr(loop, "link", None) is not None
+    changes: dict[str, Any] = {"command_delay_ms": 0.0 if over_link else delay_ms, "seed": seed}
     if lead_in_s >= 0:
         changes["lead_in_s"] = lead_in_s
     for key, value in (("link", link), ("live_reference", live_reference)):
