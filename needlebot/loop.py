@@ -6,6 +6,13 @@ reference preview, and sends the returned motor-angle command to the motor drive
 transport delay of ``command_delay_ms`` (1 ms resolution: the command sent at t_k takes effect at
 physics step ``t_k + delay``). The measurement may be delayed and jittered too. Every random source
 draws from generators seeded from ``LoopParams.seed``.
+
+Every run goes through the link model (``docs/link.md``): with ``link = None`` the link is the
+``constant(command_delay_ms)`` preset (commands applied on arrival), run on a fast path without
+packet objects, whose echoes (:class:`~needlebot.link.LinkEcho`: the command in force, when it
+was sent and applied) are still handed to a controller that sends plans
+(:class:`~needlebot.controllers.base.PlanningController`); with a ``link``, packets both ways
+(:mod:`needlebot.loop_link`), the robot's playout buffer (``playout``) on the plant side.
 """
 
 from __future__ import annotations
@@ -18,8 +25,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from needlebot.controllers.base import Controller, Measurement
+from needlebot.controllers.base import Controller, Measurement, PlanningController
 from needlebot.errors import UserError
+from needlebot.link import LinkEcho, LinkParams, PlayoutParams
+from needlebot.loop_link import LinkSession
 from needlebot.loop_log import LoopError, LoopLog
 from needlebot.plant import Plant
 
@@ -63,7 +72,17 @@ class LoopParams:
         lead_in_s: time (s) the loop runs before t = 0 with the plant at rest and the reference
             held at its first row, so a controller with preview can send, through the delay,
             the commands the start of the motion needs; not logged (the log starts at t = 0).
-        seed: seed of the loop's own random sources (jitter, imaging noise).
+        seed: seed of the loop's own random sources (jitter, imaging noise, the link).
+        link: the remote link (:class:`~needlebot.link.LinkParams`), or None for the constant
+            preset of ``command_delay_ms`` (which must then be 0 when a link is given, as must
+            the measurement delay and jitter: the link's downlink models those).
+        playout: the robot's playout buffer (part of the plant model), used with a ``link``:
+            ``"playout"`` applies each row of a command plan at its planned time (the
+            controller's, or sender time + ``playout_delay_ms``), or on arrival when later,
+            bridging a lost packet with the plan of the one before; ``"arrival"`` applies each
+            packet on arrival.
+        live_reference: the reference is streamed live by an operator: every preview row the
+            controller gets is the current reference row (no future knowledge).
     """
 
     ts_s: float = 0.01
@@ -74,8 +93,18 @@ class LoopParams:
     imaging: ImagingParams = field(default_factory=ImagingParams)
     lead_in_s: float = 0.0
     seed: int = 0
+    link: LinkParams | None = None
+    playout: PlayoutParams = field(default_factory=lambda: PlayoutParams(mode="playout"))
+    live_reference: bool = False
 
     def __post_init__(self) -> None:
+        if self.link is not None:
+            for name in ("command_delay_ms", "measurement_delay_ms", "measurement_jitter_ms"):
+                if getattr(self, name) != 0:
+                    raise UserError(
+                        f"{name} = {getattr(self, name)} cannot be combined with a link "
+                        "(LoopParams.link): give the delay in the link's channels instead"
+                    )
         for name in ("command_delay_ms", "measurement_delay_ms", "measurement_jitter_ms"):
             value = getattr(self, name)
             if not np.isfinite(value) or value < 0:
@@ -153,12 +182,25 @@ def run_loop(
     fine_enc: list[np.ndarray] = []
 
     log = _empty_log(n, dt, controller, params)
-    # (physics step at which it applies, command); with no delay a command applies at once
-    pending: deque[tuple[int, np.ndarray]] = deque()
+    # (physics step at which it applies, command, seq, sent time); with no delay a command
+    # applies at once
+    pending: deque[tuple[int, np.ndarray, int, float]] = deque()
     direct = delay_steps == 0
     applied = u0.copy()
     change_steps: list[int] = [0]
     change_values: list[np.ndarray] = [u0.copy()]
+    planner = isinstance(controller, PlanningController)
+    t_origin = -n_lead * params.ts_s  # time of physics step 0
+    session = (
+        LinkSession(params.link, params.playout, params.seed, dt, t_origin, u0)
+        if params.link is not None
+        else None
+    )
+    if session is not None:
+        session.change_steps, session.change_values = change_steps, change_values
+    # the fast path's echo: (seq, sent time, applied time) of the command in force
+    force: list[float] = [-1, np.nan, np.nan]
+    live = params.live_reference
 
     img = params.imaging
     img_period = max(int(round(img.period_s / params.ts_s)), 1)
@@ -168,7 +210,8 @@ def run_loop(
     def apply_due(step: int, applied: np.ndarray) -> np.ndarray:
         """Send the pending commands due at physics ``step`` to the drivers; the one in force."""
         while pending and pending[0][0] <= step:
-            applied = pending.popleft()[1]
+            _, applied, seq, sent = pending.popleft()
+            force[0], force[1], force[2] = seq, sent, t_origin + step * dt
             plant.set_command(applied)
             change_steps.append(step)
             change_values.append(applied)
@@ -198,7 +241,9 @@ def run_loop(
             if not isfinite(blocks).all():
                 raise LoopError(
                     f"physics diverged at t = {t_k:.3f} s (non-finite block positions)",
-                    _finish(log, n_lead, k, change_steps, change_values, controller, wall0, bad),
+                    _finish(
+                        log, n_lead, k, change_steps, change_values, controller, wall0, bad, session
+                    ),
                 )
             enc_now = _hold_last_good(enc_now, last_good, bad)
             if bad["consecutive"] > MAX_BAD_MEASUREMENTS:
@@ -206,7 +251,9 @@ def run_loop(
                     f"the encoders gave {bad['consecutive']} non-finite readings in a row at "
                     f"t = {t_k:.3f} s (limit {MAX_BAD_MEASUREMENTS}); the last good reading "
                     "was held until then",
-                    _finish(log, n_lead, k, change_steps, change_values, controller, wall0, bad),
+                    _finish(
+                        log, n_lead, k, change_steps, change_values, controller, wall0, bad, session
+                    ),
                 )
         elif bad["consecutive"]:
             bad["consecutive"] = 0
@@ -215,13 +262,28 @@ def run_loop(
             enc_at_instants[k] = enc_now
         if fine_history:
             fine_enc.append(enc_now)
-        lag = meas_delay_steps + (int(rng.integers(0, jitter_steps + 1)) if jitter_steps else 0)
-        if lag == 0:
-            measured = enc_now
-        elif not fine_history:
-            measured = enc_at_instants[max(k - lag // n_sub, 0)]
+        echo = None
+        if session is not None:
+            session.robot_sample(t_k, enc_now)
+            got = session.receive(t_k)
+            if got is not None:
+                measured, echo = got
+            elif k == 0:
+                measured = enc_now  # the plant at rest, known at the start
         else:
-            measured = fine_enc[max(len(fine_enc) - 1 - lag, 0)]
+            lag = meas_delay_steps + (int(rng.integers(0, jitter_steps + 1)) if jitter_steps else 0)
+            if lag == 0:
+                measured = enc_now
+            elif not fine_history:
+                measured = enc_at_instants[max(k - lag // n_sub, 0)]
+            else:
+                measured = fine_enc[max(len(fine_enc) - 1 - lag, 0)]
+            if planner:
+                seq = int(force[0])
+                echo = LinkEcho(
+                    k, t_k - lag * dt, t_k, seq, 0 if seq >= 0 else -1, force[1], force[2],
+                    seq, force[1], force[2],
+                )  # fmt: skip
         tip_meas = None
         if img.enabled:
             if k % img_period == 0:
@@ -229,7 +291,7 @@ def run_loop(
                 img_queue.append((k + img_delay, noisy))
             while img_queue and img_queue[0][0] <= k:
                 tip_meas = img_queue.popleft()[1]
-        meas = Measurement(time_s=t_k, blocks_m=measured.copy(), tip_m=tip_meas)
+        meas = Measurement(time_s=t_k, blocks_m=measured.copy(), tip_m=tip_meas, link=echo)
         log_meas[k] = measured
         log_blocks[k] = blocks
         log_tip[k] = tip_true
@@ -238,13 +300,20 @@ def run_loop(
         try:
             if k == 0:
                 controller.reset(meas, u0.copy())
-            u = np.asarray(controller.step(meas, reference_m[k : k + preview]), dtype=float)
+            rows = (
+                np.repeat(reference_m[k : k + 1], preview, 0)
+                if live
+                else reference_m[k : k + preview]
+            )
+            u = np.asarray(controller.step(meas, rows), dtype=float)
         except Exception as exc:  # noqa: BLE001 - a failing controller ends the case, log kept
             log_sent[k] = np.nan
             raise LoopError(
                 f"controller {log.controller!r} failed at t = {t_k:.3f} s: "
                 f"{type(exc).__name__}: {exc}",
-                _finish(log, n_lead, k + 1, change_steps, change_values, controller, wall0, bad),
+                _finish(
+                    log, n_lead, k + 1, change_steps, change_values, controller, wall0, bad, session
+                ),
             ) from exc
         log_solve[k] = perf_counter() - t0
         # one test for NaN, inf and the absurd: a NaN maximum compares False
@@ -252,17 +321,30 @@ def run_loop(
             log_sent[k] = np.nan
             raise LoopError(
                 _bad_command(log.controller, t_k, u, u_absurd),
-                _finish(log, n_lead, k + 1, change_steps, change_values, controller, wall0, bad),
+                _finish(
+                    log, n_lead, k + 1, change_steps, change_values, controller, wall0, bad, session
+                ),
             )
         log_sent[k] = u
         u = u.copy()  # the controller may reuse its array
-        if direct:
+        if session is not None:
+            if planner:
+                assert isinstance(controller, PlanningController)
+                plan = np.asarray(controller.plan_rad(), dtype=float)
+                delay = controller.apply_delay_s
+                apply_s = None if delay is None else t_k + float(delay)
+            else:
+                plan, apply_s = u[None, :], None
+            session.send(t_k, k, plan, ts_s, apply_s)
+            applied = session.apply_now(plant, step)
+        elif direct:
             plant.set_command(u)
             change_steps.append(step)
             change_values.append(u)
             applied = u
+            force[0], force[1], force[2] = k, t_k, t_k
         else:
-            pending.append((step + delay_steps, u))
+            pending.append((step + delay_steps, u, k, t_k))
             applied = apply_due(step, applied)
         log_applied[k] = applied  # in force over [t_k, t_k + dt)
         if observer is not None and k >= n_lead:
@@ -271,12 +353,14 @@ def run_loop(
             break
 
         end = step + n_sub
-        if direct and not fine_history:
+        if session is not None:
+            step = session.advance(plant, step, end)
+        elif direct and not fine_history:
             plant.step(n_sub)
             step = end
         # advance the physics to the next control instant, switching the applied command at the
         # exact physics step each pending command comes due
-        while step < end:
+        while session is None and step < end:
             applied = apply_due(step, applied)
             next_change = pending[0][0] if pending else end
             chunk = min(end, max(next_change, step + 1)) - step
@@ -294,10 +378,12 @@ def run_loop(
                 f"the physics went unstable before t = {t_k + ts_s:.3f} s: MuJoCo "
                 f"reported {unstable} and reset its state; check the plant parameters (servo "
                 "gains, armature, timestep)",
-                _finish(log, n_lead, k + 1, change_steps, change_values, controller, wall0, bad),
+                _finish(
+                    log, n_lead, k + 1, change_steps, change_values, controller, wall0, bad, session
+                ),
             )
     return _finish(
-        log, n_lead, n, change_steps, change_values, controller, wall0, bad, completed=True
+        log, n_lead, n, change_steps, change_values, controller, wall0, bad, session, True
     )
 
 
@@ -334,6 +420,7 @@ def _finish(
     controller: Controller,
     wall0: float,
     bad: dict[str, int],
+    session: LinkSession | None = None,
     completed: bool = False,
 ) -> LoopLog:
     """Fill in the log's summary fields and keep samples ``start:stop`` (the lead-in dropped)."""
@@ -346,6 +433,8 @@ def _finish(
         warnings.warn(f"controller stats() failed: {exc}", stacklevel=2)
     if bad["total"]:
         log.stats["bad_measurements"] = float(bad["total"])
+    if session is not None:
+        log.stats.update(session.stats())
     if completed and start == 0:
         return log
     return log.window(start, max(stop, start), completed)
@@ -365,7 +454,9 @@ def _empty_log(n: int, dt: float, controller: Controller, params: LoopParams) ->
         applied_change_value_rad=np.zeros((0, 4)),
         physics_dt_s=dt,
         controller=str(getattr(controller, "name", type(controller).__name__)),
-        command_delay_ms=float(params.command_delay_ms),
+        command_delay_ms=float(
+            params.command_delay_ms if params.link is None else params.link.uplink.delay_ms
+        ),
     )
 
 

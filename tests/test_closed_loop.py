@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from needlebot.controllers import registry
+from needlebot.controllers.mpc.settings import motor_speed_bound_rad_s
 from needlebot.experiment import (
     Case,
     ControllerSpec,
@@ -177,7 +178,7 @@ def test_mpc_u_bounds_hold_against_a_reference_beyond_travel(model):
     ctrl = registry.create("mpc", ctx)
     beyond = np.array([1.2, -1.2, 1.2, -1.2]) * cfg.geometry.q_max
     log = run_loop(plant, ctrl, hold(beyond, 101), LoopParams(duration_s=1.0), q0_m=np.zeros(4))
-    _bounds_check(cfg, log, ctrl.settings.max_motor_speed_rad_s)
+    _bounds_check(cfg, log, motor_speed_bound_rad_s(ctx, ctrl.settings))
     u_min, u_max = plant.u_limits_rad()
     limit = np.where(beyond > 0, u_max, u_min)
     # the commands end on the limit, and the blocks at the end of their travel

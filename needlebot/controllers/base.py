@@ -22,6 +22,9 @@ from typing import TYPE_CHECKING, Protocol, runtime_checkable
 import numpy as np
 
 from needlebot.kinematics import Geometry
+from needlebot.link.packets import LinkEcho
+
+__all__ = ["ControlContext", "Controller", "LinkEcho", "Measurement", "PlanningController"]
 
 if TYPE_CHECKING:  # pragma: no cover
     from needlebot.arx import PlantModel
@@ -36,11 +39,14 @@ class Measurement:
         blocks_m: (4,) encoder readings of the block positions (m), quantised and noisy,
             possibly delayed.
         tip_m: (3,) imaging (CT) measurement of the needle tip (m), or None when no new image.
+        link: the robot's echo of the command side carried by the newest measurement packet
+            (:class:`LinkEcho`), or None when the loop has none to give.
     """
 
     time_s: float
     blocks_m: np.ndarray
     tip_m: np.ndarray | None = None
+    link: LinkEcho | None = None
 
 
 @dataclass(frozen=True)
@@ -52,23 +58,26 @@ class ControlContext:
         geometry: the robot's kinematics.
         m_per_rad: lead-screw ratio, block travel per motor radian (m/rad).
         model: the identified 4-axis model (``needlebot.arx.PlantModel``), or None.
-        delay_s: the command transport delay that the loop injects (s); a controller that does
-            not compensate delay ignores it.
+        delay_s: the command transport delay (s) when the controller is told it, or None
+            (the delay unknown: a controller must learn it from the link or not need it).
         u_min_rad, u_max_rad: (4,) motor-angle command limits (rad), the blocks' travel.
+        max_motor_speed_rad_s: the motor speed a controller may command (rad/s), derived from
+            the drive's speed limit, or None when the drive has no modelled limit.
     """
 
     ts_s: float
     geometry: Geometry
     m_per_rad: float
     model: PlantModel | None = None
-    delay_s: float = 0.0
+    delay_s: float | None = None
     u_min_rad: np.ndarray = field(default_factory=lambda: np.full(4, -np.inf))
     u_max_rad: np.ndarray = field(default_factory=lambda: np.full(4, np.inf))
+    max_motor_speed_rad_s: float | None = None
 
     @property
-    def delay_steps(self) -> int:
-        """The delay in whole control periods (rounded)."""
-        return int(round(self.delay_s / self.ts_s))
+    def delay_steps(self) -> int | None:
+        """The delay in whole control periods (rounded), None when it is not known."""
+        return None if self.delay_s is None else int(round(self.delay_s / self.ts_s))
 
 
 @runtime_checkable
@@ -88,4 +97,22 @@ class Controller(Protocol):
 
     def stats(self) -> dict[str, float]:
         """Counters for the run log (e.g. solver failures); may be empty."""
+        ...
+
+
+@runtime_checkable
+class PlanningController(Protocol):
+    """Optional extension: a controller that sends its planned future commands with each
+    command, so that the robot can bridge a lost packet with the plan of the one before.
+
+    ``plan_rad()`` is called right after ``step`` and returns (k, 4) motor angles (rad), row 0
+    the command just returned, row j meant for ``j * Ts`` later. ``apply_delay_s`` is the delay
+    (s) from sending to row 0 that the controller plans with (the robot's playout applies the
+    row then, or on arrival if later), or None to leave it to the robot's playout delay.
+    """
+
+    apply_delay_s: float | None
+
+    def plan_rad(self) -> np.ndarray:
+        """(k, 4) planned motor angles (rad), rows ``Ts`` apart from the last command."""
         ...

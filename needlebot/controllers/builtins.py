@@ -31,11 +31,12 @@ def _preset(make: Callable[..., Controller], name: str, preset: dict[str, object
 def register_builtins() -> None:
     """Register mpc, mpc-delay-aware, mpc-paper, pid, pid-tuned, pid-paper and open-loop
     (``replace=True``: calling it again is harmless)."""
-    for name, preset, row in (
+    mpc_presets: tuple[tuple[str, dict[str, object], str | None], ...] = (
         ("mpc", {}, None),
-        ("mpc-delay-aware", {}, None),
+        ("mpc-delay-aware", {"delay_compensation": "known"}, None),
         ("mpc-paper", mpc.PAPER_MPC_SETTINGS, "MPC"),
-    ):
+    )
+    for name, preset, row in mpc_presets:
         register(
             name,
             _preset(mpc.make_mpc, name, preset),

@@ -4,7 +4,7 @@ and the controller's delay estimator (see ``docs/link.md``)."""
 from needlebot.link.channel import Channel, ChannelParams
 from needlebot.link.estimator import DelayEstimator
 from needlebot.link.link import Link, LinkParams
-from needlebot.link.packets import CommandPacket, MeasurementPacket
+from needlebot.link.packets import CommandPacket, LinkEcho, MeasurementPacket
 from needlebot.link.playout import Playout, PlayoutParams
 from needlebot.link.presets import PRESETS, preset
 
@@ -15,6 +15,7 @@ __all__ = [
     "CommandPacket",
     "DelayEstimator",
     "Link",
+    "LinkEcho",
     "LinkParams",
     "MeasurementPacket",
     "Playout",

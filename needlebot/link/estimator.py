@@ -20,7 +20,7 @@ from collections import deque
 import numpy as np
 
 from needlebot.errors import UserError
-from needlebot.link.packets import MeasurementPacket
+from needlebot.link.packets import LinkEcho, MeasurementPacket
 
 #: Samples added between recomputations of a window's quantile (the delays change slowly; the
 #: partial sort is most of the estimator's cost).
@@ -88,7 +88,7 @@ class DelayEstimator:
         self._in_force = (-1, -1)
         self.newest_seq = -1
 
-    def observe(self, arrival_s: float, packet: MeasurementPacket) -> bool:
+    def observe(self, arrival_s: float, packet: MeasurementPacket | LinkEcho) -> bool:
         """Take the samples of a measurement packet that arrived at ``arrival_s`` (s). Returns
         whether it is the newest measurement so far (an older one arrived out of order)."""
         self._down.add(arrival_s - packet.sent_s)

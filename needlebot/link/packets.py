@@ -59,3 +59,44 @@ class MeasurementPacket:
     rx_seq: int = -1
     rx_sent_s: float = float("nan")
     rx_received_s: float = float("nan")
+
+
+@dataclass(frozen=True, slots=True)
+class LinkEcho:
+    """What the controller learns from the newest measurement packet: the robot's echoes of the
+    command side and the packet's own times (s of the shared clock).
+
+    Attributes:
+        seq: sequence number of the measurement packet.
+        sent_s: robot time of the reading.
+        received_s: controller time at which the packet arrived.
+        cmd_seq, cmd_row, cmd_sent_s, cmd_applied_s, rx_seq, rx_sent_s, rx_received_s: as in
+            :class:`MeasurementPacket`.
+    """
+
+    seq: int
+    sent_s: float
+    received_s: float
+    cmd_seq: int = -1
+    cmd_row: int = -1
+    cmd_sent_s: float = float("nan")
+    cmd_applied_s: float = float("nan")
+    rx_seq: int = -1
+    rx_sent_s: float = float("nan")
+    rx_received_s: float = float("nan")
+
+    @classmethod
+    def of(cls, packet: MeasurementPacket, received_s: float) -> LinkEcho:
+        """The echo of ``packet`` received at ``received_s`` (s)."""
+        return cls(
+            packet.seq,
+            packet.sent_s,
+            received_s,
+            packet.cmd_seq,
+            packet.cmd_row,
+            packet.cmd_sent_s,
+            packet.cmd_applied_s,
+            packet.rx_seq,
+            packet.rx_sent_s,
+            packet.rx_received_s,
+        )

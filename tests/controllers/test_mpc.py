@@ -49,7 +49,7 @@ def test_unconstrained_mpc_equals_closed_form(tail):
     model = plant_model(poles=(0.5, 0.2))
     rng = np.random.default_rng(1)
     for fast in (True, False):
-        ctrl = create("mpc", context(model), fast_path=fast, **settings)
+        ctrl = create("mpc", context(model), fast_path=fast, delay_compensation="off", **settings)
         p = LinearPlant(model)
         ctrl.reset(Measurement(0.0, p.output()), np.zeros(4))
         for k in range(15):  # random excitation, so that the state is not trivial
@@ -125,13 +125,13 @@ def test_delay_aware_mpc_beats_paper_mpc():
     t = np.arange(400) * TS
     R = np.array([sines(x) for x in t])
     errs = {}
-    for name in ("mpc", "mpc-paper"):
+    for name in ("mpc-delay-aware", "mpc-paper"):
         ctrl = create(name, context(delay_s=D * TS))
         Y, _ = run(ctrl, plant_model(), sines, 400, delay_steps=D, noise=1e-6)
         errs[name] = np.std(Y[100:, 1] - R[100:, 1], ddof=1)
-    assert create("mpc", context(delay_s=D * TS)).preview_steps == 1 + D + 60
-    assert errs["mpc"] < 0.02 * errs["mpc-paper"]
-    assert errs["mpc"] < 2e-5  # m
+    assert create("mpc-delay-aware", context(delay_s=D * TS)).preview_steps == 1 + D + 60
+    assert errs["mpc-delay-aware"] < 0.02 * errs["mpc-paper"]
+    assert errs["mpc-delay-aware"] < 2e-5  # m
 
 
 def test_fractional_delay_model():
@@ -152,8 +152,8 @@ def test_tip_tracking_reaches_tip_target():
 
 
 def test_naive_mpc_matches_fast_mpc():
-    fast = create("mpc", context(delay_s=0.03))
-    naive = create("mpc", context(delay_s=0.03), naive=True, naive_solver="daqp")
+    fast = create("mpc-delay-aware", context(delay_s=0.03))
+    naive = create("mpc-delay-aware", context(delay_s=0.03), naive=True, naive_solver="daqp")
     _, U1 = run(fast, plant_model(), sines, 40)
     _, U2 = run(naive, plant_model(), sines, 40)
     np.testing.assert_allclose(U1, U2, atol=1e-7)

@@ -3,7 +3,8 @@
 path and QP groups) and :mod:`.naive` (the rebuild-every-step path of the benchmark). The
 formulation is in ``docs/controllers.md``."""
 
-from needlebot.controllers.mpc.controller import MPC, make_mpc
+from needlebot.controllers.mpc.controller import MPC
+from needlebot.controllers.mpc.delay import LinkMPC, make_mpc
 from needlebot.controllers.mpc.prediction import (
     AxisPrediction,
     build_axis,
@@ -21,6 +22,7 @@ from needlebot.controllers.mpc.settings import (
 __all__ = [
     "MAX_HORIZON_STEPS",
     "MPC",
+    "LinkMPC",
     "PAPER_MPC_SETTINGS",
     "AxisPrediction",
     "MPCConfigError",

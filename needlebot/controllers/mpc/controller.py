@@ -11,11 +11,15 @@ from typing import Any
 import numpy as np
 import scipy.linalg as sla
 
-from needlebot.config import build
 from needlebot.controllers.base import ControlContext, Measurement
 from needlebot.controllers.mpc.naive import naive_moves
 from needlebot.controllers.mpc.prediction import build_axis, error_matrix
-from needlebot.controllers.mpc.settings import MPCConfigError, MPCSettings
+from needlebot.controllers.mpc.settings import (
+    MPCConfigError,
+    MPCSettings,
+    motor_speed_bound_rad_s,
+    resolved_delay_s,
+)
 from needlebot.controllers.qp import QPProblem, QPSettings, QPSolveError, QPSolver, make_solver
 from needlebot.errors import RunError
 
@@ -55,7 +59,8 @@ class MPC:
         self.context = context
         self.rho = float(context.m_per_rad)
         nc, npred = s.nc_steps, s.np_steps
-        self.axes = [build_axis(ax, context.delay_s, context.ts_s, s) for ax in model.axes]
+        delay_s = resolved_delay_s(context, s)
+        self.axes = [build_axis(ax, delay_s, context.ts_s, s) for ax in model.axes]
         self.preview_steps = max(ax.j0 for ax in self.axes) + npred
 
         # Stacked layout: xi = [s_0, s_1, s_2, s_3, u_prev (4)].
@@ -94,7 +99,7 @@ class MPC:
         self._L = np.tril(np.ones((nc, nc)))
 
         # Bounds.
-        self._du_max = s.max_motor_speed_rad_s * context.ts_s
+        self._du_max = motor_speed_bound_rad_s(context, s) * context.ts_s
         if s.travel_bounds:
             self._u_min = np.asarray(context.u_min_rad, dtype=float).copy()
             self._u_max = np.asarray(context.u_max_rad, dtype=float).copy()
@@ -187,6 +192,22 @@ class MPC:
         self._fallbacks = 0
         self._qp_calls = 0
         self._active_steps = 0
+        self._jw = None
+        self._initialised = True
+
+    def reset_from(self, other: MPC, commands_rad: list[np.ndarray]) -> None:
+        """Take over a run from ``other`` (the same model at another delay): its model outputs
+        and disturbance estimate, and the commands sent so far (``commands_rad``, oldest first,
+        each (4,) rad), which this core's delay reads as in flight or applied."""
+        self._z[:] = 0.0
+        past = commands_rad[::-1]  # newest first: u(k-1), u(k-2), ...
+        for i in range(4):
+            self._s[self._y_slots[i]] = other._s[other._y_slots[i]]
+            slots = self._u_slots[i]
+            for j, slot in enumerate(slots):
+                self._s[slot] = past[min(j, len(past) - 1)][i]
+        self._u_prev[:] = other._u_prev
+        self._d[:] = other._d
         self._jw = None
         self._initialised = True
 
@@ -427,9 +448,3 @@ def _vec4(x: Any, what: str) -> np.ndarray:
     if v.shape != (4,) or not np.all(np.isfinite(v)):
         raise RunError(f"{what} must be 4 finite values, got {np.asarray(x)!r}")
     return v.copy()
-
-
-def make_mpc(context: ControlContext, name: str = "mpc", **settings: Any) -> MPC:
-    """An :class:`MPC` from keyword settings (names of :class:`MPCSettings` fields), checked by
-    the package's one settings validator."""
-    return MPC(context, build(MPCSettings, settings, source=f"controller {name!r}"), name=name)

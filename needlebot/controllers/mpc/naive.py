@@ -8,7 +8,7 @@ import scipy.linalg as sla
 
 from needlebot.controllers.base import ControlContext
 from needlebot.controllers.mpc.prediction import build_axis, error_matrix
-from needlebot.controllers.mpc.settings import MPCSettings
+from needlebot.controllers.mpc.settings import MPCSettings, resolved_delay_s
 from needlebot.controllers.qp import QPSettings, QPSolveError
 from needlebot.controllers.qp.qpsolvers_backend import quiet_qpsolvers, solver_tolerances
 
@@ -37,7 +37,8 @@ def naive_moves(
     assert context.model is not None  # the MPC checked it
     nc, npred = s.nc_steps, s.np_steps
     rho = float(context.m_per_rad)
-    axes = [build_axis(arx, context.delay_s, context.ts_s, s) for arx in context.model.axes]
+    delay_s = resolved_delay_s(context, s)
+    axes = [build_axis(arx, delay_s, context.ts_s, s) for arx in context.model.axes]
     sizes = [ax.A.shape[0] for ax in axes]
     offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(int)
     ns = int(offsets[-1])

@@ -81,7 +81,7 @@ def condensed_prediction(
 
 def build_axis(arx: ARXModel, delay_s: float, ts_s: float, s: MPCSettings) -> AxisPrediction:
     """The per-axis prediction matrices for settings ``s`` (delay 0 unless compensated)."""
-    a, b, nk = effective_arx(arx, delay_s if s.delay_compensation else 0.0, ts_s)
+    a, b, nk = effective_arx(arx, delay_s if s.delay_compensation != "off" else 0.0, ts_s)
     A, B, C = realisation(a, b, nk)
     # Every move up to Δu(k+Np-1): the first Nc are the decision variables, the rest the tail.
     psi, theta_all = condensed_prediction(A, B, C, nk, s.np_steps, s.np_steps)

@@ -4,10 +4,17 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 from needlebot.errors import UserError
 
+if TYPE_CHECKING:  # pragma: no cover
+    from needlebot.controllers.base import ControlContext
+
+#: Motor speed bound (rad/s, 3000 rpm) when neither the settings nor the context give one.
+DEFAULT_MOTOR_SPEED_RAD_S = 100.0 * math.pi
+#: Longest command delay the learned-delay MPC accepts as a setting (ms).
+MAX_DELAY_MS = 1000.0
 #: Longest prediction horizon accepted (control periods): the condensed matrices grow as Np².
 MAX_HORIZON_STEPS = 2000
 
@@ -32,9 +39,20 @@ class MPCSettings:
         tip_block_weight: tip mode only: weight on the block error, which fixes the redundant
             degree of freedom (relative to ``output_weight``).
         max_motor_speed_rad_s: motor speed limit (rad/s); the Δu bound is this times Ts
-            (inf: no Δu bound).
+            (inf: no Δu bound); None: the context's ``max_motor_speed_rad_s`` (the drive's
+            limit), or :data:`DEFAULT_MOTOR_SPEED_RAD_S` when the context has none.
         travel_bounds: enforce the context's u_min/u_max (the blocks' travel).
-        delay_compensation: predict through the context's command delay.
+        delay_compensation: the command delay the prediction runs through: ``"learned"``
+            (learned from the link's echoes, starting from ``initial_delay_ms``; see
+            ``needlebot.controllers.mpc.delay``), ``"known"`` (the context's ``delay_s``, which
+            must then be given) or ``"off"`` (none: the paper's MPC).
+        initial_delay_ms: ``"learned"``: the delay assumed until the link gives an estimate
+            (ms), 0..``max_delay_ms``.
+        max_delay_ms: ``"learned"``: the largest delay it will predict through (ms); sets the
+            preview the controller asks for.
+        delay_quantile: ``"learned"``: the quantile of the uplink delay samples at which the
+            commands are planned to take effect (packets later than that are bridged by the
+            previous plan), 0.5..1.
         offset_free: parallel model plus output-disturbance estimate.
         disturbance_gain: filter gain g of the disturbance estimate, 0 < g <= 1 (1: no filter).
         backend: QP back end: ``"daqp"``, ``"osqp"`` or a qpsolvers solver name
@@ -54,9 +72,12 @@ class MPCSettings:
     output_weight: float = 1.0
     du_weight: float = 0.02
     tip_block_weight: float = 1e-3
-    max_motor_speed_rad_s: float = 100.0 * math.pi
+    max_motor_speed_rad_s: float | None = None
     travel_bounds: bool = True
-    delay_compensation: bool = True
+    delay_compensation: Literal["learned", "known", "off"] = "learned"
+    initial_delay_ms: float = 0.0
+    max_delay_ms: float = 500.0
+    delay_quantile: float = 0.99
     offset_free: bool = True
     disturbance_gain: float = 0.5
     backend: str = "daqp"
@@ -82,7 +103,14 @@ class MPCSettings:
                 raise MPCConfigError(f"{name} must be finite and > 0, got {value}")
         if not self.tip_block_weight >= 0:
             raise MPCConfigError(f"tip_block_weight must be >= 0, got {self.tip_block_weight}")
-        if not self.max_motor_speed_rad_s > 0:
+        if not 0 <= self.initial_delay_ms <= self.max_delay_ms <= MAX_DELAY_MS:
+            raise MPCConfigError(
+                f"need 0 <= initial_delay_ms <= max_delay_ms <= {MAX_DELAY_MS:g} ms, got "
+                f"initial_delay_ms={self.initial_delay_ms}, max_delay_ms={self.max_delay_ms}"
+            )
+        if not 0.5 <= self.delay_quantile <= 1.0:
+            raise MPCConfigError(f"delay_quantile must be in 0.5..1, got {self.delay_quantile}")
+        if self.max_motor_speed_rad_s is not None and not self.max_motor_speed_rad_s > 0:
             raise MPCConfigError(
                 f"max_motor_speed_rad_s must be > 0 (inf for no limit), "
                 f"got {self.max_motor_speed_rad_s}"
@@ -95,12 +123,40 @@ class MPCSettings:
             raise MPCConfigError(f"max_iter must be >= 1, got {self.max_iter}")
 
 
+def resolved_delay_s(context: ControlContext, settings: MPCSettings) -> float:
+    """The fixed delay (s) a core MPC predicts through: 0 for ``"off"``, the context's for
+    ``"known"`` (MPCConfigError naming the setting when it is not given), the prior
+    ``initial_delay_ms`` for ``"learned"``."""
+    mode = settings.delay_compensation
+    if mode == "off":
+        return 0.0
+    if mode == "known":
+        if context.delay_s is None:
+            raise MPCConfigError(
+                "delay_compensation = 'known' needs the command delay in the context "
+                "(ControlContext.delay_s), but it is not given; use 'learned' to learn it from "
+                "the link"
+            )
+        return float(context.delay_s)
+    return settings.initial_delay_ms * 1e-3
+
+
+def motor_speed_bound_rad_s(context: ControlContext, settings: MPCSettings) -> float:
+    """The motor speed (rad/s) behind the Δu bound: the setting, else the context's (the
+    drive's limit), else :data:`DEFAULT_MOTOR_SPEED_RAD_S`."""
+    if settings.max_motor_speed_rad_s is not None:
+        return float(settings.max_motor_speed_rad_s)
+    if context.max_motor_speed_rad_s is not None:
+        return float(context.max_motor_speed_rad_s)
+    return DEFAULT_MOTOR_SPEED_RAD_S
+
+
 #: The paper's formulation (``mpc-paper``): identity weights (in consistent units), measured
 #: outputs in the state, no disturbance model, the delay ignored, the input held after Nc.
 PAPER_MPC_SETTINGS: dict[str, object] = {
     "input_tail": "hold",
     "output_weight": 1.0,
     "du_weight": 1.0,
-    "delay_compensation": False,
+    "delay_compensation": "off",
     "offset_free": False,
 }

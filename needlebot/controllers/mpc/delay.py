@@ -1,0 +1,206 @@
+"""The MPC over a link: the command delay learned from the robot's echoes (or given), plans sent
+with every command.
+
+:class:`LinkMPC` drives a fixed-delay :class:`~needlebot.controllers.mpc.controller.MPC` core
+and, for ``delay_compensation = "learned"``, switches between cores built (once each, cached)
+for whole numbers of control periods of delay:
+
+- every measurement's :class:`~needlebot.link.packets.LinkEcho` goes into a
+  :class:`~needlebot.link.DelayEstimator`;
+- the commands are planned to take effect ``P`` periods after they are sent, ``P`` the uplink
+  delay's ``delay_quantile`` rounded up (``apply_delay_s``; the robot's playout applies a row at
+  that time, or on arrival when the packet is later, at the row its schedule has reached);
+- the prediction runs through the command delay the echoes show (the time a row took effect
+  minus the time it was meant for), starting from ``initial_delay_ms``; the core is switched when
+  that estimate moves by more than three quarters of a period from the core's delay, and the new
+  core takes over the old one's state (the model outputs, the disturbance estimate and the
+  commands sent, which the new delay reads as in flight or applied);
+- a measurement that is older than the control instant (the downlink delay, from the echo's
+  timestamps) is compared with the model output of its own instant.
+
+``"known"`` uses ``context.delay_s`` (required) with the same plans and the same measurement-age
+correction; the delay is then not learned.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+
+from needlebot.config import build
+from needlebot.controllers.base import ControlContext, Measurement
+from needlebot.controllers.mpc.controller import MPC
+from needlebot.controllers.mpc.settings import MPCConfigError, MPCSettings, resolved_delay_s
+from needlebot.link.estimator import DelayEstimator
+
+#: The core is switched when the delay estimate is this many periods away from its delay.
+_SWITCH_PERIODS = 0.75
+
+
+class LinkMPC:
+    """The MPC with a fixed (``"known"``) or learned (``"learned"``) command delay.
+
+    Args:
+        context: the control context (``delay_s`` used only for ``"known"``).
+        settings: the MPC settings (``delay_compensation`` "known" or "learned").
+        name: the controller's name.
+    """
+
+    def __init__(self, context: ControlContext, settings: MPCSettings, name: str = "mpc") -> None:
+        if settings.delay_compensation == "off":
+            raise MPCConfigError("LinkMPC needs delay_compensation 'known' or 'learned'")
+        self.name = name
+        self.settings = settings
+        self.context = context
+        self._ts = float(context.ts_s)
+        self._learn = settings.delay_compensation == "learned"
+        d0 = resolved_delay_s(context, settings)
+        self._core_settings = replace(settings, delay_compensation="known")
+        self._cores: dict[int, MPC] = {}
+        if self._learn:
+            self._periods = int(round(d0 / self._ts))
+            self._max_periods = int(math.floor(settings.max_delay_ms * 1e-3 / self._ts + 1e-9))
+            self.core = self._core(self._periods)
+            extra = self._max_periods - self._periods
+            self.preview_steps = self.core.preview_steps + max(extra, 0)
+            self.apply_delay_s: float | None = self._periods * self._ts
+        else:
+            self._periods = int(round(d0 / self._ts))
+            self._max_periods = self._periods
+            self.core = MPC(replace(context, delay_s=d0), self._core_settings, name=name)
+            self.preview_steps = self.core.preview_steps
+            self.apply_delay_s = d0
+        self._estimator = DelayEstimator(self._ts, quantile=settings.delay_quantile)
+        self._history: deque[np.ndarray] = deque()
+        self._y_model: deque[np.ndarray] = deque()
+        self._pre_xi = np.zeros(0)
+        self._blocks = np.zeros(4)
+        self._switches = 0
+        self._last_u = np.zeros(4)
+
+    # ------------------------------------------------------------------ cores
+    def _core(self, periods: int) -> MPC:
+        core = self._cores.get(periods)
+        if core is None:
+            ctx = replace(self.context, delay_s=periods * self._ts)
+            core = MPC(ctx, self._core_settings, name=self.name)
+            self._cores[periods] = core
+        return core
+
+    def _switch(self, periods: int) -> None:
+        """Hand the run over to the core of ``periods`` delay, with the old core's state."""
+        old = self.core
+        new = self._core(periods)
+        new.reset_from(old, list(self._history))
+        self.core = new
+        self._periods = periods
+        self._switches += 1
+
+    # ------------------------------------------------------------------ protocol
+    def reset(self, measurement: Measurement, u0_rad: np.ndarray) -> None:
+        """Start a run at rest holding ``u0_rad`` (4,) rad."""
+        self.core.reset(measurement, u0_rad)
+        u0 = np.asarray(u0_rad, dtype=float).copy()
+        depth = max(self._max_periods, self._periods) + 64
+        self._history = deque([u0] * depth, maxlen=depth)
+        self._y_model = deque(maxlen=depth)
+        self._last_u = u0
+        self._switches = 0
+
+    def step(self, measurement: Measurement, reference_m: np.ndarray) -> np.ndarray:
+        """The (4,) command (rad) for this period (see the module docstring)."""
+        echo = measurement.link
+        blocks = measurement.blocks_m
+        if echo is not None:
+            self._estimator.observe(echo.received_s, echo)
+            if self._learn:
+                self._update_delay()
+            blocks = self._aged(blocks, measurement.time_s - echo.sent_s)
+        core = self.core
+        if self.settings.offset_free:
+            self._y_model.append(core._s[core._y_slot].copy())
+        self._pre_xi = core._xi.copy()
+        self._blocks = np.asarray(blocks, dtype=float)
+        if blocks is not measurement.blocks_m:
+            measurement = replace(measurement, blocks_m=blocks)
+        u = core.step(measurement, reference_m)
+        self._history.append(u.copy())
+        self._last_u = u
+        return u
+
+    def _aged(self, blocks: np.ndarray, age_s: float) -> np.ndarray:
+        """The reading shifted by the model's own change since it was taken ``age_s`` ago."""
+        lag = int(round(age_s / self._ts))
+        if lag <= 0 or not self.settings.offset_free or lag > len(self._y_model):
+            return blocks
+        core = self.core
+        now = core._s[core._y_slot]
+        return np.asarray(blocks, dtype=float) + (now - self._y_model[-lag])
+
+    def _update_delay(self) -> None:
+        up = self._estimator.uplink_s()
+        if up is not None:
+            p = min(int(math.ceil(up / self._ts - 1e-6)), self._max_periods)
+            self.apply_delay_s = max(p, 0) * self._ts
+        cmd = self._estimator.command_delay_s()
+        if cmd is None:
+            return
+        target = cmd / self._ts
+        if abs(target - self._periods) > _SWITCH_PERIODS:
+            self._switch(min(max(int(round(target)), 0), self._max_periods))
+
+    def plan_rad(self) -> np.ndarray:
+        """(Nc, 4) planned commands (rad): the command just sent, then the core's unconstrained
+        planned moves of this step added up, clipped to the travel (one row in tip or naive
+        mode)."""
+        core = self.core
+        if core.settings.track != "blocks" or core.settings.naive:
+            return self._last_u[None, :]
+        z = core._z.copy()
+        z[: len(self._pre_xi)] = self._pre_xi
+        if not core.settings.offset_free:
+            z[core._y_slot] = self._blocks  # the measured outputs the step used
+        nc = core.settings.nc_steps
+        moves = (core._K @ z).reshape(4, nc)
+        plan = self._last_u[:, None] + np.cumsum(moves[:, 1:], axis=1)
+        out = np.empty((nc, 4))
+        out[0] = self._last_u
+        out[1:] = np.clip(plan.T, core._u_min, core._u_max)
+        return out
+
+    def delay_estimate_s(self) -> float:
+        """The delay (s) the prediction runs through now."""
+        return self._periods * self._ts
+
+    def stats(self) -> dict[str, float]:
+        """The core's counters plus the delay figures."""
+        out = dict(self.core.stats())
+        out["delay_model_ms"] = self._periods * self._ts * 1e3
+        out["delay_switches"] = float(self._switches)
+        for key, value in (
+            ("delay_uplink_estimate_ms", self._estimator.uplink_s()),
+            ("delay_command_estimate_ms", self._estimator.command_delay_s()),
+            ("delay_downlink_estimate_ms", self._estimator.downlink_s()),
+        ):
+            if value is not None:
+                out[key] = value * 1e3
+        return out
+
+    @property
+    def step_times_s(self) -> np.ndarray:
+        """Wall time (s) of every step of the active core."""
+        return self.core.step_times_s
+
+
+def make_mpc(context: ControlContext, name: str = "mpc", **settings: Any) -> MPC | LinkMPC:
+    """The MPC from keyword settings (names of :class:`MPCSettings` fields), checked by the
+    package's one settings validator: an :class:`MPC` for ``delay_compensation = "off"``, else
+    a :class:`LinkMPC` (the delay known or learned, plans sent with the commands)."""
+    s = build(MPCSettings, settings, source=f"controller {name!r}")
+    if s.delay_compensation == "off":
+        return MPC(context, s, name=name)
+    return LinkMPC(context, s, name=name)

@@ -1,0 +1,125 @@
+"""The closed loop's side of a remote link (``LoopParams.link``): packets both ways, the robot's
+playout buffer on the plant side, the physics stepped in chunks between the instants at which
+the command in force may change (see ``docs/link.md``)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from needlebot.link import Link, LinkEcho, LinkParams, Playout, PlayoutParams
+from needlebot.plant import Plant
+
+#: Tolerance (in physics steps) when an event time is turned into the step that carries it.
+_STEP_EPS = 1e-6
+
+
+class LinkSession:
+    """One run's link: the controller's packets out, the robot's measurements back.
+
+    Args:
+        params: the link (both directions).
+        playout: the robot's playout buffer.
+        seed: seed of the link's random draws.
+        dt_s: the physics step (s).
+        t0_s: the time (s) of physics step 0.
+        u0_rad: (4,) the command held before the first packet arrives (rad).
+    """
+
+    def __init__(
+        self,
+        params: LinkParams,
+        playout: PlayoutParams,
+        seed: int,
+        dt_s: float,
+        t0_s: float,
+        u0_rad: np.ndarray,
+    ) -> None:
+        self.link = Link(params, seed=seed)
+        self.robot = Playout(playout)
+        self._dt = float(dt_s)
+        self._t0 = float(t0_s)
+        self.applied = np.asarray(u0_rad, dtype=float)
+        self._meas_seq = 0
+        self._newest = -1
+        self.change_steps: list[int] = []
+        self.change_values: list[np.ndarray] = []
+
+    def time_of(self, step: int) -> float:
+        """The time (s) of physics step ``step``."""
+        return self._t0 + step * self._dt
+
+    def robot_sample(self, t_s: float, encoders_m: np.ndarray) -> None:
+        """The robot reads its encoders (4,) m at ``t_s`` and sends them with its echoes."""
+        self.robot.command_at(t_s)  # brings the echoed row up to date
+        packet = self.robot.measurement(self._meas_seq, t_s, encoders_m)
+        self._meas_seq += 1
+        self.link.send_measurement(packet)
+
+    def receive(self, t_s: float) -> tuple[np.ndarray, LinkEcho] | None:
+        """The newest measurement arrived at the controller by ``t_s`` (its blocks (4,) m and
+        its echo), or None when nothing newer than the last one has arrived."""
+        best = None
+        for arrival_s, packet in self.link.measurements_due(t_s):
+            if packet.seq > self._newest:
+                self._newest = packet.seq
+                best = (arrival_s, packet)
+        if best is None:
+            return None
+        arrival_s, packet = best
+        return packet.blocks_m, LinkEcho.of(packet, arrival_s)
+
+    def send(
+        self, t_s: float, seq: int, plan_rad: np.ndarray, period_s: float, apply_s: float | None
+    ) -> None:
+        """Send a command plan (k, 4) rad at ``t_s``."""
+        self.link.send_command(t_s, seq, plan_rad, period_s, apply_s)
+
+    def _events(self, plant: Plant, step: int) -> None:
+        """Deliver the packets due at ``step`` and set the command in force on the plant."""
+        t = self.time_of(step)
+        robot = self.robot
+        for arrival_s, packet in self.link.commands_due(t):
+            robot.receive(packet, arrival_s)
+        u = robot.command_at(t)
+        if u is not None and u is not self.applied:
+            self.applied = u
+            plant.set_command(u)
+            self.change_steps.append(step)
+            self.change_values.append(u)
+
+    def apply_now(self, plant: Plant, step: int) -> np.ndarray:
+        """Process what is due at ``step`` (a packet with no delay); the command in force."""
+        self._events(plant, step)
+        return self.applied
+
+    def advance(self, plant: Plant, step: int, end: int) -> int:
+        """Step the physics from ``step`` to ``end``, switching the command at the physics step
+        of each change (arrival, playout start, plan row). Returns ``end``."""
+        link, robot = self.link, self.robot
+        while step < end:
+            self._events(plant, step)
+            t = self.time_of(step)
+            nxt = robot.next_change_s(t)
+            arrival = link.next_command_arrival_s()
+            if arrival is not None and arrival < nxt:
+                nxt = arrival
+            if math.isfinite(nxt):
+                nxt_step = int(math.ceil((nxt - self._t0) / self._dt - _STEP_EPS))
+                chunk = min(end, max(nxt_step, step + 1)) - step
+            else:
+                chunk = end - step
+            plant.step(chunk)
+            step += chunk
+        return step
+
+    def stats(self) -> dict[str, float]:
+        """Packets sent and lost per direction."""
+        up, down = self.link.uplink, self.link.downlink
+        return {
+            "link_commands_sent": float(up.sent),
+            "link_commands_lost": float(up.lost),
+            "link_measurements_sent": float(down.sent),
+            "link_measurements_lost": float(down.lost),
+        }
