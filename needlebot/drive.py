@@ -42,17 +42,22 @@ class DriveParams:
             (the torque-speed line through the driver's torque limit at rest), 10..100000.
         backlash_m: dead band between the screw nut and the carriage (m), 0..1e-3; 0 couples
             the screw to the carriage directly.
-        screw_efficiency: forward efficiency of the lead screw, 0.01..1; below 0.5 the screw is
-            self-locking.
+        screw_efficiency: forward efficiency of the screw, 0.01..1; below 0.5 the screw is
+            self-locking. The default is a precision ball screw's (backdrivable); a trapezoidal
+            (acme) lead screw of this lead, self-locking, is about 0.35.
         screw_design_load_n: axial load (N) at which the efficiency friction is exact, >= 0.
         nut_mass_kg: mass of the nut body used when ``backlash_m`` > 0 (kg), > 0.
+        usable_speed_fraction: fraction of the no-load speed that controllers are told they
+            may command (``ControlContext.max_motor_speed_rad_s``): the rest is the torque left
+            to accelerate and to overcome friction, 0.05..1.
     """
 
     motor_no_load_speed_rpm: float = 1500.0
-    backlash_m: float = 10e-6
-    screw_efficiency: float = 0.35
+    backlash_m: float = 5e-6
+    screw_efficiency: float = 0.9
     screw_design_load_n: float = 5.0
     nut_mass_kg: float = 0.005
+    usable_speed_fraction: float = 0.8
 
     def __post_init__(self) -> None:
         limits = {
@@ -64,6 +69,7 @@ class DriveParams:
         for name, (low, high) in limits.items():
             check_range(f"drive.{name}", getattr(self, name), low, high)
         check_range("drive.screw_efficiency", self.screw_efficiency, 0.01, 1.0)
+        check_range("drive.usable_speed_fraction", self.usable_speed_fraction, 0.05, 1.0)
         if not 0.0 < self.screw_efficiency <= 1.0:
             raise UserError(f"drive.screw_efficiency = {self.screw_efficiency!r} must be in (0, 1]")
 
@@ -71,6 +77,11 @@ class DriveParams:
     def no_load_speed_rad_s(self) -> float:
         """The no-load motor speed w0 (rad/s)."""
         return self.motor_no_load_speed_rpm * 2.0 * math.pi / 60.0
+
+    @property
+    def usable_speed_rad_s(self) -> float:
+        """The motor speed controllers may command, ``usable_speed_fraction`` w0 (rad/s)."""
+        return self.usable_speed_fraction * self.no_load_speed_rad_s
 
     @property
     def screw_friction_n(self) -> float:

@@ -30,13 +30,13 @@ def test_speed_limit_caps_the_carriage_near_the_no_load_speed():
     cruise = v[50:200]  # the 15 mm step cruises for ~300 ms
     assert np.all(cruise < cap)
     assert np.all(cruise > 0.95 * cap)  # friction and damping take a little of the torque
-    assert _step_speeds(PlantParams()).max() > 10 * cap  # without the limit: a linear servo
+    assert _step_speeds(PlantParams(drive_limits=False)).max() > 10 * cap  # without the limit: a linear servo
 
 
 def test_unsaturated_servo_is_unchanged_by_the_back_emf_term():
     # a step small enough to stay below the torque limit: same response with and without the
     # torque-speed curve (the servo compensates the back-EMF below saturation)
-    base = PlantParams(screw_friction_n=0.0)
+    base = PlantParams(screw_friction_n=0.0, drive_limits=False)
     limited = PlantParams(
         screw_friction_n=0.0,
         drive_limits=True,
@@ -98,7 +98,7 @@ def test_self_locking_screw_holds_a_load_that_backdrives_an_efficient_one():
 
 def test_self_locking_costs_the_motor_the_efficiency_friction():
     # the static torque left at the end of a move is at most the friction torque at the nut
-    d = DriveParams()
+    d = DriveParams(screw_efficiency=0.35)  # the trapezoidal option
     p = PlantParams(drive_limits=True, drive=d)
     plant = Plant(p)
     plant.set_command(np.array([1e-3, 0, 0, 0]) / plant.m_per_rad)
@@ -109,11 +109,11 @@ def test_self_locking_costs_the_motor_the_efficiency_friction():
 
 
 def test_model_structure_with_drive_limits():
-    plant = Plant(PlantParams(drive_limits=True))
+    plant = Plant(PlantParams())  # the limits are on by default
     m = plant.model
     assert m.nu == 8 and m.ntendon == 4
     assert m.jnt_actfrclimited[m.joint("rotor_x_a").id]
-    np.testing.assert_allclose(m.tendon_range[m.tendon("gap_y_b").id], [-5e-6, 5e-6])
+    np.testing.assert_allclose(m.tendon_range[m.tendon("gap_y_b").id], [-2.5e-6, 2.5e-6])
     assert mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "nut_x_b") >= 0
 
 

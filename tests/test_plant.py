@@ -9,13 +9,16 @@ import pytest
 from needlebot.kinematics import Geometry
 from needlebot.plant import MODEL_PATH, Plant, PlantParams, SensorParams
 
+#: The XML's plant: no drive limits, no tissue force (these tests check the base model).
+IDEAL = PlantParams(drive_limits=False)
+
 #: Block position tolerance at an end stop, pushed at the full torque limit (m).
 STOP_TOL_M = 10e-6
 
 
 @pytest.fixture(scope="module")
 def plant() -> Plant:
-    return Plant()
+    return Plant(IDEAL)
 
 
 def move(p: Plant, q_target: np.ndarray, duration_s: float) -> None:
@@ -84,7 +87,7 @@ def test_linkage_holds_during_a_slow_move(plant: Plant) -> None:
 
 
 def test_parameter_overrides_take_effect() -> None:
-    params = PlantParams(lead_m=0.004, block_a_mass_kg=0.2, screw_friction_n=1.5)
+    params = PlantParams(drive_limits=False, lead_m=0.004, block_a_mass_kg=0.2, screw_friction_n=1.5)
     geometry = Geometry(d=0.04, h=0.06, travel_a=0.015)
     p = Plant(params=params, geometry=geometry)
     m = p.model
@@ -99,8 +102,8 @@ def test_parameter_overrides_take_effect() -> None:
     move(p, np.array([-0.01, 0.01, 0.005, -0.004]), 0.4)
     assert np.max(np.abs(p.blocks_m() - p.m_per_rad * p.motor_angles_rad())) < 1e-6
     assert np.linalg.norm(p.tip_m() - geometry.forward(p.blocks_m())) < 1e-5
-    slow = Plant(params=PlantParams(servo_kp_n_m_per_rad=0.004, servo_kv_n_m_s_per_rad=9e-5))
-    fast = Plant()
+    slow = Plant(params=PlantParams(drive_limits=False, servo_kp_n_m_per_rad=0.004, servo_kv_n_m_s_per_rad=9e-5))
+    fast = Plant(IDEAL)
     for q in (slow, fast):
         q.set_command(np.full(4, 1e-3 / q.m_per_rad))
         q.step(20)
@@ -152,13 +155,13 @@ def test_reset_is_at_rest_and_consistent(plant: Plant) -> None:
 
 def test_encoders_quantised_and_seeded_noise() -> None:
     q = np.array([1.23456e-3, -2.5e-6, 7.7777e-3, 0.0])
-    quiet = Plant(sensors=SensorParams(encoder_resolution_m=1e-6))
+    quiet = Plant(IDEAL, sensors=SensorParams(encoder_resolution_m=1e-6))
     quiet.reset(q)
     y = quiet.encoders_m()
     assert np.allclose(y / 1e-6, np.round(y / 1e-6))
     assert np.max(np.abs(y - q)) <= 0.5e-6 + 1e-15
     noisy = [
-        Plant(sensors=SensorParams(encoder_resolution_m=0.0, encoder_noise_m=1e-5), seed=s)
+        Plant(IDEAL, sensors=SensorParams(encoder_resolution_m=0.0, encoder_noise_m=1e-5), seed=s)
         for s in (3, 3, 4)
     ]
     readings = []
@@ -174,7 +177,7 @@ def test_sample_reads_what_the_single_readings_read() -> None:
     """One sample() per control instant: the same encoder draws, blocks and tip."""
     q = np.array([0.004, -0.003, 0.002, 0.001])
     sensors = SensorParams(encoder_resolution_m=1e-6, encoder_noise_m=5e-6)
-    a, b = Plant(sensors=sensors, seed=7), Plant(sensors=sensors, seed=7)
+    a, b = Plant(IDEAL, sensors=sensors, seed=7), Plant(IDEAL, sensors=sensors, seed=7)
     for p in (a, b):
         p.reset(q)
         p.set_command(q / p.m_per_rad + 0.5)
@@ -189,7 +192,7 @@ def test_sample_reads_what_the_single_readings_read() -> None:
 
 
 def test_instability_is_reported_by_name() -> None:
-    p = Plant(PlantParams(servo_kp_n_m_per_rad=1e9, servo_torque_limit_n_m=1e9))
+    p = Plant(PlantParams(drive_limits=False, servo_kp_n_m_per_rad=1e9, servo_torque_limit_n_m=1e9))
     assert p.instability() is None
     p.set_command(np.full(4, 3.0))
     p.step(200)

@@ -76,7 +76,7 @@ def test_lateral_force_is_a_capped_spring_about_the_entry_point():
 
 
 def test_no_tissue_force_without_the_switch():
-    plant = Plant(PlantParams())
+    plant = Plant(PlantParams(drive_limits=False))
     assert plant._tissue is None
 
 

@@ -126,6 +126,7 @@ def make_context(
         delay_s=delay_ms * 1e-3,
         u_min_rad=u_min,
         u_max_rad=u_max,
+        max_motor_speed_rad_s=plant.params.max_motor_speed_rad_s,
     )
 
 

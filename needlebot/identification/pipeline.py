@@ -35,7 +35,9 @@ class IdentificationParams:
     Excitation:
         signal: input kind, one of :data:`needlebot.excitation.SIGNAL_KINDS`.
         amplitude_fraction: signal amplitude as a fraction of each axis's travel (block
-            position = m_per_rad * motor angle); < 1 leaves room for overshoot.
+            position = m_per_rad * motor angle); < 1 leaves room for overshoot. The default,
+            5 % of the travel, keeps a PRBS's steps within the drive's speed limit (a larger
+            one saturates it, and the model fitted to a speed-limited response is wrong).
         duration_s: length of the recorded experiment (s); the last ``validation_fraction``
             of it is held out for the final validation, and the last ``selection_fraction``
             of the rest (the estimation data) serves to choose the structure (na, nb, nk).
@@ -69,7 +71,7 @@ class IdentificationParams:
     """
 
     signal: str = "prbs"
-    amplitude_fraction: float = 0.5
+    amplitude_fraction: float = 0.05
     duration_s: float = 40.0
     validation_fraction: float = 0.3
     selection_fraction: float = 0.3
