@@ -52,7 +52,7 @@ class DriveParams:
             to accelerate and to overcome friction, 0.05..1.
     """
 
-    motor_no_load_speed_rpm: float = 1500.0
+    motor_no_load_speed_rpm: float = 3000.0
     backlash_m: float = 5e-6
     screw_efficiency: float = 0.9
     screw_design_load_n: float = 5.0

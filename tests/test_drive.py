@@ -25,12 +25,13 @@ def _step_speeds(params: PlantParams, step_m: float = 0.015, n: int = 500) -> np
 
 def test_speed_limit_caps_the_carriage_near_the_no_load_speed():
     p = PlantParams(drive_limits=True)
-    cap = p.drive.no_load_speed_rad_s * p.m_per_rad  # 1500 rpm * 2 mm = 50 mm/s
+    cap = p.drive.no_load_speed_rad_s * p.m_per_rad  # 3000 rpm * 2 mm = 100 mm/s
     v = _step_speeds(p)
-    cruise = v[50:200]  # the 15 mm step cruises for ~300 ms
+    cruise = v[40:110]  # the 15 mm step cruises for ~150 ms
     assert np.all(cruise < cap)
     assert np.all(cruise > 0.95 * cap)  # friction and damping take a little of the torque
-    assert _step_speeds(PlantParams(drive_limits=False)).max() > 10 * cap  # without the limit: a linear servo
+    # without the limit: a linear servo
+    assert _step_speeds(PlantParams(drive_limits=False)).max() > 5 * cap
 
 
 def test_unsaturated_servo_is_unchanged_by_the_back_emf_term():

@@ -49,7 +49,7 @@ def test_unconstrained_mpc_equals_closed_form(tail):
     model = plant_model(poles=(0.5, 0.2))
     rng = np.random.default_rng(1)
     for fast in (True, False):
-        ctrl = create("mpc", context(model), fast_path=fast, delay_compensation="off", **settings)
+        ctrl = create("mpc-delay-aware", context(model), fast_path=fast, delay_compensation="off", **settings)
         p = LinearPlant(model)
         ctrl.reset(Measurement(0.0, p.output()), np.zeros(4))
         for k in range(15):  # random excitation, so that the state is not trivial
@@ -94,7 +94,7 @@ def test_bounds_never_violated(backend, eps):
     speed = 30.0  # rad/s -> 0.3 rad per period, active on the sines and the steps
     travel = 0.012  # m: the sines (18.5 mm) saturate
     ctx = context(travel_m=travel)
-    ctrl = create("mpc", ctx, backend=backend, eps_abs=eps, max_motor_speed_rad_s=speed)
+    ctrl = create("mpc-delay-aware", ctx, backend=backend, eps_abs=eps, max_motor_speed_rad_s=speed)
 
     def ref(t):
         return sines(t) + (0.004 if t > 1.0 else 0.0)
@@ -111,7 +111,7 @@ def test_bounds_never_violated(backend, eps):
 def test_offset_free_with_gain_error_and_disturbance():
     truth = plant_model(gain=1.2 * RHO, poles=(0.4, 0.1))
     dist = np.array([3e-4, -2e-4, 1e-4, 5e-4])
-    ctrl = create("mpc", context(plant_model()))
+    ctrl = create("mpc-delay-aware", context(plant_model()))
     Y, _ = run(ctrl, truth, step_ref, 300, dist=dist)
     np.testing.assert_allclose(Y[-1], STEP, atol=1e-9)
     # The paper's MPC (no disturbance model) keeps an error: the test can tell them apart.
@@ -146,7 +146,7 @@ def test_fractional_delay_model():
 def test_tip_tracking_reaches_tip_target():
     g = Geometry()
     q_target = g.inverse(np.array([0.004, -0.003, -0.048]))
-    ctrl = create("mpc", context(), track="tip")
+    ctrl = create("mpc-delay-aware", context(), track="tip")
     Y, _ = run(ctrl, plant_model(), lambda t: q_target, 200)
     assert np.linalg.norm(g.forward(Y[-1]) - g.forward(q_target)) < 1e-7
 
@@ -165,7 +165,7 @@ def test_solver_failure_falls_back(monkeypatch, caplog):
             raise QPSolveError("simulated back-end failure")
 
     monkeypatch.setattr(mpc_controller, "make_solver", lambda *a, **k: Broken())
-    ctrl = create("mpc", context(), max_motor_speed_rad_s=5.0)
+    ctrl = create("mpc-delay-aware", context(), max_motor_speed_rad_s=5.0)
     with caplog.at_level(logging.WARNING, logger="needlebot.controllers.mpc"):
         Y, U = run(ctrl, plant_model(), step_ref, 20)
     st = ctrl.stats()
@@ -184,7 +184,7 @@ def test_wrong_or_non_finite_qp_result_falls_back(monkeypatch, bad):
             return QPSolution(x=bad, found=True, status="found")
 
     monkeypatch.setattr(mpc_controller, "make_solver", lambda *a, **k: Wrong())
-    ctrl = create("mpc", context(), max_motor_speed_rad_s=5.0)
+    ctrl = create("mpc-delay-aware", context(), max_motor_speed_rad_s=5.0)
     _, U = run(ctrl, plant_model(), step_ref, 20)
     assert ctrl.stats()["fallbacks"] > 0
     assert np.all(np.isfinite(U))
@@ -193,16 +193,16 @@ def test_wrong_or_non_finite_qp_result_falls_back(monkeypatch, bad):
 
 def test_mpc_settings_validation():
     with pytest.raises(ConfigError, match="unknown key 'horizon_np'"):
-        create("mpc", context(), horizon_np=10)
+        create("mpc-delay-aware", context(), horizon_np=10)
     with pytest.raises(ConfigError, match="'np_steps' must be an integer.*10.5"):
-        create("mpc", context(), np_steps=10.5)
+        create("mpc-delay-aware", context(), np_steps=10.5)
     with pytest.raises(ConfigError, match="'track' must be one of 'blocks', 'tip'.*'tipp'"):
-        create("mpc", context(), track="tipp")
+        create("mpc-delay-aware", context(), track="tipp")
     with pytest.raises(MPCConfigError, match="nc_steps=20, np_steps=10"):
         MPCSettings(np_steps=10, nc_steps=20)
     with pytest.raises(MPCConfigError, match="model"):
         MPC(ControlContext(ts_s=TS, geometry=Geometry(), m_per_rad=RHO))
-    ctrl = create("mpc", context())
+    ctrl = create("mpc-delay-aware", context())
     ctrl.reset(Measurement(0.0, np.zeros(4)), np.zeros(4))
     with pytest.raises(RunError, match="reference_m"):
         ctrl.step(Measurement(0.0, np.zeros(4)), np.zeros((3, 4)))

@@ -37,8 +37,6 @@ from needlebot.controllers.mpc.controller import MPC
 from needlebot.controllers.mpc.settings import MPCConfigError, MPCSettings, resolved_delay_s
 from needlebot.link.estimator import DelayEstimator
 
-#: The core is switched when the delay estimate is this many periods away from its delay.
-_SWITCH_PERIODS = 0.75
 
 
 class LinkMPC:
@@ -143,15 +141,12 @@ class LinkMPC:
 
     def _update_delay(self) -> None:
         up = self._estimator.uplink_s()
-        if up is not None:
-            p = min(int(math.ceil(up / self._ts - 1e-6)), self._max_periods)
-            self.apply_delay_s = max(p, 0) * self._ts
-        cmd = self._estimator.command_delay_s()
-        if cmd is None:
+        if up is None:
             return
-        target = cmd / self._ts
-        if abs(target - self._periods) > _SWITCH_PERIODS:
-            self._switch(min(max(int(round(target)), 0), self._max_periods))
+        periods = min(max(int(math.ceil(up / self._ts - 1e-6)), 0), self._max_periods)
+        if periods != self._periods:
+            self._switch(periods)
+            self.apply_delay_s = periods * self._ts
 
     def plan_rad(self) -> np.ndarray:
         """(Nc, 4) planned commands (rad): the command just sent, then the core's unconstrained

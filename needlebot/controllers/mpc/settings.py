@@ -75,7 +75,7 @@ class MPCSettings:
     max_motor_speed_rad_s: float | None = None
     travel_bounds: bool = True
     delay_compensation: Literal["learned", "known", "off"] = "learned"
-    initial_delay_ms: float = 0.0
+    initial_delay_ms: float = 300.0
     max_delay_ms: float = 500.0
     delay_quantile: float = 0.99
     offset_free: bool = True
