@@ -44,6 +44,8 @@ _HUB_LENGTH_M = 0.012
 _TIP_MESH_LENGTH_M = 0.005
 #: Slack allowed on travel limits in ``reset`` (m).
 _TRAVEL_TOL_M = 1e-12
+
+
 def build_spec(
     params: PlantParams | None = None,
     geometry: Geometry | None = None,

@@ -22,7 +22,7 @@ from needlebot.reference import paper_sines, sample_times
 
 
 def _link(text: str) -> object:
-    """A preset by name, or ``constant:D`` (D ms)."""
+    """A preset by name, or ``constant:D`` (D ms); ``fast:D`` is link = None with delay D."""
     if text.startswith("constant:"):
         from needlebot.link.presets import constant
 
@@ -61,9 +61,11 @@ def main() -> None:
         ctx = dataclasses.replace(make_context(cfg_s, plant, model, 0.0), delay_s=known)
         settings = {k: json.loads(v) for k, v in (kv.split("=", 1) for kv in args.set)}
         ctrl = registry.create(args.controller, ctx, **settings)
-        params = dataclasses.replace(
-            cfg.loop, link=_link(args.link), seed=seed, live_reference=args.live
-        )
+        params = dataclasses.replace(cfg.loop, seed=seed, live_reference=args.live)
+        if args.link.startswith("fast:"):  # link = None: the constant preset's fast path
+            params = dataclasses.replace(params, command_delay_ms=float(args.link[5:]))
+        else:
+            params = dataclasses.replace(params, link=_link(args.link))
         if args.lead_in_s is not None:
             params = dataclasses.replace(params, lead_in_s=args.lead_in_s)
         log = run_loop(plant, ctrl, ref, params)

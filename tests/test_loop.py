@@ -148,7 +148,9 @@ def test_a_sensor_that_stays_broken_ends_the_case(plant):
 
 def test_an_unstable_plant_ends_the_case_without_a_log_file(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    unstable = Plant(PlantParams(drive_limits=False, servo_kp_n_m_per_rad=1e9, servo_torque_limit_n_m=1e9))
+    unstable = Plant(
+        PlantParams(drive_limits=False, servo_kp_n_m_per_rad=1e9, servo_torque_limit_n_m=1e9)
+    )
     with pytest.raises(LoopError, match="unstable.*mjWARN_BAD") as info:
         run_loop(
             unstable, Ramp(unstable.m_per_rad), hold(np.zeros(4), 10), LoopParams(duration_s=1.0)

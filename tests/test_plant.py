@@ -87,7 +87,9 @@ def test_linkage_holds_during_a_slow_move(plant: Plant) -> None:
 
 
 def test_parameter_overrides_take_effect() -> None:
-    params = PlantParams(drive_limits=False, lead_m=0.004, block_a_mass_kg=0.2, screw_friction_n=1.5)
+    params = PlantParams(
+        drive_limits=False, lead_m=0.004, block_a_mass_kg=0.2, screw_friction_n=1.5
+    )
     geometry = Geometry(d=0.04, h=0.06, travel_a=0.015)
     p = Plant(params=params, geometry=geometry)
     m = p.model
@@ -102,7 +104,11 @@ def test_parameter_overrides_take_effect() -> None:
     move(p, np.array([-0.01, 0.01, 0.005, -0.004]), 0.4)
     assert np.max(np.abs(p.blocks_m() - p.m_per_rad * p.motor_angles_rad())) < 1e-6
     assert np.linalg.norm(p.tip_m() - geometry.forward(p.blocks_m())) < 1e-5
-    slow = Plant(params=PlantParams(drive_limits=False, servo_kp_n_m_per_rad=0.004, servo_kv_n_m_s_per_rad=9e-5))
+    slow = Plant(
+        params=PlantParams(
+            drive_limits=False, servo_kp_n_m_per_rad=0.004, servo_kv_n_m_s_per_rad=9e-5
+        )
+    )
     fast = Plant(IDEAL)
     for q in (slow, fast):
         q.set_command(np.full(4, 1e-3 / q.m_per_rad))

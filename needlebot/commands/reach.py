@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from needlebot.errors import UserError
+from needlebot.link import LinkParams
 
 #: Longest simulated reach (s).
 MAX_DURATION_S = 600.0
@@ -49,7 +50,25 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         default="mpc",
         help="controller name: mpc, mpc-paper, pid, pid-paper, open-loop or a plug-in",
     )
-    p.add_argument("--delay-ms", default="0", help="command transport delay (ms, 0-1000)")
+    p.add_argument(
+        "--delay-ms",
+        default=None,
+        help="command delay of the link (ms, 0-1000; default 0, or the --link preset's); the "
+        "controller is not told it",
+    )
+    p.add_argument(
+        "--jitter-ms",
+        default=None,
+        help="uniform jitter of the command delay, +- this (ms)",
+    )
+    p.add_argument("--loss", default=None, help="command packet loss probability (0-1)")
+    p.add_argument(
+        "--link",
+        default=None,
+        metavar="PRESET",
+        help="a named link (constant, lan, transatlantic, jittery-250, bursty-150, "
+        "drift-100-300); --delay-ms, --jitter-ms and --loss change its command direction",
+    )
     p.add_argument("--seed", default="0", help="seed of the sensor noise")
     p.add_argument("--duration-s", default="2.0", help="simulated time (s)")
     p.add_argument("--tolerance-mm", default="0.05", help="settling band of the tip error (mm)")
@@ -117,9 +136,8 @@ def run(args: argparse.Namespace) -> int:
         if args.entry_mm is not None:
             raise UserError("--entry-mm goes with --target-mm, not with --tip-mm")
         tip_mm, entry_mm = parse_tip_mm(args.tip_mm), ()
-    delay = _number(args.delay_ms, "--delay-ms")
-    if delay < 0:
-        raise UserError(f"--delay-ms must be >= 0, got {args.delay_ms}")
+    link = reach_link(args.link, args.delay_ms, args.jitter_ms, args.loss)
+    delay = link.uplink.delay_ms
     seed = int(_number(args.seed, "--seed", integer=True))
     if seed < 0:
         raise UserError(f"--seed must be a non-negative integer, got {args.seed}")
@@ -137,9 +155,9 @@ def run(args: argparse.Namespace) -> int:
         name="reach",
         controllers=(ControllerSpec(label=args.controller),),
         seed=seed,
-        delays_ms=(delay,),
+        delays_ms=(0.0,),  # the delay is in the link, not told to the controller
         sensors=SensorParams(encoder_noise_m=noise_um * 1e-6),
-        loop=LoopParams(duration_s=duration),
+        loop=LoopParams(duration_s=duration, link=link),
         reference=ReferenceSpec(kind="tip-steps", targets_mm=(tip_mm,), entry_mm=entry_mm),
         video=VideoSpec(enabled=args.video is not None, camera="needle"),
         settle_tolerance_m=tol_mm * 1e-3,
@@ -160,7 +178,7 @@ def run(args: argparse.Namespace) -> int:
         quiet = (lambda msg: None) if args.json else print
         # every reach shares one cached model per plant and sensors (identified with seed 0)
         model = cached_model(dataclasses.replace(ModelInputs.of(cfg), seed=0), log=quiet)
-    case = Case(args.controller, delay, tip_mm)
+    case = Case(args.controller, 0.0, tip_mm)
     if args.video is not None:
         from needlebot.experiment.assemble import case_setup
         from needlebot.experiment.video import render_setup, write_frames
@@ -188,6 +206,8 @@ def run(args: argparse.Namespace) -> int:
         "overshoot_pct": summary.metrics.get("overshoot_pct"),
         "controller": args.controller,
         "delay_ms": delay,
+        "link": _link_figures(args.link, link, log.stats),
+        "delay_estimate_ms": log.stats.get("delay_model_ms"),
         "duration_s": duration,
         "seed": seed,
         "stopped_early": summary.error,
@@ -219,6 +239,47 @@ def run(args: argparse.Namespace) -> int:
         if args.video is not None:
             print(f"video   {args.video}")
     return 0 if not out["stopped_early"] else 1
+
+
+def reach_link(
+    name: str | None, delay_ms: str | None, jitter_ms: str | None, loss: str | None
+) -> LinkParams:
+    """The link of a reach: the preset ``name`` (default: ``constant``) with its command
+    direction's delay (ms), uniform jitter (+- ms) and loss probability replaced where given."""
+    from needlebot.link import ChannelParams, preset
+
+    base = preset(name) if name is not None else preset("constant")
+    changes: dict[str, object] = {}
+    if delay_ms is not None:
+        changes["delay_ms"] = _number(delay_ms, "--delay-ms")
+    if jitter_ms is not None:
+        jitter = _number(jitter_ms, "--jitter-ms")
+        changes["jitter_ms"] = jitter
+        changes["jitter"] = "uniform" if jitter > 0 else "none"
+    if loss is not None:
+        changes["loss"] = _number(loss, "--loss")
+    try:
+        up: ChannelParams = dataclasses.replace(base.uplink, **changes)  # type: ignore[arg-type]
+    except UserError as exc:
+        flag = {"delay_ms": "--delay-ms", "jitter_ms": "--jitter-ms", "loss": "--loss"}
+        text = str(exc)
+        for key, name_ in flag.items():
+            text = text.replace(f"link {key}", name_)
+        raise UserError(text) from None
+    return dataclasses.replace(base, uplink=up)
+
+
+def _link_figures(name: str | None, link: LinkParams, stats: dict[str, float]) -> dict:
+    """The link of the run and what happened on it (packets sent and lost)."""
+    up = link.uplink
+    return {
+        "preset": name or "constant",
+        "delay_ms": up.delay_ms,
+        "jitter": up.jitter,
+        "jitter_ms": up.jitter_ms,
+        "loss": up.loss,
+        **{k[len("link_") :]: v for k, v in stats.items() if k.startswith("link_")},
+    }
 
 
 def _none_if_nan(x: float | None) -> float | None:

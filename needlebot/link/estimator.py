@@ -49,6 +49,12 @@ class _Window:
     def count(self) -> int:
         return self._n
 
+    def spread(self) -> float:
+        if self._n == 0:
+            return math.inf
+        data = self._buf[: self._n]
+        return float(data.max() - data.min())
+
     def quantile(self) -> float:
         if self._cache is None or self._stale >= _REFRESH:
             self._stale = 0
@@ -107,6 +113,14 @@ class DelayEstimator:
 
     def _get(self, window: _Window) -> float | None:
         return window.quantile() if window.count >= self.min_samples else None
+
+    def settled(self, fraction: float = 0.25) -> bool:
+        """Whether the uplink window holds at least ``fraction`` of its size in samples."""
+        return self._up.count >= fraction * len(self._up._buf)
+
+    def uplink_spread_s(self) -> float:
+        """Range (max - min) of the uplink window's samples (s; inf before the first)."""
+        return self._up.spread()
 
     def uplink_s(self) -> float | None:
         """Uplink (command) one-way delay estimate (s), None until enough samples."""

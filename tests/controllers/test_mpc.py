@@ -49,7 +49,9 @@ def test_unconstrained_mpc_equals_closed_form(tail):
     model = plant_model(poles=(0.5, 0.2))
     rng = np.random.default_rng(1)
     for fast in (True, False):
-        ctrl = create("mpc-delay-aware", context(model), fast_path=fast, delay_compensation="off", **settings)
+        ctrl = create(
+            "mpc-delay-aware", context(model), fast_path=fast, delay_compensation="off", **settings
+        )
         p = LinearPlant(model)
         ctrl.reset(Measurement(0.0, p.output()), np.zeros(4))
         for k in range(15):  # random excitation, so that the state is not trivial

@@ -38,7 +38,6 @@ from needlebot.controllers.mpc.settings import MPCConfigError, MPCSettings, reso
 from needlebot.link.estimator import DelayEstimator
 
 
-
 class LinkMPC:
     """The MPC with a fixed (``"known"``) or learned (``"learned"``) command delay.
 
@@ -72,7 +71,7 @@ class LinkMPC:
             self.core = MPC(replace(context, delay_s=d0), self._core_settings, name=name)
             self.preview_steps = self.core.preview_steps
             self.apply_delay_s = d0
-        self._estimator = DelayEstimator(self._ts, quantile=settings.delay_quantile)
+        self._estimator = DelayEstimator(self._ts, quantile=settings.delay_quantile, min_samples=3)
         self._history: deque[np.ndarray] = deque()
         self._y_model: deque[np.ndarray] = deque()
         self._pre_xi = np.zeros(0)
@@ -144,7 +143,14 @@ class LinkMPC:
         if up is None:
             return
         periods = min(max(int(math.ceil(up / self._ts - 1e-6)), 0), self._max_periods)
-        if periods != self._periods:
+        # Up at once (a packet later than planned is only bridged). Down at once only on a
+        # steady delay; under jitter the first packets to arrive are the fast ones, so only
+        # on a settled window (a longer assumed delay is exact under a playout, which applies
+        # each row at its planned time).
+        if periods == self._periods:
+            return
+        est = self._estimator
+        if periods > self._periods or est.settled() or est.uplink_spread_s() < 0.5 * self._ts:
             self._switch(periods)
             self.apply_delay_s = periods * self._ts
 
