@@ -38,6 +38,7 @@ from needlebot.arx import PlantModel
 from needlebot.bench_report import format_report, targets  # noqa: F401 - format_report re-exported
 from needlebot.controllers import registry
 from needlebot.controllers.mpc import MPCSettings
+from needlebot.controllers.mpc.settings import DEFAULT_MOTOR_SPEED_RAD_S
 from needlebot.controllers.qp import available_backends
 from needlebot.errors import UserError
 from needlebot.experiment import (
@@ -89,7 +90,7 @@ class BenchParams:
     ts_s: float = 0.01
     np_steps: int = 60
     nc_steps: int = 30
-    max_motor_speed_rad_s: float = MPCSettings.max_motor_speed_rad_s
+    max_motor_speed_rad_s: float = DEFAULT_MOTOR_SPEED_RAD_S
     start_offset_m: tuple[float, float, float, float] = (0.01, -0.01, -0.01, 0.01)
     amplitude_m: float = 0.0185
     clip_m: float = 0.02

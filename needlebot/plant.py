@@ -14,8 +14,6 @@ Both are applied by editing a :class:`mujoco.MjSpec` of the XML before compiling
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 import mujoco

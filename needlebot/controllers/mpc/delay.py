@@ -25,6 +25,7 @@ correction; the delay is then not learned.
 from __future__ import annotations
 
 import math
+import time
 from collections import deque
 from dataclasses import replace
 from typing import Any
@@ -78,6 +79,7 @@ class LinkMPC:
         self._blocks = np.zeros(4)
         self._switches = 0
         self._last_u = np.zeros(4)
+        self._times: list[float] = []
 
     # ------------------------------------------------------------------ cores
     def _core(self, periods: int) -> MPC:
@@ -107,9 +109,11 @@ class LinkMPC:
         self._y_model = deque(maxlen=depth)
         self._last_u = u0
         self._switches = 0
+        self._times.clear()
 
     def step(self, measurement: Measurement, reference_m: np.ndarray) -> np.ndarray:
         """The (4,) command (rad) for this period (see the module docstring)."""
+        t0 = time.perf_counter()
         echo = measurement.link
         blocks = measurement.blocks_m
         if echo is not None:
@@ -127,6 +131,7 @@ class LinkMPC:
         u = core.step(measurement, reference_m)
         self._history.append(u.copy())
         self._last_u = u
+        self._times.append(time.perf_counter() - t0)
         return u
 
     def _aged(self, blocks: np.ndarray, age_s: float) -> np.ndarray:
@@ -173,13 +178,25 @@ class LinkMPC:
         out[1:] = np.clip(plan.T, core._u_min, core._u_max)
         return out
 
+    def _all(self) -> list[MPC]:
+        return [self.core, *self._cores.values()]
+
     def delay_estimate_s(self) -> float:
         """The delay (s) the prediction runs through now."""
         return self._periods * self._ts
 
     def stats(self) -> dict[str, float]:
-        """The core's counters plus the delay figures."""
+        """The core's counters, the step times (s) of the whole run (every core, the delay
+        learning included) and the delay figures."""
         out = dict(self.core.stats())
+        for key in ("fallbacks", "qp_solves", "constrained_steps"):
+            out[key] = float(sum(c.stats()[key] for c in {id(c): c for c in self._all()}.values()))
+        t = np.asarray(self._times) if self._times else np.zeros(1)
+        out["steps"] = float(len(self._times))
+        out["solve_time_median_s"] = float(np.median(t))
+        out["solve_time_p99_s"] = float(np.percentile(t, 99))
+        out["solve_time_max_s"] = float(t.max())
+        out["last_solve_time_s"] = float(t[-1])
         out["delay_model_ms"] = self._periods * self._ts * 1e3
         out["delay_switches"] = float(self._switches)
         for key, value in (
@@ -193,8 +210,8 @@ class LinkMPC:
 
     @property
     def step_times_s(self) -> np.ndarray:
-        """Wall time (s) of every step of the active core."""
-        return self.core.step_times_s
+        """Wall time (s) of every step of the run so far."""
+        return np.asarray(self._times)
 
 
 def make_mpc(context: ControlContext, name: str = "mpc", **settings: Any) -> MPC | LinkMPC:
