@@ -43,6 +43,7 @@ class LinkSession:
         self.applied = np.asarray(u0_rad, dtype=float)
         self._meas_seq = 0
         self._newest = -1
+        self._in_force = (-1, -1)
         self.change_steps: list[int] = []
         self.change_values: list[np.ndarray] = []
 
@@ -83,7 +84,8 @@ class LinkSession:
         for arrival_s, packet in self.link.commands_due(t):
             robot.receive(packet, arrival_s)
         u = robot.command_at(t)
-        if u is not None and u is not self.applied:
+        if u is not None and robot.in_force != self._in_force:
+            self._in_force = robot.in_force
             self.applied = u
             plant.set_command(u)
             self.change_steps.append(step)

@@ -25,6 +25,7 @@ from needlebot.experiment import (
     run_case,
 )
 from needlebot.kinematics import Geometry
+from needlebot.link import ChannelParams, LinkParams
 from needlebot.loop import LoopParams, run_loop
 from needlebot.model_cache import CACHE_ENV, cache_dir
 from needlebot.plant import SensorParams
@@ -106,6 +107,26 @@ def test_mpc_reaches_targets_through_250_ms_of_delay(model):
     early = log.t_s < 0.25 - 1e-9
     assert np.abs(log.tip_m[early] - log.tip_m[0]).max() < 1e-6
     assert np.abs(log.tip_m[-1] - log.tip_m[0]).max() > 3e-3
+
+
+@pytest.mark.parametrize(
+    "delay_ms,jitter_ms,loss,seed",
+    [(300.0, 60.0, 0.05, 15), (250.0, 50.0, 0.01, 16), (150.0, 30.0, 0.05, 17)],
+)
+def test_mpc_reaches_over_jittery_lossy_links_with_the_tissue_force(
+    delay_ms, jitter_ms, loss, seed, model
+):
+    """The default MPC, not told the delay, over a jittery lossy link, the drive limits and the
+    tissue force on (the defaults)."""
+    targets = workspace_targets_mm(2, seed=seed)
+    up = ChannelParams(delay_ms=delay_ms, jitter="uniform", jitter_ms=jitter_ms, loss=loss)
+    cfg = reach_config("mpc", 2.5, targets)
+    cfg = dataclasses.replace(cfg, loop=LoopParams(duration_s=2.5, link=LinkParams(uplink=up)))
+    assert cfg.plant.drive_limits and cfg.plant.tissue.axial_peak_n > 0
+    assert cfg.plant.tissue.start_s + cfg.plant.tissue.rise_s < 2.5  # the force acts in the run
+    assert_reaches(cfg, "mpc", 0.0, targets, model)
+    _, log = run_case(cfg, Case("mpc", 0.0, targets[0]), model)
+    assert log.stats["delay_model_ms"] >= delay_ms  # learned: at least the base delay
 
 
 @pytest.mark.parametrize("delay_ms", [120, 37])

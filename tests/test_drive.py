@@ -24,7 +24,8 @@ def _step_speeds(params: PlantParams, step_m: float = 0.015, n: int = 500) -> np
 
 
 def test_speed_limit_caps_the_carriage_near_the_no_load_speed():
-    p = PlantParams(drive_limits=True)
+    p = PlantParams()  # the limits are on by default
+    assert p.drive_limits
     cap = p.drive.no_load_speed_rad_s * p.m_per_rad  # 3000 rpm * 2 mm = 100 mm/s
     v = _step_speeds(p)
     cruise = v[40:110]  # the 15 mm step cruises for ~150 ms
@@ -64,7 +65,7 @@ def _lost_motion_m(backlash_m: float) -> float:
     return offsets[0] - offsets[1]
 
 
-@pytest.mark.parametrize("backlash_m", [10e-6, 100e-6])
+@pytest.mark.parametrize("backlash_m", [DriveParams().backlash_m, 10e-6, 100e-6])
 def test_backlash_gives_a_dead_band_of_the_set_width_on_reversal(backlash_m):
     assert _lost_motion_m(backlash_m) == pytest.approx(backlash_m, rel=0.05)
 
@@ -136,3 +137,17 @@ def test_bad_drive_parameters_name_the_field(kwargs, field):
 def test_a_speed_limit_the_integrator_cannot_carry_is_refused():
     with pytest.raises(UserError, match="motor_no_load_speed_rpm"):
         PlantParams(drive_limits=True, drive=DriveParams(motor_no_load_speed_rpm=500.0))
+
+
+def test_default_screw_is_a_backdrivable_ball_screw_with_the_trapezoidal_option():
+    d = DriveParams()
+    assert not d.self_locking and d.screw_friction_n < 1.0  # eta 0.9: 0.56 N at 5 N
+    assert DriveParams(screw_efficiency=0.35).self_locking
+
+
+def test_controllers_are_told_the_drive_speed_limit():
+    p = PlantParams()
+    assert p.max_motor_speed_rad_s == pytest.approx(
+        p.drive.usable_speed_fraction * p.drive.no_load_speed_rad_s
+    )
+    assert PlantParams(drive_limits=False).max_motor_speed_rad_s is None

@@ -76,6 +76,24 @@ def test_json_report(capsys, controller, delay_ms, duration_s):
     assert res["stopped_early"] is None
 
 
+def test_json_report_over_a_jittery_lossy_link(capsys):
+    tip = target_mm(seed=23)
+    res = reach_json(
+        capsys, tip_arg(tip), "--delay-ms=300", "--jitter-ms=60", "--loss=0.05", "--duration-s=2.5"
+    )
+    link = res["link"]
+    assert (link["delay_ms"], link["jitter"], link["jitter_ms"], link["loss"]) == (
+        300.0,
+        "uniform",
+        60.0,
+        0.05,
+    )
+    assert link["commands_sent"] == 251 and link["commands_lost"] < 0.2 * 251
+    # learned from the link: the uplink's 99th percentile, rounded up to a period
+    assert 340.0 <= res["delay_estimate_ms"] <= 360.0
+    assert res["error_m"] < TOLERANCE_M
+
+
 def test_human_summary(capsys):
     tip = target_mm(seed=22)
     rc = main(["reach", tip_arg(tip), "--controller=pid", "--duration-s=1.5"])

@@ -84,3 +84,16 @@ def test_no_tissue_force_without_the_switch():
 def test_bad_tissue_parameters_name_the_field(field):
     with pytest.raises(UserError, match=field):
         TissueParams(**{field: -1.0})
+
+
+def test_the_tissue_force_is_on_by_default_during_the_insertion():
+    p = PlantParams()
+    assert p.drive_limits and p.tissue.axial_plateau_n > 0
+    plant = Plant(p)
+    needle = plant.model.body("needle").id
+    plant.step(int(round(0.5 * p.tissue.start_s / plant.timestep_s)))
+    assert np.linalg.norm(plant.data.xfrc_applied[needle, :3]) == 0.0  # before the contact
+    plant.step(int(round((0.5 * p.tissue.start_s + p.tissue.rise_s) / plant.timestep_s)))
+    # just before the puncture: the axial force is at (about) its peak
+    force = np.linalg.norm(plant.data.xfrc_applied[needle, :3])
+    assert 0.8 * p.tissue.axial_peak_n < force < p.tissue.axial_peak_n + p.tissue.lateral_max_n

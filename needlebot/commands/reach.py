@@ -211,7 +211,10 @@ def run(args: argparse.Namespace) -> int:
         "duration_s": duration,
         "seed": seed,
         "stopped_early": summary.error,
-        "controller_stats": {**summary.controller_stats, **summary.controller_timing},
+        "controller_stats": {
+            **{k: v for k, v in summary.controller_stats.items() if not k.startswith("link_")},
+            **summary.controller_timing,
+        },
         "timing": dict(summary.timing),
     }
     if args.video is not None:

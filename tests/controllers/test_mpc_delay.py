@@ -1,0 +1,103 @@
+"""The MPC over a link (needlebot.controllers.mpc.delay): the delay learned from the echoes
+through the loop, the known delay refused when not given, the plans it sends."""
+
+import numpy as np
+import pytest
+
+from needlebot.controllers import create
+from needlebot.controllers.base import ControlContext, PlanningController
+from needlebot.controllers.mpc import LinkMPC, MPCConfigError
+from needlebot.kinematics import Geometry
+from needlebot.link import preset
+from needlebot.link.presets import constant
+from needlebot.loop import LoopParams, run_loop
+from needlebot.plant import Plant
+from needlebot.reference import hold
+
+from controllers.surrogate import plant_model as surrogate_plant_model
+
+
+@pytest.fixture(scope="module")
+def plant():
+    return Plant()
+
+
+def _context(plant, delay_s=None):
+    lo, hi = plant.u_limits_rad()
+    return ControlContext(
+        ts_s=0.01,
+        geometry=Geometry(),
+        m_per_rad=plant.m_per_rad,
+        model=surrogate_plant_model(),
+        delay_s=delay_s,
+        u_min_rad=lo,
+        u_max_rad=hi,
+        max_motor_speed_rad_s=plant.params.max_motor_speed_rad_s,
+    )
+
+
+def _step_reference(n: int) -> np.ndarray:
+    ref = hold(np.zeros(4), n)
+    ref[n // 3 :] = [2e-3, -1e-3, 1e-3, 2e-3]
+    return ref
+
+
+@pytest.mark.parametrize(
+    "link,expect_ms",
+    [
+        (preset("jittery-250"), 300.0),  # 250 +- 50 ms, 1 % loss: planned at its 99th percentile
+        (preset("bursty-150"), 150.0),  # 5 % loss in bursts
+        (constant(120.0), 120.0),
+    ],
+)
+def test_the_delay_is_learned_through_the_loop(plant, link, expect_ms):
+    ctrl = create("mpc", _context(plant))  # the delay not told
+    assert isinstance(ctrl, PlanningController)
+    log = run_loop(plant, ctrl, _step_reference(301), LoopParams(duration_s=3.0, link=link))
+    assert log.stats["delay_model_ms"] == pytest.approx(expect_ms)
+    assert abs(log.stats["delay_uplink_estimate_ms"] - expect_ms) < 6.0
+    assert ctrl.apply_delay_s == pytest.approx(expect_ms * 1e-3)
+    # and it tracks the step it was given
+    assert np.abs(log.blocks_m[-1] - log.reference_m[-1]).max() < 20e-6
+
+
+def test_the_delay_is_learned_on_the_fast_path_from_its_echoes(plant):
+    ctrl = create("mpc", _context(plant), initial_delay_ms=0.0)
+    log = run_loop(
+        plant, ctrl, _step_reference(151), LoopParams(duration_s=1.5, command_delay_ms=80)
+    )
+    assert log.stats["delay_model_ms"] == pytest.approx(80.0)
+    assert "link_commands_sent" not in log.stats  # no packets on the fast path
+
+
+def test_until_the_first_echo_the_prior_holds(plant):
+    ctrl = create("mpc", _context(plant), initial_delay_ms=200.0)
+    assert ctrl.delay_estimate_s() == pytest.approx(0.2)
+    assert ctrl.preview_steps >= 1 + 50 + 60  # room for the largest delay (500 ms)
+
+
+def test_known_delay_without_a_delay_is_refused(plant):
+    with pytest.raises(MPCConfigError, match="delay_compensation = 'known'"):
+        create("mpc", _context(plant), delay_compensation="known")
+    with pytest.raises(MPCConfigError, match="delay_compensation = 'known'"):
+        create("mpc-delay-aware", _context(plant))
+    known = create("mpc-delay-aware", _context(plant, delay_s=0.05))
+    assert isinstance(known, LinkMPC) and known.delay_estimate_s() == pytest.approx(0.05)
+
+
+def test_the_plan_starts_with_the_command_and_follows_the_planned_moves(plant):
+    ctrl = create("mpc-delay-aware", _context(plant, delay_s=0.0))
+    log = run_loop(plant, ctrl, _step_reference(31), LoopParams(duration_s=0.12))
+    plan = ctrl.plan_rad()
+    assert plan.shape == (ctrl.settings.nc_steps, 4)
+    np.testing.assert_array_equal(plan[0], log.command_sent_rad[-1])
+    assert np.abs(np.diff(plan, axis=0)).max() > 0  # it plans moves, not a held command
+
+
+def test_the_drive_speed_limit_bounds_the_moves(plant):
+    ctrl = create("mpc-delay-aware", _context(plant, delay_s=0.0))
+    ref = hold(np.zeros(4), 51)
+    ref[1:] = [15e-3, -15e-3, 15e-3, -15e-3]
+    log = run_loop(plant, ctrl, ref, LoopParams(duration_s=0.5))
+    du = np.abs(np.diff(log.command_sent_rad, axis=0)).max()
+    assert du == pytest.approx(plant.params.max_motor_speed_rad_s * 0.01, rel=1e-9)
