@@ -53,7 +53,8 @@ def test_loop_delay_matches_mujoco_actuator_delay(tmp_path, delay_ms):
     assert int(mujoco.__version__.split(".")[0]) >= 4  # actuator delay is a MuJoCo 4 feature
     dt = Plant().timestep_s
     delayed = Plant(model_path=_delayed_model(tmp_path, delay_ms * 1e-3, dt))
-    assert np.allclose(delayed.model.actuator_delay, delay_ms * 1e-3)
+    assert np.allclose(delayed.model.actuator_delay[:4], delay_ms * 1e-3)  # the servos
+    assert np.allclose(delayed.model.actuator_delay[4:], 0.0)  # the back-EMF terms (drive limits)
     ours = _blocks(Plant(), delay_ms)
     theirs = _blocks(delayed, 0)
     assert np.abs(ours).max() > 1e-3  # the step did happen within the run

@@ -43,7 +43,7 @@ TINY = textwrap.dedent(
 
     [[controllers]]
     label = "mpc-delay-aware"
-    name = "mpc"
+    name = "mpc-delay-aware"
 
     [[controllers]]
     label = "pid-paper"
@@ -54,7 +54,7 @@ TINY = textwrap.dedent(
 
     [[controllers]]
     label = "mpc-delay-aware-cold"
-    name = "mpc"
+    name = "mpc-delay-aware"
     lead_in_s = 0.0
     delays_ms = [50]
     supplementary = true

@@ -4,6 +4,7 @@ through the loop, the known delay refused when not given, the plans it sends."""
 import numpy as np
 import pytest
 
+from controllers.surrogate import plant_model as surrogate_plant_model
 from needlebot.controllers import create
 from needlebot.controllers.base import ControlContext, PlanningController
 from needlebot.controllers.mpc import LinkMPC, MPCConfigError
@@ -13,8 +14,6 @@ from needlebot.link.presets import constant
 from needlebot.loop import LoopParams, run_loop
 from needlebot.plant import Plant
 from needlebot.reference import hold
-
-from controllers.surrogate import plant_model as surrogate_plant_model
 
 
 @pytest.fixture(scope="module")
