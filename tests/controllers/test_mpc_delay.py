@@ -100,3 +100,15 @@ def test_the_drive_speed_limit_bounds_the_moves(plant):
     log = run_loop(plant, ctrl, ref, LoopParams(duration_s=0.5))
     du = np.abs(np.diff(log.command_sent_rad, axis=0)).max()
     assert du == pytest.approx(plant.params.max_motor_speed_rad_s * 0.01, rel=1e-9)
+
+
+def test_a_second_run_learns_again_from_the_prior(plant):
+    ctrl = create("mpc", _context(plant))
+    first = run_loop(
+        plant, ctrl, _step_reference(101), LoopParams(duration_s=1.0, link=constant(120.0))
+    )
+    again = run_loop(
+        plant, ctrl, _step_reference(101), LoopParams(duration_s=1.0, link=constant(60.0))
+    )
+    assert first.stats["delay_model_ms"] == pytest.approx(120.0)
+    assert again.stats["delay_model_ms"] == pytest.approx(60.0)

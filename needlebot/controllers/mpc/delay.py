@@ -7,19 +7,21 @@ for whole numbers of control periods of delay:
 
 - every measurement's :class:`~needlebot.link.packets.LinkEcho` goes into a
   :class:`~needlebot.link.DelayEstimator`;
-- the commands are planned to take effect ``P`` periods after they are sent, ``P`` the uplink
-  delay's ``delay_quantile`` rounded up (``apply_delay_s``; the robot's playout applies a row at
-  that time, or on arrival when the packet is later, at the row its schedule has reached);
-- the prediction runs through the command delay the echoes show (the time a row took effect
-  minus the time it was meant for), starting from ``initial_delay_ms``; the core is switched when
-  that estimate moves by more than three quarters of a period from the core's delay, and the new
-  core takes over the old one's state (the model outputs, the disturbance estimate and the
-  commands sent, which the new delay reads as in flight or applied);
+- the commands are planned to take effect P periods after they are sent, P the uplink delay's
+  ``delay_quantile`` rounded up to a period (``apply_delay_s``: the robot's playout applies a row
+  at that time, or on arrival when the packet is later, at the row its schedule has reached), and
+  the prediction runs through the same P; before the first echoes P comes from
+  ``initial_delay_ms``;
+- the core is switched when P changes: up at once, down at once only on a steady delay (the
+  window's samples within half a period), else once the window has settled, since under jitter
+  the first packets to arrive are the fast ones; the new core takes over the old one's state
+  (the model outputs, the disturbance estimate and the commands sent, which the new delay reads
+  as in flight or applied);
 - a measurement that is older than the control instant (the downlink delay, from the echo's
   timestamps) is compared with the model output of its own instant.
 
 ``"known"`` uses ``context.delay_s`` (required) with the same plans and the same measurement-age
-correction; the delay is then not learned.
+correction; the delay is then not learned. The formulation is in ``docs/controllers.md``.
 """
 
 from __future__ import annotations
@@ -59,8 +61,9 @@ class LinkMPC:
         d0 = resolved_delay_s(context, settings)
         self._core_settings = replace(settings, delay_compensation="known")
         self._cores: dict[int, MPC] = {}
+        self._prior = int(round(d0 / self._ts))
         if self._learn:
-            self._periods = int(round(d0 / self._ts))
+            self._periods = self._prior
             self._max_periods = int(math.floor(settings.max_delay_ms * 1e-3 / self._ts + 1e-9))
             self.core = self._core(self._periods)
             extra = self._max_periods - self._periods
@@ -101,7 +104,15 @@ class LinkMPC:
 
     # ------------------------------------------------------------------ protocol
     def reset(self, measurement: Measurement, u0_rad: np.ndarray) -> None:
-        """Start a run at rest holding ``u0_rad`` (4,) rad."""
+        """Start a run at rest holding ``u0_rad`` (4,) rad (a learned delay starts again from
+        the prior)."""
+        if self._learn:
+            self._periods = self._prior
+            self.core = self._core(self._prior)
+            self.apply_delay_s = self._prior * self._ts
+        self._estimator = DelayEstimator(
+            self._ts, quantile=self.settings.delay_quantile, min_samples=3
+        )
         self.core.reset(measurement, u0_rad)
         u0 = np.asarray(u0_rad, dtype=float).copy()
         depth = max(self._max_periods, self._periods) + 64
