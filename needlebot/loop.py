@@ -201,6 +201,7 @@ def run_loop(
     # the fast path's echo: (seq, sent time, applied time) of the command in force
     force: list[float] = [-1, np.nan, np.nan]
     live = params.live_reference
+    last_echo: LinkEcho | None = None
 
     img = params.imaging
     img_period = max(int(round(img.period_s / params.ts_s)), 1)
@@ -268,8 +269,11 @@ def run_loop(
             got = session.receive(t_k)
             if got is not None:
                 measured, echo = got
+                last_echo = echo
             elif k == 0:
                 measured = enc_now  # the plant at rest, known at the start
+            else:
+                echo = last_echo  # nothing newer arrived: the newest packet's echo again
         else:
             lag = meas_delay_steps + (int(rng.integers(0, jitter_steps + 1)) if jitter_steps else 0)
             if lag == 0:

@@ -40,7 +40,8 @@ class Measurement:
             possibly delayed.
         tip_m: (3,) imaging (CT) measurement of the needle tip (m), or None when no new image.
         link: the robot's echo of the command side carried by the newest measurement packet
-            (:class:`LinkEcho`), or None when the loop has none to give.
+            received so far (:class:`LinkEcho`; the same one again while nothing newer has
+            arrived, with ``blocks_m`` its reading), or None when the loop has none to give.
     """
 
     time_s: float

@@ -197,8 +197,9 @@ class MPC:
 
     def reset_from(self, other: MPC, commands_rad: list[np.ndarray]) -> None:
         """Take over a run from ``other`` (the same model at another delay): its model outputs
-        and disturbance estimate, and the commands sent so far (``commands_rad``, oldest first,
-        each (4,) rad), which this core's delay reads as in flight or applied."""
+        and disturbance estimate, and the commands so far (``commands_rad``, oldest first, each
+        (4,) rad; the last one the previous command), which this core's delay reads as in flight
+        or applied."""
         self._z[:] = 0.0
         past = commands_rad[::-1]  # newest first: u(k-1), u(k-2), ...
         for i in range(4):
@@ -206,7 +207,7 @@ class MPC:
             slots = self._u_slots[i]
             for j, slot in enumerate(slots):
                 self._s[slot] = past[min(j, len(past) - 1)][i]
-        self._u_prev[:] = other._u_prev
+        self._u_prev[:] = past[0]
         self._d[:] = other._d
         self._jw = None
         self._initialised = True

@@ -80,6 +80,8 @@ class LinkMPC:
         self._y_model: deque[np.ndarray] = deque()
         self._pre_xi = np.zeros(0)
         self._blocks = np.zeros(4)
+        self._echo_seq = -1
+        self._last_plan: np.ndarray | None = None
         self._switches = 0
         self._last_u = np.zeros(4)
         self._times: list[float] = []
@@ -97,10 +99,31 @@ class LinkMPC:
         """Hand the run over to the core of ``periods`` delay, with the old core's state."""
         old = self.core
         new = self._core(periods)
-        new.reset_from(old, list(self._history))
+        new.reset_from(old, self._as_applied(periods - self._periods))
         self.core = new
         self._periods = periods
         self._switches += 1
+
+    def _as_applied(self, shift: int) -> list[np.ndarray]:
+        """The commands so far (oldest first) as the new core must read them after a switch by
+        ``shift`` periods: the last one is what will be in force one period before the first
+        command planned with the new delay.
+
+        Without plans sent (the fast path: commands applied on arrival, whatever the delay the
+        controller assumed), the commands were applied at the true delay all along, which the
+        new delay is: the history as it is. With plans sent, the robot's playout applies each at
+        the time planned with the old delay: after a switch up by ``shift`` periods the last
+        plan's rows 1..shift bridge the gap; after a switch down the commands in flight are
+        overtaken by the first new one, so the history is read ``-shift`` periods older.
+        """
+        history = list(self._history)
+        plan = self._last_plan
+        if plan is None or shift == 0:
+            return history
+        if shift > 0:
+            rows = [plan[min(j, len(plan) - 1)] for j in range(1, shift + 1)]
+            return history + rows
+        return history[:shift] if len(history) > -shift else history[:1]
 
     # ------------------------------------------------------------------ protocol
     def reset(self, measurement: Measurement, u0_rad: np.ndarray) -> None:
@@ -113,6 +136,8 @@ class LinkMPC:
         self._estimator = DelayEstimator(
             self._ts, quantile=self.settings.delay_quantile, min_samples=3
         )
+        self._echo_seq = -1
+        self._last_plan = None
         self.core.reset(measurement, u0_rad)
         u0 = np.asarray(u0_rad, dtype=float).copy()
         depth = max(self._max_periods, self._periods) + 64
@@ -128,9 +153,11 @@ class LinkMPC:
         echo = measurement.link
         blocks = measurement.blocks_m
         if echo is not None:
-            self._estimator.observe(echo.received_s, echo)
-            if self._learn:
-                self._update_delay()
+            if echo.seq > self._echo_seq:  # a new packet (the loop repeats the newest one)
+                self._echo_seq = echo.seq
+                self._estimator.observe(echo.received_s, echo)
+                if self._learn:
+                    self._update_delay()
             blocks = self._aged(blocks, measurement.time_s - echo.sent_s)
         core = self.core
         if self.settings.offset_free:
@@ -159,14 +186,17 @@ class LinkMPC:
         if up is None:
             return
         periods = min(max(int(math.ceil(up / self._ts - 1e-6)), 0), self._max_periods)
-        # Up at once (a packet later than planned is only bridged). Down at once only on a
-        # steady delay; under jitter the first packets to arrive are the fast ones, so only
-        # on a settled window (a longer assumed delay is exact under a playout, which applies
-        # each row at its planned time).
+        # Up at once (a packet later than planned is only bridged). Down at once on a steady
+        # delay; under jitter only on a settled window (the first packets to arrive are the
+        # fast ones) and half a period below the next lower delay, so that a quantile
+        # wandering about a period boundary does not switch back and forth (a longer assumed
+        # delay is exact under a playout, which applies each row at its planned time).
         if periods == self._periods:
             return
         est = self._estimator
-        if periods > self._periods or est.settled() or est.uplink_spread_s() < 0.5 * self._ts:
+        steady = est.uplink_spread_s() < 0.5 * self._ts
+        settled_down = est.settled() and up / self._ts <= self._periods - 1.5
+        if periods > self._periods or steady or settled_down:
             self._switch(periods)
             self.apply_delay_s = periods * self._ts
 
@@ -176,7 +206,8 @@ class LinkMPC:
         mode)."""
         core = self.core
         if core.settings.track != "blocks" or core.settings.naive:
-            return self._last_u[None, :]
+            self._last_plan = self._last_u[None, :]
+            return self._last_plan
         z = core._z.copy()
         z[: len(self._pre_xi)] = self._pre_xi
         if not core.settings.offset_free:
@@ -187,6 +218,7 @@ class LinkMPC:
         out = np.empty((nc, 4))
         out[0] = self._last_u
         out[1:] = np.clip(plan.T, core._u_min, core._u_max)
+        self._last_plan = out
         return out
 
     def _all(self) -> list[MPC]:
