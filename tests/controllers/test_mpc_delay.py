@@ -86,8 +86,8 @@ def test_known_delay_without_a_delay_is_refused(plant):
 
 def test_the_plan_starts_with_the_command_and_follows_the_planned_moves(plant):
     ctrl = create("mpc-delay-aware", _context(plant, delay_s=0.0))
-    log = run_loop(plant, ctrl, _step_reference(31), LoopParams(duration_s=0.12))
-    plan = ctrl.plan_rad()
+    log = run_loop(plant, ctrl, _step_reference(31), LoopParams(duration_s=0.12, link=constant()))
+    plan = ctrl._last_plan  # the plan sent with the last command
     assert plan.shape == (ctrl.settings.nc_steps, 4)
     np.testing.assert_array_equal(plan[0], log.command_sent_rad[-1])
     assert np.abs(np.diff(plan, axis=0)).max() > 0  # it plans moves, not a held command

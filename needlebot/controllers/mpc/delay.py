@@ -82,6 +82,7 @@ class LinkMPC:
         self._blocks = np.zeros(4)
         self._echo_seq = -1
         self._last_plan: np.ndarray | None = None
+        self._plans = False
         self._switches = 0
         self._last_u = np.zeros(4)
         self._times: list[float] = []
@@ -138,6 +139,7 @@ class LinkMPC:
         )
         self._echo_seq = -1
         self._last_plan = None
+        self._plans = False
         self.core.reset(measurement, u0_rad)
         u0 = np.asarray(u0_rad, dtype=float).copy()
         depth = max(self._max_periods, self._periods) + 64
@@ -153,21 +155,21 @@ class LinkMPC:
         echo = measurement.link
         blocks = measurement.blocks_m
         if echo is not None:
-            if echo.seq > self._echo_seq:  # a new packet (the loop repeats the newest one)
-                self._echo_seq = echo.seq
+            if self._learn and echo.seq > self._echo_seq:  # a new packet (the loop repeats
+                self._echo_seq = echo.seq  # the newest one while nothing newer arrives)
                 self._estimator.observe(echo.received_s, echo)
-                if self._learn:
-                    self._update_delay()
+                self._update_delay()
             blocks = self._aged(blocks, measurement.time_s - echo.sent_s)
         core = self.core
         if self.settings.offset_free:
             self._y_model.append(core._s[core._y_slot].copy())
-        self._pre_xi = core._xi.copy()
-        self._blocks = np.asarray(blocks, dtype=float)
+        if self._plans:  # only where plans are sent (the link path)
+            self._pre_xi = core._xi.copy()
+            self._blocks = np.asarray(blocks, dtype=float)
         if blocks is not measurement.blocks_m:
             measurement = replace(measurement, blocks_m=blocks)
         u = core.step(measurement, reference_m)
-        self._history.append(u.copy())
+        self._history.append(u)  # a fresh array of the core's
         self._last_u = u
         self._times.append(time.perf_counter() - t0)
         return u
@@ -205,6 +207,10 @@ class LinkMPC:
         planned moves of this step added up, clipped to the travel (one row in tip or naive
         mode)."""
         core = self.core
+        if not self._plans:  # the first call: plans from the next step on
+            self._plans = True
+            self._last_plan = self._last_u[None, :]
+            return self._last_plan
         if core.settings.track != "blocks" or core.settings.naive:
             self._last_plan = self._last_u[None, :]
             return self._last_plan
