@@ -98,6 +98,11 @@ class LoopParams:
     live_reference: bool = False
 
     def __post_init__(self) -> None:
+        if self.link is None and self.playout.playout_delay_ms != 0:
+            raise UserError(
+                f"playout.playout_delay_ms = {self.playout.playout_delay_ms} needs a link "
+                "(LoopParams.link); without one the commands are applied on arrival"
+            )
         if self.link is not None:
             for name in ("command_delay_ms", "measurement_delay_ms", "measurement_jitter_ms"):
                 if getattr(self, name) != 0:

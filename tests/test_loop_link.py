@@ -134,6 +134,8 @@ def test_a_link_and_a_command_delay_are_refused_together():
         LoopParams(command_delay_ms=50, link=constant(50.0))
     with pytest.raises(UserError, match="measurement_delay_ms"):
         LoopParams(measurement_delay_ms=10, link=constant(50.0))
+    with pytest.raises(UserError, match="playout_delay_ms"):
+        LoopParams(playout=PlayoutParams(mode="playout", playout_delay_ms=100.0))
 
 
 class Recorder(Ramp):
