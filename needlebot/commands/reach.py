@@ -237,6 +237,13 @@ def run(args: argparse.Namespace) -> int:
         print(
             f"blocks  ({', '.join(f'{v * 1e3:.3f}' for v in out['q_m'])}) mm (x_a, y_a, x_b, y_b)"
         )
+        link_out = out["link"]
+        learned = out["delay_estimate_ms"]
+        print(
+            f"link    {link_out.get('commands_lost', 0):g} of "
+            f"{link_out.get('commands_sent', 0):g} command packets lost"
+            + (f"; the controller learned a {learned:g} ms delay" if learned is not None else "")
+        )
         if out["stopped_early"]:
             print(f"note: the run stopped early: {out['stopped_early']}")
         if args.video is not None:
