@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from needlebot.controllers import registry
+from needlebot.controllers.mpc.settings import motor_speed_bound_rad_s
 from needlebot.experiment import (
     Case,
     ControllerSpec,
@@ -25,6 +26,7 @@ from needlebot.experiment import (
 )
 from needlebot.experiment.modelstore import CACHE_ENV, cache_dir
 from needlebot.kinematics import Geometry
+from needlebot.link import ChannelParams, LinkParams
 from needlebot.loop import LoopParams, run_loop
 from needlebot.plant import SensorParams
 from needlebot.reference import hold
@@ -107,6 +109,26 @@ def test_mpc_reaches_targets_through_250_ms_of_delay(model):
     assert np.abs(log.tip_m[-1] - log.tip_m[0]).max() > 3e-3
 
 
+@pytest.mark.parametrize(
+    "delay_ms,jitter_ms,loss,seed",
+    [(300.0, 60.0, 0.05, 15), (250.0, 50.0, 0.01, 16), (150.0, 30.0, 0.05, 17)],
+)
+def test_mpc_reaches_over_jittery_lossy_links_with_the_tissue_force(
+    delay_ms, jitter_ms, loss, seed, model
+):
+    """The default MPC, not told the delay, over a jittery lossy link, the drive limits and the
+    tissue force on (the defaults)."""
+    targets = workspace_targets_mm(2, seed=seed)
+    up = ChannelParams(delay_ms=delay_ms, jitter="uniform", jitter_ms=jitter_ms, loss=loss)
+    cfg = reach_config("mpc", 2.5, targets)
+    cfg = dataclasses.replace(cfg, loop=LoopParams(duration_s=2.5, link=LinkParams(uplink=up)))
+    assert cfg.plant.drive_limits and cfg.plant.tissue.axial_peak_n > 0
+    assert cfg.plant.tissue.start_s + cfg.plant.tissue.rise_s < 2.5  # the force acts in the run
+    assert_reaches(cfg, "mpc", 0.0, targets, model)
+    _, log = run_case(cfg, Case("mpc", 0.0, targets[0]), model)
+    assert log.stats["delay_model_ms"] >= delay_ms  # learned: at least the base delay
+
+
 @pytest.mark.parametrize("delay_ms", [120, 37])
 def test_applied_command_is_the_sent_command_shifted_by_the_delay(delay_ms, model):
     target = workspace_targets_mm(1, seed=13)[0]
@@ -177,7 +199,7 @@ def test_mpc_u_bounds_hold_against_a_reference_beyond_travel(model):
     ctrl = registry.create("mpc", ctx)
     beyond = np.array([1.2, -1.2, 1.2, -1.2]) * cfg.geometry.q_max
     log = run_loop(plant, ctrl, hold(beyond, 101), LoopParams(duration_s=1.0), q0_m=np.zeros(4))
-    _bounds_check(cfg, log, ctrl.settings.max_motor_speed_rad_s)
+    _bounds_check(cfg, log, motor_speed_bound_rad_s(ctx, ctrl.settings))
     u_min, u_max = plant.u_limits_rad()
     limit = np.where(beyond > 0, u_max, u_min)
     # the commands end on the limit, and the blocks at the end of their travel

@@ -24,19 +24,21 @@ def _step_speeds(params: PlantParams, step_m: float = 0.015, n: int = 500) -> np
 
 
 def test_speed_limit_caps_the_carriage_near_the_no_load_speed():
-    p = PlantParams(drive_limits=True)
-    cap = p.drive.no_load_speed_rad_s * p.m_per_rad  # 1500 rpm * 2 mm = 50 mm/s
+    p = PlantParams()  # the limits are on by default
+    assert p.drive_limits
+    cap = p.drive.no_load_speed_rad_s * p.m_per_rad  # 3000 rpm * 2 mm = 100 mm/s
     v = _step_speeds(p)
-    cruise = v[50:200]  # the 15 mm step cruises for ~300 ms
+    cruise = v[40:110]  # the 15 mm step cruises for ~150 ms
     assert np.all(cruise < cap)
     assert np.all(cruise > 0.95 * cap)  # friction and damping take a little of the torque
-    assert _step_speeds(PlantParams()).max() > 10 * cap  # without the limit: a linear servo
+    # without the limit: a linear servo
+    assert _step_speeds(PlantParams(drive_limits=False)).max() > 5 * cap
 
 
 def test_unsaturated_servo_is_unchanged_by_the_back_emf_term():
     # a step small enough to stay below the torque limit: same response with and without the
     # torque-speed curve (the servo compensates the back-EMF below saturation)
-    base = PlantParams(screw_friction_n=0.0)
+    base = PlantParams(screw_friction_n=0.0, drive_limits=False)
     limited = PlantParams(
         screw_friction_n=0.0,
         drive_limits=True,
@@ -63,7 +65,7 @@ def _lost_motion_m(backlash_m: float) -> float:
     return offsets[0] - offsets[1]
 
 
-@pytest.mark.parametrize("backlash_m", [10e-6, 100e-6])
+@pytest.mark.parametrize("backlash_m", [DriveParams().backlash_m, 10e-6, 100e-6])
 def test_backlash_gives_a_dead_band_of_the_set_width_on_reversal(backlash_m):
     assert _lost_motion_m(backlash_m) == pytest.approx(backlash_m, rel=0.05)
 
@@ -98,7 +100,7 @@ def test_self_locking_screw_holds_a_load_that_backdrives_an_efficient_one():
 
 def test_self_locking_costs_the_motor_the_efficiency_friction():
     # the static torque left at the end of a move is at most the friction torque at the nut
-    d = DriveParams()
+    d = DriveParams(screw_efficiency=0.35)  # the trapezoidal option
     p = PlantParams(drive_limits=True, drive=d)
     plant = Plant(p)
     plant.set_command(np.array([1e-3, 0, 0, 0]) / plant.m_per_rad)
@@ -109,11 +111,11 @@ def test_self_locking_costs_the_motor_the_efficiency_friction():
 
 
 def test_model_structure_with_drive_limits():
-    plant = Plant(PlantParams(drive_limits=True))
+    plant = Plant(PlantParams())  # the limits are on by default
     m = plant.model
     assert m.nu == 8 and m.ntendon == 4
     assert m.jnt_actfrclimited[m.joint("rotor_x_a").id]
-    np.testing.assert_allclose(m.tendon_range[m.tendon("gap_y_b").id], [-5e-6, 5e-6])
+    np.testing.assert_allclose(m.tendon_range[m.tendon("gap_y_b").id], [-2.5e-6, 2.5e-6])
     assert mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "nut_x_b") >= 0
 
 
@@ -135,3 +137,17 @@ def test_bad_drive_parameters_name_the_field(kwargs, field):
 def test_a_speed_limit_the_integrator_cannot_carry_is_refused():
     with pytest.raises(UserError, match="motor_no_load_speed_rpm"):
         PlantParams(drive_limits=True, drive=DriveParams(motor_no_load_speed_rpm=500.0))
+
+
+def test_default_screw_is_a_backdrivable_ball_screw_with_the_trapezoidal_option():
+    d = DriveParams()
+    assert not d.self_locking and d.screw_friction_n < 1.0  # eta 0.9: 0.56 N at 5 N
+    assert DriveParams(screw_efficiency=0.35).self_locking
+
+
+def test_controllers_are_told_the_drive_speed_limit():
+    p = PlantParams()
+    assert p.max_motor_speed_rad_s == pytest.approx(
+        p.drive.usable_speed_fraction * p.drive.no_load_speed_rad_s
+    )
+    assert PlantParams(drive_limits=False).max_motor_speed_rad_s is None

@@ -20,18 +20,7 @@ from needlebot.experiment.run import LOCK_FILE, locked
 PAPER_PLUGIN = "zz-paper-formulation"
 
 
-def _known_delay_setting() -> str:
-    """The MPC setting that makes it use the delay it is told: with delay modes
-    (``delay_compensation = "learned" | "known" | "off"``) "known"; before them, its default."""
-    from needlebot.controllers.mpc.settings import MPCSettings
-
-    if isinstance(MPCSettings().delay_compensation, str):
-        return 'settings = { delay_compensation = "known" }'
-    return ""
-
-
-KNOWN = _known_delay_setting()
-
+KNOWN = 'settings = { delay_compensation = "known" }'
 TINY = textwrap.dedent(
     """
     name = "tiny"

@@ -7,7 +7,6 @@ it is a frozen dataclass, pickled to the worker processes and hashed for the res
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -39,13 +38,6 @@ from needlebot.plant import Plant, PlantParams, SensorParams
 from needlebot.reference import check_reference, hold, paper_sines, sample_times
 
 Observer = Callable[[Plant, int, float], None]
-
-#: Whether this build's controllers can be left without the delay (``ControlContext.delay_s``
-#: may be None: they learn it from the link). On a build where they cannot, a case whose
-#: controller is not told the delay gets it anyway, as before the link existed.
-UNKNOWN_DELAY_SUPPORTED = "None" in str(
-    next(f.type for f in dataclasses.fields(ControlContext) if f.name == "delay_s")
-)
 
 
 @dataclass(frozen=True)
@@ -110,11 +102,9 @@ class CaseSetup:
 
     @property
     def known_delay_ms(self) -> float | None:
-        """The delay the controller is told (``delay_known``), or None (see
-        :data:`UNKNOWN_DELAY_SUPPORTED`)."""
-        if self.controller.delay_known or not UNKNOWN_DELAY_SUPPORTED:
-            return self.case.delay_ms
-        return None
+        """The delay the controller is told (``delay_known``), or None: it learns the delay from
+        the link."""
+        return self.case.delay_ms if self.controller.delay_known else None
 
 
 def case_setup(
@@ -167,6 +157,7 @@ def make_context(
         delay_s=None if delay_ms is None else delay_ms * 1e-3,  # type: ignore[arg-type]
         u_min_rad=u_min,
         u_max_rad=u_max,
+        max_motor_speed_rad_s=plant.params.max_motor_speed_rad_s,
     )
 
 

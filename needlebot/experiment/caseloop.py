@@ -52,11 +52,6 @@ def check_loop(loop: LoopParams) -> None:
             )
 
 
-def loop_fields() -> frozenset[str]:
-    """The fields this build's :class:`LoopParams` has."""
-    return frozenset(f.name for f in dataclasses.fields(LoopParams))
-
-
 def case_loop(
     loop: LoopParams,
     delay_ms: float,
@@ -67,20 +62,15 @@ def case_loop(
 ) -> LoopParams:
     """The :class:`LoopParams` of one case: its constant delay or its link (a scenario's, else
     the loop's own; then no constant delay), its seed, the controller's lead-in when it has one
-    (``lead_in_s >= 0``) and the live reference. A link or a live reference on a loop without
-    those fields is refused."""
-    over_link = link is not None or getattr(loop, "link", None) is not None
+    (``lead_in_s >= 0``) and the live reference."""
+    over_link = link is not None or loop.link is not None
     changes: dict[str, Any] = {"command_delay_ms": 0.0 if over_link else delay_ms, "seed": seed}
     if lead_in_s >= 0:
         changes["lead_in_s"] = lead_in_s
-    for key, value in (("link", link), ("live_reference", live_reference)):
-        if value:
-            if key not in loop_fields():
-                raise UserError(
-                    f"{key}: this build's loop has no LoopParams.{key} (the remote link in the "
-                    "loop is not installed), so the case cannot run as asked"
-                )
-            changes[key] = value
+    if link is not None:
+        changes["link"] = link
+    if live_reference:
+        changes["live_reference"] = True
     try:
         return dataclasses.replace(loop, **changes)
     except ValueError as exc:

@@ -20,7 +20,7 @@ from collections import deque
 import numpy as np
 
 from needlebot.errors import UserError
-from needlebot.link.packets import MeasurementPacket
+from needlebot.link.packets import LinkEcho, MeasurementPacket
 
 #: Samples added between recomputations of a window's quantile (the delays change slowly; the
 #: partial sort is most of the estimator's cost).
@@ -48,6 +48,12 @@ class _Window:
     @property
     def count(self) -> int:
         return self._n
+
+    def spread(self) -> float:
+        if self._n == 0:
+            return math.inf
+        data = self._buf[: self._n]
+        return float(data.max() - data.min())
 
     def quantile(self) -> float:
         if self._cache is None or self._stale >= _REFRESH:
@@ -88,7 +94,7 @@ class DelayEstimator:
         self._in_force = (-1, -1)
         self.newest_seq = -1
 
-    def observe(self, arrival_s: float, packet: MeasurementPacket) -> bool:
+    def observe(self, arrival_s: float, packet: MeasurementPacket | LinkEcho) -> bool:
         """Take the samples of a measurement packet that arrived at ``arrival_s`` (s). Returns
         whether it is the newest measurement so far (an older one arrived out of order)."""
         self._down.add(arrival_s - packet.sent_s)
@@ -107,6 +113,14 @@ class DelayEstimator:
 
     def _get(self, window: _Window) -> float | None:
         return window.quantile() if window.count >= self.min_samples else None
+
+    def settled(self, fraction: float = 0.25) -> bool:
+        """Whether the uplink window holds at least ``fraction`` of its size in samples."""
+        return self._up.count >= fraction * len(self._up._buf)
+
+    def uplink_spread_s(self) -> float:
+        """Range (max - min) of the uplink window's samples (s; inf before the first)."""
+        return self._up.spread()
 
     def uplink_s(self) -> float | None:
         """Uplink (command) one-way delay estimate (s), None until enough samples."""

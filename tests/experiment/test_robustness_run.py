@@ -8,7 +8,6 @@ import numpy as np
 import pytest
 
 from needlebot.experiment import load_experiment, run_experiment
-from needlebot.experiment.caseloop import loop_fields
 
 TINY = textwrap.dedent(
     """
@@ -46,10 +45,8 @@ TINY = textwrap.dedent(
     """
 )
 
+
 #: The contract's link in the loop; without it the scenario study cannot run.
-HAS_LINK = {"link", "live_reference"} <= loop_fields()
-
-
 def run(tmp_path, text):
     path = tmp_path / "exp.toml"
     path.write_text(text)
@@ -84,7 +81,6 @@ def test_seeds_and_mismatch_give_a_summary_with_spread(tmp_path):
     assert (out / "robustness_ya_std.png").stat().st_size > 1000
 
 
-@pytest.mark.skipif(not HAS_LINK, reason="needs the link in the loop (LoopParams.link)")
 def test_scenarios_and_the_delay_unknown_mpc_run_over_the_link(tmp_path):
     text = TINY.replace(
         "[[controllers]]",
@@ -104,7 +100,6 @@ def test_scenarios_and_the_delay_unknown_mpc_run_over_the_link(tmp_path):
     assert "## Over an uncertain link" in (out / "table1.md").read_text()
 
 
-@pytest.mark.skipif(not HAS_LINK, reason="needs the link in the loop (LoopParams.link)")
 def test_a_scenario_only_study_reports_without_the_paper_figures(tmp_path):
     text = (
         TINY.replace("delays_ms = [50]", "delays_ms = []")

@@ -10,12 +10,11 @@ from needlebot.config import ConfigError
 from needlebot.errors import UserError
 from needlebot.experiment import cases, load_experiment, run_experiment
 from needlebot.experiment.assemble import (
-    UNKNOWN_DELAY_SUPPORTED,
     case_setup,
     make_context,
     make_plant,
 )
-from needlebot.experiment.caseloop import case_loop, loop_fields
+from needlebot.experiment.caseloop import case_loop
 from needlebot.link import preset
 from needlebot.loop import LoopParams
 
@@ -124,9 +123,6 @@ def test_mismatch_is_drawn_per_seed_within_the_spread_and_the_same_for_every_con
     assert cfg.plant.screw_friction_n == 3.0  # the nominal plant (identification) untouched
 
 
-@pytest.mark.skipif(
-    not UNKNOWN_DELAY_SUPPORTED, reason="needs ControlContext.delay_s = None (the delay learned)"
-)
 def test_the_delay_is_given_only_to_a_controller_that_declares_it_known(tmp_path):
     cfg = load_experiment(write(tmp_path))
     known = case_setup(cfg, cases(cfg)[0])
@@ -138,16 +134,10 @@ def test_the_delay_is_given_only_to_a_controller_that_declares_it_known(tmp_path
 
 
 def test_a_case_loop_carries_its_link_and_live_reference():
-    """Needs the link in the loop (``LoopParams.link``, ``live_reference``); a build without
-    them refuses such a case instead of running it without."""
     link = preset("jittery-250")
-    if {"link", "live_reference"} <= loop_fields():
-        p = case_loop(LoopParams(), 250.0, 7, 0.5, link, True)
-        assert (p.link, p.live_reference, p.command_delay_ms, p.seed) == (link, True, 0.0, 7)
-        assert case_loop(LoopParams(), 50.0, 7).link is None
-    else:
-        with pytest.raises(UserError, match="LoopParams.link"):
-            case_loop(LoopParams(), 250.0, 7, 0.5, link)
+    p = case_loop(LoopParams(), 250.0, 7, 0.5, link, True)
+    assert (p.link, p.live_reference, p.command_delay_ms, p.seed) == (link, True, 0.0, 7)
+    assert case_loop(LoopParams(), 50.0, 7).link is None
     assert case_loop(LoopParams(), 50.0, 7).command_delay_ms == 50.0
 
 
@@ -197,17 +187,8 @@ def test_a_video_of_a_scenario_case_is_refused_before_anything_is_written(tmp_pa
     assert not out.exists()
 
 
-def _mpc_takes_a_delay_mode() -> bool:
-    from needlebot.controllers.mpc.settings import MPCSettings
-
-    return isinstance(MPCSettings().delay_compensation, str)
-
-
 @pytest.mark.parametrize("name", ["telesurgery", "step_reach", "paper_table1"])
 def test_the_shipped_experiments_load(name):
-    """paper_table1 needs the MPC's delay modes (``delay_compensation = "known"``)."""
-    if name == "paper_table1" and not _mpc_takes_a_delay_mode():
-        pytest.skip("needs MPCSettings.delay_compensation = 'learned' | 'known' | 'off'")
     from needlebot.resources import experiment_file
 
     cfg = load_experiment(experiment_file(name))
