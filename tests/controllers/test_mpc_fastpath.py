@@ -23,10 +23,10 @@ from needlebot.controllers.mpc.fastpath import FastPath
 )
 def test_fast_path_gives_the_controllers_own_commands(settings):
     model = plant_model(poles=(0.6, 0.3))
-    fast = create("mpc", context(model, delay_s=0.05), **settings)
-    plain = create("mpc", context(model, delay_s=0.05), **settings)
-    assert fast._fast is not None
-    plain._fast = None  # the step as it was written first: K z, the bound test, A s + B u
+    fast = create("mpc-delay-aware", context(model, delay_s=0.05), **settings)
+    plain = create("mpc-delay-aware", context(model, delay_s=0.05), **settings)
+    assert _core(fast)._fast is not None
+    _core(plain)._fast = None  # the step as first written: K z, the bound test, A s + B u
     _, u_fast = run(fast, model, sines, 300, delay_steps=5, dist=np.full(4, 1e-4), noise=1e-6)
     _, u_plain = run(plain, model, sines, 300, delay_steps=5, dist=np.full(4, 1e-4), noise=1e-6)
     assert np.abs(u_fast - u_plain).max() <= 1e-9 * max(1.0, np.abs(u_plain).max())
@@ -35,5 +35,10 @@ def test_fast_path_gives_the_controllers_own_commands(settings):
 
 @pytest.mark.parametrize("settings", [{"track": "tip"}, {"naive": True}, {"fast_path": False}])
 def test_no_fast_path_where_it_does_not_apply(settings):
-    ctrl = create("mpc", context(plant_model()), **settings)
+    ctrl = _core(create("mpc-delay-aware", context(plant_model(), delay_s=0.0), **settings))
     assert ctrl._fast is None and FastPath.build(ctrl) is None
+
+
+def _core(ctrl):
+    """The fixed-delay MPC that does the work (a delay-aware MPC wraps one per delay)."""
+    return getattr(ctrl, "core", ctrl)
