@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from controllers.surrogate import context, plant_model, run, sines
+from controllers.surrogate import LinearPlant, context, plant_model, run, sines
 from needlebot.controllers import create
 from needlebot.controllers.mpc.fastpath import FastPath
 
@@ -42,3 +42,28 @@ def test_no_fast_path_where_it_does_not_apply(settings):
 def _core(ctrl):
     """The fixed-delay MPC that does the work (a delay-aware MPC wraps one per delay)."""
     return getattr(ctrl, "core", ctrl)
+
+
+def test_the_plan_sent_over_the_link_is_the_same_with_the_fast_path():
+    """The delay-aware MPC sends its planned commands with each packet; they are computed from
+    the core's buffer after the step, so the fast path must leave the tracked reference there as
+    the controller's own step does."""
+    from needlebot.controllers.base import Measurement
+
+    model = plant_model(poles=(0.6, 0.3))
+    fast = create("mpc-delay-aware", context(model, delay_s=0.05))
+    plain = create("mpc-delay-aware", context(model, delay_s=0.05))
+    _core(plain)._fast = None
+    plans = []
+    for ctrl in (fast, plain):
+        p = LinearPlant(model, delay_steps=5)
+        ctrl.reset(Measurement(0.0, p.output()), np.zeros(4))
+        rows = []
+        for k in range(200):
+            ref = np.array([sines((k + i) * 0.01) for i in range(ctrl.preview_steps)])
+            u = ctrl.step(Measurement(k * 0.01, p.output()), ref)
+            rows.append(ctrl.plan_rad().copy())
+            p.apply(u)
+        plans.append(np.array(rows[1:]))  # the first call only starts the plans
+    assert _core(fast).stats()["constrained_steps"] < 200  # the fast path took steps
+    assert np.abs(plans[0] - plans[1]).max() <= 1e-9 * np.abs(plans[1]).max()

@@ -128,7 +128,7 @@ class FastPath:
         self._z = mpc._z
         self._z_part = self._w_ext[:nz]
         self._y_part = self._w_ext[nz : nz + 4]
-        self._r_part = self._w_ext[nz - len(self._ref_idx) : nz]
+        self._r_g = mpc._r_g
         self._w_flat = self._w.reshape(-1)
         self._out_flat = self._out.reshape(-1)
 
@@ -148,9 +148,11 @@ class FastPath:
         """One unconstrained step for measured blocks ``y_m`` (4,) m and the reference
         ``ref_flat`` (the preview rows, flattened); True when it was taken."""
         # array methods and prebuilt views: this runs every control period on small arrays
+        # the tracked reference rows go into the controller's own buffer (its r_g, a view of
+        # z), so that what reads z after the step (the plan a delay-aware MPC sends) sees them
+        ref_flat.take(self._ref_idx, out=self._r_g)
         self._z_part[:] = self._z
         self._y_part[:] = y_m
-        ref_flat.take(self._ref_idx, out=self._r_part)
         self._w_ext.take(self._w_idx, out=self._w_flat)
         np.matmul(self._blocks, self._w, out=self._out)
         chk = self._check
