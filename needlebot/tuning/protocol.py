@@ -30,11 +30,15 @@ from needlebot.experiment.assemble import CaseSetup, build_controller, make_plan
 from needlebot.experiment.modelstore import cached_model
 from needlebot.experiment.result import CaseResult
 from needlebot.experiment.spec import Case, ControllerSpec, ExperimentConfig, VideoSpec, cases
+from needlebot.experiment.variation import MismatchSpec
 
 #: Label of the one controller slot of the experiment config behind a protocol.
 SLOT = "tuned"
 #: Experiment keys that are not part of a protocol (the tuning file says them elsewhere).
 _NOT_PROTOCOL = ("name", "description", "controllers", "video", "jobs", "authors_reference")
+#: Experiment keys a tuning protocol does not take: its cases are constant delays x seeds on the
+#: nominal plant (``seeds`` is the protocol's own list).
+_NOT_TUNED_OVER = ("scenarios", "mismatch")
 
 
 class SettingsRefusedError(UserError):
@@ -99,6 +103,14 @@ def load_protocol(
             line = (lines or {}).get(f"{prefix}.{key}")
             where = f"{source}:{line}" if line else source
             raise UserError(f"{where}: '{prefix}.{key}' is not part of a tuning protocol")
+    for key in _NOT_TUNED_OVER:
+        if key in data:
+            line = (lines or {}).get(f"{prefix}.{key}")
+            where = f"{source}:{line}" if line else source
+            raise UserError(
+                f"{where}: '{prefix}.{key}' is not supported in a tuning protocol (its cases are "
+                "the constant delays_ms x seeds on the nominal plant)"
+            )
     raw_seeds = data.pop("seeds", None)
     try:
         config = build(
@@ -119,12 +131,16 @@ def experiment_protocol(
     cfg: ExperimentConfig, delays_ms: Sequence[float], seeds: Sequence[int]
 ) -> Protocol:
     """The protocol of an experiment's own plant, loop and reference at ``delays_ms`` (ms) and
-    noise ``seeds`` (the experiment's controllers and video are not part of it)."""
+    noise ``seeds``, on the nominal plant (the experiment's controllers, link scenarios, run
+    seeds, plant mismatch and video are not part of it)."""
     config = replace(
         cfg,
         name="tuning",
         controllers=(ControllerSpec(label=SLOT),),
         delays_ms=tuple(float(d) for d in delays_ms),
+        seeds=(),
+        scenarios=(),
+        mismatch=MismatchSpec(),
         video=VideoSpec(enabled=False),
     )
     return Protocol(config, _check_seeds(list(seeds), "tune.seeds"))

@@ -115,3 +115,31 @@ def test_bad_tuning_tables_are_refused(tmp_path):
     assert "tuning.delays_ms = [-5.0]" in _refused(
         tmp_path, text.replace("delays_ms = [0, 50], seed", "delays_ms = [-5], seed")
     )
+
+
+def test_the_tuning_protocol_is_its_delays_at_the_experiment_seed_on_the_nominal_plant(
+    tmp_path: Path,
+) -> None:
+    """An experiment's run seeds, link scenarios and plant mismatch are not part of the study
+    that tunes one of its controllers: each tuning delay is one case, at the experiment's
+    seed."""
+    from needlebot.tuning.protocol import experiment_protocol, protocol_cases
+
+    text = EXPERIMENT.format(trials=2).replace(
+        "delays_ms = [0, 50]\n", "delays_ms = [0, 50]\nseeds = [3, 4, 5]\n", 1
+    )
+    text += textwrap.dedent(
+        """
+        [mismatch]
+        parameters = ["screw_friction_n"]
+        [[scenarios]]
+        name = "far"
+        preset = "jittery-250"
+        """
+    )
+    path = tmp_path / "e.toml"
+    path.write_text(text)
+    cfg = load_experiment(path)
+    protocol = experiment_protocol(cfg, [0.0, 50.0], [cfg.seed])
+    assert [c.key for c in protocol_cases(protocol)] == ["0ms_seed2", "50ms_seed2"]
+    assert protocol.config.mismatch.parameters == () and protocol.config.scenarios == ()
