@@ -154,16 +154,20 @@ def table1_markdown(
         "Cold-start floor: the std if the block stood still up to t = TD (the first command acts",
         "at TD) and tracked the reference exactly afterwards; no controller without a lead-in",
         "can go below it.",
-        "",
-        "## The paper's protocol: no lead-in, the delay known (as the authors' was)",
-        "",
-        f"Paper = the value printed in the paper; {source} Ratio = our mean / paper.",
-        "",
-        "| case | seeds | ours, std (cm) | cold-start floor (cm) | tip RMS (mm) | paper case "
-        "| paper (cm) | authors' data (cm) | ours / paper |",
-        "|---|---|---|---|---|---|---|---|---|",
     ]
-    for t in (t for t in rows if t["protocol"] == "paper"):
+    paper_rows = [t for t in rows if t["protocol"] == "paper"]
+    if paper_rows:
+        lines += [
+            "",
+            "## The paper's protocol: no lead-in, the delay known (as the authors' was)",
+            "",
+            f"Paper = the value printed in the paper; {source} Ratio = our mean / paper.",
+            "",
+            "| case | seeds | ours, std (cm) | cold-start floor (cm) | tip RMS (mm) | paper case "
+            "| paper (cm) | authors' data (cm) | ours / paper |",
+            "|---|---|---|---|---|---|---|---|---|",
+        ]
+    for t in paper_rows:
         lines.append(
             f"| {t['case']} | {t['seeds']} | {mean_sd_text(t['std_cm'])} | {_f(t['floor_cm'])} "
             f"| {mean_sd_text(t['tip_rms_mm'], '.3f')} | {t['paper_case'] or '—'} "
