@@ -12,7 +12,8 @@
 #                                     (default /var/cache/needlebot-debootstrap)
 #        NEEDLEBOT_SHARED             the shared/ folder to copy beside the clone (default
 #                                     /work/shared; skipped when absent)
-#        NEEDLEBOT_DEBIAN_MIRROR      debootstrap's mirror (default http://deb.debian.org/debian)
+#        NEEDLEBOT_DEBIAN_MIRROR      debootstrap's mirror (default: the one the host's apt
+#                                     sources use for the suite)
 #        KEEP=1                       keep the root afterwards (its path is printed)
 # Needs root (debootstrap, chroot, mount). Each run unpacks a fresh copy of the cached bare root.
 set -euo pipefail
@@ -21,7 +22,30 @@ REPO="$(cd "$(dirname "$0")/.." && git rev-parse --show-toplevel)"
 REF="${1:-HEAD}"
 CACHE="${NEEDLEBOT_DEBOOTSTRAP_CACHE:-/var/cache/needlebot-debootstrap}"
 SHARED="${NEEDLEBOT_SHARED:-/work/shared}"
-MIRROR="${NEEDLEBOT_DEBIAN_MIRROR:-http://deb.debian.org/debian}"
+# The archive the host's apt sources use for $SUITE (deb822 .sources files, then sources.list).
+host_mirror() {
+  local f uri
+  for f in /etc/apt/sources.list.d/*.sources; do
+    [ -f "$f" ] || continue
+    uri=$(awk -v s="$SUITE" 'BEGIN { RS = "" }
+      $0 ~ ("Suites:[^\n]*[ \t]" s "([ \t\n]|$)") || $0 ~ ("Suites:" s "([ \t\n]|$)") {
+        if (match($0, /URIs:[ \t]*[^ \t\n]+/)) {
+          u = substr($0, RSTART, RLENGTH); sub(/URIs:[ \t]*/, "", u); print u; exit
+        }
+      }' "$f")
+    if [ -n "$uri" ]; then
+      echo "$uri"
+      return
+    fi
+  done
+  [ -f /etc/apt/sources.list ] &&
+    sed -E 's/\[[^]]*\]//' /etc/apt/sources.list | awk -v s="$SUITE" '$1 == "deb" && $3 == s { print $2; exit }'
+}
+MIRROR="${NEEDLEBOT_DEBIAN_MIRROR:-$(host_mirror)}"
+if [ -z "$MIRROR" ]; then
+  echo "check-fresh-debian: no apt source for $SUITE on this host; set NEEDLEBOT_DEBIAN_MIRROR" >&2
+  exit 2
+fi
 SUITE=bookworm
 INCLUDE=python3,git,curl,ca-certificates
 TARBALL="$CACHE/$SUITE-minbase-${INCLUDE//,/-}.tar"
