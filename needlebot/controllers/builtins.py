@@ -10,8 +10,8 @@ from needlebot.controllers import mpc, open_loop, pid
 from needlebot.controllers.base import ControlContext, Controller
 from needlebot.controllers.registry import SearchParam, register
 
-#: PID tuning's default space: the gains the coordinate search of ``tune_pid`` reaches from the
-#: preset within its evaluation budget, on a log scale.
+#: PID tuning's default space (an experiment's ``tune = true``, ``needlebot tune``): proportional
+#: and integral gains on a log scale, wide enough around the preset not to clip a study.
 PID_SEARCH_SPACE: dict[str, SearchParam] = {
     "kp": SearchParam(low=0.01, high=10.0, log=True),
     "ki": SearchParam(low=0.1, high=200.0, log=True),
