@@ -22,6 +22,8 @@ REPO="$(cd "$(dirname "$0")/.." && git rev-parse --show-toplevel)"
 REF="${1:-HEAD}"
 CACHE="${NEEDLEBOT_DEBOOTSTRAP_CACHE:-/var/cache/needlebot-debootstrap}"
 SHARED="${NEEDLEBOT_SHARED:-/work/shared}"
+SUITE=bookworm
+INCLUDE=python3,git,curl,ca-certificates
 # The archive the host's apt sources use for $SUITE (deb822 .sources files, then sources.list).
 host_mirror() {
   local f uri
@@ -46,8 +48,6 @@ if [ -z "$MIRROR" ]; then
   echo "check-fresh-debian: no apt source for $SUITE on this host; set NEEDLEBOT_DEBIAN_MIRROR" >&2
   exit 2
 fi
-SUITE=bookworm
-INCLUDE=python3,git,curl,ca-certificates
 TARBALL="$CACHE/$SUITE-minbase-${INCLUDE//,/-}.tar"
 
 if [ "$(id -u)" -ne 0 ]; then
