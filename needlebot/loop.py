@@ -218,7 +218,7 @@ def run_loop(
         while pending and pending[0][0] <= step:
             _, applied, seq, sent = pending.popleft()
             force[0], force[1], force[2] = seq, sent, t_origin + step * dt
-            plant.set_command(applied)
+            plant.set_checked_command(applied)  # checked when the controller returned it
             change_steps.append(step)
             change_values.append(applied)
         return applied
@@ -234,16 +234,20 @@ def run_loop(
     keep_instants = meas_delay_steps > 0 and not fine_history
     enc_at_instants = np.empty((n, 4))
     u_absurd = ABSURD_COMMAND_FACTOR * float(np.max(np.abs(plant.u_limits_rad())))
+    u_absurd_sq = u_absurd * u_absurd
     last_good = plant.blocks_m()
     bad = {"total": 0, "consecutive": 0}
     isfinite = np.isfinite
+    inf = np.inf
     perf_counter = time.perf_counter
     wall0 = perf_counter()
     step = 0
     for k in range(n):
         t_k = (k - n_lead) * ts_s
         enc_now, blocks, tip_true = plant.sample()
-        if not isfinite(enc_now).all():  # non-finite blocks make the encoders non-finite too
+        # |enc|^2 < inf is a cheap test of the common case (every reading finite); the exact
+        # test runs only when it fails. Non-finite blocks make the encoders non-finite too.
+        if not enc_now.dot(enc_now) < inf and not isfinite(enc_now).all():
             if not isfinite(blocks).all():
                 raise LoopError(
                     f"physics diverged at t = {t_k:.3f} s (non-finite block positions)",
@@ -300,7 +304,7 @@ def run_loop(
                 img_queue.append((k + img_delay, noisy))
             while img_queue and img_queue[0][0] <= k:
                 tip_meas = img_queue.popleft()[1]
-        meas = Measurement(time_s=t_k, blocks_m=measured.copy(), tip_m=tip_meas, link=echo)
+        meas = Measurement(t_k, measured.copy(), tip_meas, echo)
         log_meas[k] = measured
         log_blocks[k] = blocks
         log_tip[k] = tip_true
@@ -325,8 +329,9 @@ def run_loop(
                 ),
             ) from exc
         log_solve[k] = perf_counter() - t0
-        # one test for NaN, inf and the absurd: a NaN maximum compares False
-        if u.shape != (4,) or not abs(u).max() <= u_absurd:
+        # one test for NaN, inf and the absurd: a NaN compares False; |u|^2 within the limit's
+        # square is the cheap sufficient test, the maximum the exact one
+        if u.shape != (4,) or not (u.dot(u) <= u_absurd_sq or abs(u).max() <= u_absurd):
             log_sent[k] = np.nan
             raise LoopError(
                 _bad_command(log.controller, t_k, u, u_absurd),
@@ -347,7 +352,7 @@ def run_loop(
             session.send(t_k, k, plan, ts_s, apply_s)
             applied = session.apply_now(plant, step)
         elif direct:
-            plant.set_command(u)
+            plant.set_checked_command(u)
             change_steps.append(step)
             change_values.append(u)
             applied = u

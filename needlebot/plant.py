@@ -40,6 +40,8 @@ _NEEDLE_ABOVE_A_M = 0.04
 _HUB_LENGTH_M = 0.012
 #: Length of the conical tip mesh (m); see needlebot.meshes.MeshParams.tip_length.
 _TIP_MESH_LENGTH_M = 0.005
+#: Rows of encoder noise drawn at once.
+_NOISE_BLOCK = 256
 #: Slack allowed on travel limits in ``reset`` (m).
 _TRAVEL_TOL_M = 1e-12
 
@@ -207,6 +209,15 @@ class Plant:
         self._gimbal_y_q = m.joint("gimbal_y").qposadr[0]
         self._sleeve_q = m.joint("sleeve_slide").qposadr[0]
         self._tip_site = m.site("tip").id
+        # views bound once (MjData's buffers never move): the per-period reads skip the bindings
+        self._qpos = self.data.qpos
+        self._tip_xpos = self.data.site_xpos[self._tip_site]
+        act = self._act
+        contiguous = bool(np.array_equal(act, np.arange(act[0], act[0] + 4)))
+        self._ctrl = self.data.ctrl[act[0] : act[0] + 4] if contiguous else None
+        # encoder noise drawn in blocks from self.rng (the same sequence as one draw per sample)
+        self._noise = np.zeros((0, 4))
+        self._noise_next = 0
         # MuJoCo's warning counters, as views bound once (read after every physics chunk)
         self._unstable = [
             (n, self.data.warning[int(getattr(mujoco.mjtWarning, n))]) for n in _UNSTABLE_WARNINGS
@@ -299,11 +310,19 @@ class Plant:
             raise UserError(f"set_command: beta_rad must have shape (4,), got {beta.shape}")
         if not np.isfinite(beta).all():
             raise UserError(f"set_command: motor-angle command must be finite, got {beta.tolist()}")
-        self.data.ctrl[self._act] = beta
+        self.set_checked_command(beta)
+
+    def set_checked_command(self, beta_rad: np.ndarray) -> None:
+        """:meth:`set_command` without its checks, for a caller that has already made sure
+        ``beta_rad`` is four finite motor angles (rad), shape (4,)."""
+        if self._ctrl is not None:
+            self._ctrl[:] = beta_rad
+        else:
+            self.data.ctrl[self._act] = beta_rad
 
     def step(self, n: int = 1) -> None:
         """Advance ``n`` >= 1 physics steps."""
-        if int(n) != n or n < 1:
+        if type(n) is not int and int(n) != n or n < 1:
             raise UserError(f"step: n must be a positive integer, got {n!r}")
         if self._tissue is not None:
             self._tissue.step(self.model, self.data, int(n))
@@ -338,7 +357,7 @@ class Plant:
         # After mj_step, site_xpos belongs to the state before the step; recompute for the current
         # qpos (cheap, and mj_step recomputes it anyway).
         mujoco.mj_kinematics(self.model, self.data)
-        return self.data.site_xpos[self._tip_site].copy()
+        return self._tip_xpos.copy()
 
     def encoders_m(self) -> np.ndarray:
         """(4,) encoder readings (m): true block position plus Gaussian noise, then quantised."""
@@ -348,16 +367,28 @@ class Plant:
         """(encoders (4,), true blocks (4,), physics tip (3,)) at the current state (m), in one
         call: what the loop records at a control instant. The encoders draw noise as
         :meth:`encoders_m` does."""
-        blocks = self.data.qpos[self._slide_q]  # fancy indexing: a copy
+        blocks = self._qpos.take(self._slide_q)  # a copy
         encoders = self._encode(blocks)
         mujoco.mj_kinematics(self.model, self.data)
-        return encoders, blocks, self.data.site_xpos[self._tip_site].copy()
+        return encoders, blocks, self._tip_xpos.copy()
 
     def _encode(self, y: np.ndarray) -> np.ndarray:
         s = self.sensors
         if s.encoder_noise_m > 0:
-            y = y + self.rng.normal(0.0, s.encoder_noise_m, size=4)
+            y = y + self._next_noise(s.encoder_noise_m)
         if s.encoder_resolution_m > 0:
             # rint: the same as np.round(., 0) (half to even), without its Python wrapper
-            y = np.rint(y / s.encoder_resolution_m) * s.encoder_resolution_m
+            y = y / s.encoder_resolution_m
+            np.rint(y, out=y)
+            y *= s.encoder_resolution_m
         return y
+
+    def _next_noise(self, std_m: float) -> np.ndarray:
+        """(4,) Gaussian encoder noise of std ``std_m`` (m): the next row of a block of standard
+        normals drawn from ``self.rng``, the same sequence as one ``normal(0, std, 4)`` per row."""
+        if self._noise_next >= len(self._noise):
+            self._noise = self.rng.standard_normal((_NOISE_BLOCK, 4))
+            self._noise_next = 0
+        row = self._noise[self._noise_next]
+        self._noise_next += 1
+        return std_m * row  # normal(0, std) is 0 + std * standard_normal, bit for bit

@@ -79,37 +79,52 @@ class TissueForce:
         self.params = params
         self._needle = model.body("needle").id
         self._tip = model.site("tip").id
-        self._anchor: np.ndarray | None = None
+        self._anchor: tuple[float, float, float] | None = None
         self._hold_steps = max(int(round(params.update_period_s / model.opt.timestep)), 1)
+        # views into the MjData last stepped (its buffers never move): bound once, read per update
+        self._bound: mujoco.MjData | None = None
+        self._tip_xpos = self._needle_xmat = self._needle_xipos = self._xfrc = np.zeros(0)
 
     def reset(self, data: mujoco.MjData) -> None:
         """Forget the anchor (a new run) and clear the applied force."""
         self._anchor = None
         data.xfrc_applied[self._needle] = 0.0
 
+    def _bind(self, data: mujoco.MjData) -> None:
+        self._bound = data
+        self._tip_xpos = data.site_xpos[self._tip]
+        self._needle_xmat = data.xmat[self._needle]
+        self._needle_xipos = data.xipos[self._needle]
+        self._xfrc = data.xfrc_applied[self._needle]
+
     def step(self, model: mujoco.MjModel, data: mujoco.MjData, n: int) -> None:
         """Advance ``n`` physics steps, recomputing the tissue force every ``update_period_s``."""
-        start = self.params.start_s
+        if data is not self._bound:
+            self._bind(data)
+        start, hold, mj_step = self.params.start_s, self._hold_steps, mujoco.mj_step
         while n > 0:
-            if data.time >= start:
-                self.apply(data)
-            chunk = min(n, self._hold_steps)
-            mujoco.mj_step(model, data, nstep=chunk)
+            t_s = data.time
+            if t_s >= start:
+                self._apply_bound(t_s)
+            chunk = n if n < hold else hold
+            mj_step(model, data, nstep=chunk)
             n -= chunk
 
     def force_n(self, data: mujoco.MjData) -> np.ndarray:
         """(3,) force on the tip (N, world frame) for the state in ``data``'s kinematics."""
-        return np.array(self._force(data))
+        tx, ty, tz = data.site_xpos[self._tip].tolist()
+        m = data.xmat[self._needle]
+        return np.array(self._force(tx, ty, tz, float(m[2]), float(m[5]), float(m[8]), data.time))
 
-    def _force(self, data: mujoco.MjData) -> tuple[float, float, float]:
+    def _force(
+        self, tx: float, ty: float, tz: float, ax: float, ay: float, az: float, t_s: float
+    ) -> tuple[float, float, float]:
+        """The force (N) on a tip at (tx, ty, tz) (m) of a needle along (ax, ay, az) at ``t_s``."""
         # plain floats: numpy's per-call overhead on 3-vectors would dominate the step
         p = self.params
-        tx, ty, tz = (float(v) for v in data.site_xpos[self._tip])
         if self._anchor is None:
-            self._anchor = np.array([tx, ty, tz])
-        m = data.xmat[self._needle]
-        ax, ay, az = float(m[2]), float(m[5]), float(m[8])  # needle +z: from the tip to the hub
-        f = p.axial_n(float(data.time))
+            self._anchor = (tx, ty, tz)
+        f = p.axial_n(t_s)
         fx, fy, fz = f * ax, f * ay, f * az
         if p.lateral_stiffness_n_per_m > 0:
             a = self._anchor
@@ -126,14 +141,14 @@ class TissueForce:
     def apply(self, data: mujoco.MjData) -> None:
         """Write the tip force (and its moment about the needle's centre of mass) into
         ``xfrc_applied``."""
-        fx, fy, fz = self._force(data)
-        tip, com = data.site_xpos[self._tip], data.xipos[self._needle]
-        rx, ry, rz = float(tip[0] - com[0]), float(tip[1] - com[1]), float(tip[2] - com[2])
-        data.xfrc_applied[self._needle] = (
-            fx,
-            fy,
-            fz,
-            ry * fz - rz * fy,
-            rz * fx - rx * fz,
-            rx * fy - ry * fx,
-        )
+        if data is not self._bound:
+            self._bind(data)
+        self._apply_bound(data.time)
+
+    def _apply_bound(self, t_s: float) -> None:
+        tx, ty, tz = self._tip_xpos.tolist()
+        _, _, ax, _, _, ay, _, _, az = self._needle_xmat.tolist()  # needle +z: tip to hub
+        fx, fy, fz = self._force(tx, ty, tz, ax, ay, az, t_s)
+        cx, cy, cz = self._needle_xipos.tolist()
+        rx, ry, rz = tx - cx, ty - cy, tz - cz
+        self._xfrc[:] = (fx, fy, fz, ry * fz - rz * fy, rz * fx - rx * fz, rx * fy - ry * fx)
