@@ -179,6 +179,29 @@ def test_encoders_quantised_and_seeded_noise() -> None:
     assert np.std(readings[0] - q) == pytest.approx(1e-5, rel=0.2)
 
 
+def test_encoder_noise_is_one_normal_draw_per_reading_across_blocks() -> None:
+    """The noise drawn in blocks is the sequence of one normal(0, std, 4) draw per reading,
+    past a block's end, whether read by encoders_m or sample, at any std."""
+    q = np.array([0.001, 0.002, -0.001, 0.0])
+    sensors = SensorParams(encoder_resolution_m=0.0, encoder_noise_m=2e-6)
+    plant = Plant(IDEAL, sensors=sensors, seed=11)
+    plant.reset(q)
+    got = [plant.encoders_m() if i % 2 else plant.sample()[0] for i in range(600)]
+    plant.sensors = SensorParams(encoder_resolution_m=0.0, encoder_noise_m=5e-6)
+    got.append(plant.encoders_m())
+    rng = np.random.default_rng(11)
+    want = [q + rng.normal(0.0, 2e-6, 4) for _ in range(600)] + [q + rng.normal(0.0, 5e-6, 4)]
+    np.testing.assert_array_equal(np.array(got), np.array(want))
+
+
+def test_set_checked_command_sets_what_set_command_sets(plant: Plant) -> None:
+    beta = np.array([0.5, -0.25, 1.0, -2.0])
+    plant.set_checked_command(beta)
+    np.testing.assert_array_equal(plant.data.ctrl[plant._act], beta)
+    plant.set_command(-beta)
+    np.testing.assert_array_equal(plant.data.ctrl[plant._act], -beta)
+
+
 def test_sample_reads_what_the_single_readings_read() -> None:
     """One sample() per control instant: the same encoder draws, blocks and tip."""
     q = np.array([0.004, -0.003, 0.002, 0.001])
