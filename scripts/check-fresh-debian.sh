@@ -241,7 +241,7 @@ check "experiment without ../shared (authors' data absent)" "
   trap '[ ! -d ../shared.away ] || mv ../shared.away ../shared' EXIT &&
   .venv/bin/needlebot experiment experiments/paper_table1.toml --no-video --quiet \
     --out /tmp/noshared && ls /tmp/noshared/results.json /tmp/noshared/table1.md &&
-  echo \"table1.md lines saying 'not available': \$(grep -ci 'not available' /tmp/noshared/table1.md)\""
+  grep -F \"authors' data: n/a\" /tmp/noshared/table1.md"
 check "setup.sh repairs a half-made .venv (made without pip)" "
   cd $CLONE && rm -rf .venv && python3 -m venv --without-pip .venv && bash scripts/setup.sh &&
   .venv/bin/python -m pip --version"
