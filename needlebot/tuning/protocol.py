@@ -26,7 +26,13 @@ from typing import Any
 from needlebot.arx import PlantModel
 from needlebot.config import ConfigError, build, to_dict
 from needlebot.errors import UserError
-from needlebot.experiment.assemble import CaseSetup, build_controller, make_plant, run_setup
+from needlebot.experiment.assemble import (
+    CaseSetup,
+    build_controller,
+    case_setup,
+    make_plant,
+    run_setup,
+)
 from needlebot.experiment.modelstore import cached_model
 from needlebot.experiment.result import CaseResult
 from needlebot.experiment.spec import Case, ControllerSpec, ExperimentConfig, VideoSpec, cases
@@ -36,9 +42,6 @@ from needlebot.experiment.variation import MismatchSpec
 SLOT = "tuned"
 #: Experiment keys that are not part of a protocol (the tuning file says them elsewhere).
 _NOT_PROTOCOL = ("name", "description", "controllers", "video", "jobs", "authors_reference")
-#: Experiment keys a tuning protocol does not take: its cases are constant delays x seeds on the
-#: nominal plant (``seeds`` is the protocol's own list).
-_NOT_TUNED_OVER = ("scenarios", "mismatch")
 
 
 class SettingsRefusedError(UserError):
@@ -56,17 +59,19 @@ class Protocol:
 
 @dataclass(frozen=True)
 class ProtocolCase:
-    """One case of a protocol: a command delay (ms), a noise seed and, for tip-step references,
-    a tip target (mm)."""
+    """One case of a protocol: a constant command delay (ms) or a link scenario (its nominal
+    delay in ``delay_ms``), a seed (noise, link draws, the plant mismatch) and, for tip-step
+    references, a tip target (mm)."""
 
     delay_ms: float
     seed: int
     target_mm: tuple[float, float, float] | None = None
+    scenario: str | None = None
 
     @property
     def key(self) -> str:
-        """A short name, e.g. ``250ms_seed0``."""
-        key = f"{self.delay_ms:g}ms_seed{self.seed}"
+        """A short name, e.g. ``250ms_seed0`` or ``jittery-250_seed3``."""
+        key = f"{self.scenario or f'{self.delay_ms:g}ms'}_seed{self.seed}"
         if self.target_mm is not None:
             key += "_tip_" + "_".join(f"{v:g}" for v in self.target_mm)
         return key
@@ -103,14 +108,6 @@ def load_protocol(
             line = (lines or {}).get(f"{prefix}.{key}")
             where = f"{source}:{line}" if line else source
             raise UserError(f"{where}: '{prefix}.{key}' is not part of a tuning protocol")
-    for key in _NOT_TUNED_OVER:
-        if key in data:
-            line = (lines or {}).get(f"{prefix}.{key}")
-            where = f"{source}:{line}" if line else source
-            raise UserError(
-                f"{where}: '{prefix}.{key}' is not supported in a tuning protocol (its cases are "
-                "the constant delays_ms x seeds on the nominal plant)"
-            )
     raw_seeds = data.pop("seeds", None)
     try:
         config = build(
@@ -147,12 +144,14 @@ def experiment_protocol(
 
 
 def protocol_cases(protocol: Protocol) -> tuple[ProtocolCase, ...]:
-    """Every case, delay-major then seed then target, in a fixed order."""
+    """Every case (the constant delays, then the link scenarios), delay-major then seed then
+    target, in a fixed order."""
+    config = replace(protocol.config, seeds=())  # the protocol's own seeds, below
     out = []
-    for case in cases(protocol.config):
+    for case in cases(config):
         for seed in protocol.seeds:
-            out.append(ProtocolCase(case.delay_ms, seed, case.target_mm))
-    return tuple(sorted(out, key=lambda c: (c.delay_ms, c.seed)))
+            out.append(ProtocolCase(case.delay_ms, seed, case.target_mm, case.scenario))
+    return tuple(sorted(out, key=lambda c: (c.scenario is not None, c.delay_ms, c.seed)))
 
 
 def protocol_record(protocol: Protocol) -> dict[str, Any]:
@@ -182,21 +181,12 @@ class CaseRunner:
         self.model = model
 
     def setup(self, case: ProtocolCase, settings: Mapping[str, Any]) -> CaseSetup:
-        """The experiment's frozen setup of ``case`` with the controller built from
-        ``settings``."""
-        cfg = self.protocol.config
+        """The experiment's frozen setup of ``case`` (its seed's plant, its scenario's link)
+        with the controller built from ``settings``."""
         spec = ControllerSpec(label=SLOT, name=self.controller, settings=dict(settings))
-        return CaseSetup(
-            case=Case(SLOT, case.delay_ms, case.target_mm),
-            controller=spec,
-            seed=case.seed,
-            geometry=cfg.geometry,
-            plant=cfg.plant,
-            sensors=cfg.sensors,
-            loop=cfg.loop,
-            reference=cfg.reference,
-            settle_tolerance_m=cfg.settle_tolerance_m,
-            model=self.model,
+        cfg = replace(self.protocol.config, controllers=(spec,))
+        return case_setup(
+            cfg, Case(SLOT, case.delay_ms, case.target_mm, case.scenario, case.seed), self.model
         )
 
     def check(self, settings: Mapping[str, Any]) -> None:

@@ -121,9 +121,18 @@ def test_best_toml_is_a_pasteable_controllers_block():
 
 
 def test_shipped_definitions_load():
+    """tune_pid: the Table 1 protocol at the four delays; tune_mpc: the robustness scenarios."""
+    keys = {
+        "tune_pid": ["0ms_seed0", "50ms_seed0", "150ms_seed0", "250ms_seed0"],
+        "tune_mpc": [
+            f"{name}_seed{seed}"
+            for name in ("bursty-150", "drift-100-300", "jittery-250")
+            for seed in (0, 1)
+        ],
+    }
     for name in ("tune_pid", "tune_mpc"):
         defn = load_definition(f"experiments/{name}.toml")
-        assert [c.delay_ms for c in protocol_cases(defn.protocol)] == [0, 50, 150, 250]
+        assert sorted(c.key for c in protocol_cases(defn.protocol)) == sorted(keys[name])
         assert defn.objective.metric == "ya_error_std_cm"
         info = registry.info(defn.controller.name)
         resolve_space(defn.space, info)
@@ -152,3 +161,34 @@ def test_a_protocol_case_is_the_experiments_own_case():
     assert "ya_error_std_cm" in got.metrics and "step_time_max_us" not in got.metrics
     other = runner.run(ProtocolCase(50.0, 4), {"kp": 0.4})
     assert other.metrics["ya_error_std_cm"] != got.metrics["ya_error_std_cm"]
+
+
+def test_a_protocol_over_a_link_scenario_runs_the_experiments_scenario_case():
+    """A tuning protocol may name link scenarios and a plant mismatch: its cases are each
+    scenario at each seed, each the experiment's own case (its link, its seed's plant)."""
+    from needlebot.config import build
+    from needlebot.experiment import Case, ExperimentConfig, run_case
+    from needlebot.tuning.protocol import ProtocolCase, load_protocol
+
+    table = {
+        "seed": 1,
+        "seeds": [1, 2],
+        "delays_ms": [],
+        "loop": {"duration_s": 0.3, "lead_in_s": 0.2},
+        "mismatch": {"parameters": ["screw_friction_n"], "spread": 0.3},
+        "scenarios": [{"name": "far", "preset": "jittery-250"}],
+    }
+    protocol = load_protocol(table)
+    assert [c.key for c in protocol_cases(protocol)] == ["far_seed1", "far_seed2"]
+    cfg = build(
+        ExperimentConfig,
+        {
+            **{k: v for k, v in table.items() if k != "seeds"},
+            "seeds": [1, 2],
+            "name": "x",
+            "controllers": [{"label": "p", "name": "pid", "settings": {"kp": 0.2}}],
+        },
+    )
+    expected, _ = run_case(cfg, Case("p", 250.0, None, "far", 2), None)
+    got = CaseRunner(protocol, "pid", None).run(ProtocolCase(250.0, 2, None, "far"), {"kp": 0.2})
+    assert got.metrics == expected.metrics and got.error is None
