@@ -26,9 +26,6 @@ from needlebot.errors import RunError, UserError
 COMMANDS: tuple[str, ...] = ("workspace", "render", "identify", "reach", "experiment", "bench")
 COMMANDS += ("tune",)
 
-#: Old name of :class:`needlebot.errors.UserError`.
-UsageError = UserError
-
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(

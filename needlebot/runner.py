@@ -382,8 +382,3 @@ def _run_pool(
             if status == "error":
                 failures[job.key] = message or ""
             bar.update(1)
-
-
-#: Old import path of :func:`needlebot.atomic.savez` (``LoopLog.save_npz`` uses it until it
-#: imports needlebot.atomic directly).
-atomic_savez = atomic.savez

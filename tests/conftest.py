@@ -49,7 +49,7 @@ def gl_backend() -> str:
     from needlebot import render
 
     try:
-        return render.select_gl_backend()
+        return render.select_backend()
     except render.GLBackendError as exc:
         if os.environ.get("CI"):
             pytest.fail(f"CI must provide a GL backend for headless rendering: {exc}")

@@ -17,7 +17,6 @@ from needlebot.controllers.registry import (
     get_factory,
     info,
     register,
-    settings_from_kwargs,
     unregister,
 )
 
@@ -34,6 +33,5 @@ __all__ = [
     "get_factory",
     "info",
     "register",
-    "settings_from_kwargs",
     "unregister",
 ]

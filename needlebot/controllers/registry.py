@@ -20,9 +20,8 @@ import importlib.metadata
 import logging
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from typing import Any, TypeVar
+from typing import Any
 
-from needlebot.config import build
 from needlebot.controllers.base import ControlContext, Controller
 from needlebot.errors import UserError
 
@@ -31,7 +30,6 @@ log = logging.getLogger(__name__)
 ENTRY_POINT_GROUP = "needlebot.controllers"
 
 Factory = Callable[..., Controller]
-T = TypeVar("T")
 
 
 @dataclass(frozen=True)
@@ -184,9 +182,3 @@ def create(name: str, context: ControlContext, **settings: Any) -> Controller:
     if int(ctrl.preview_steps) < 1:
         raise UserError(f"controller {name!r} has preview_steps = {ctrl.preview_steps}, need >= 1")
     return ctrl
-
-
-def settings_from_kwargs(cls: type[T], settings: Mapping[str, Any], controller: str = "") -> T:
-    """The settings dataclass ``cls`` from ``settings`` through the package's one validator,
-    :func:`needlebot.config.build` (kept for callers of the old name)."""
-    return build(cls, settings, source=f"controller {controller!r}" if controller else cls.__name__)

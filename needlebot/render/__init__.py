@@ -55,9 +55,6 @@ from needlebot.render.overlay import (
 )
 from needlebot.render.video import FrameSink, Recorder, VideoSettings, VideoWriter, write_png
 
-#: The old name of :func:`select_backend`.
-select_gl_backend = select_backend
-
 __all__ = [
     "AUTO_BACKENDS",
     "CASE_RGB",
@@ -92,7 +89,6 @@ __all__ = [
     "paste",
     "project_points",
     "select_backend",
-    "select_gl_backend",
     "side_by_side",
     "stack",
     "strip_plot",
