@@ -9,8 +9,6 @@ hidden ``.NAME.*.tmpSUFFIX`` file, which :func:`remove_stale_temps` clears.
 from __future__ import annotations
 
 import contextlib
-import dataclasses
-import enum
 import json
 import math
 import os
@@ -20,6 +18,8 @@ from pathlib import Path
 from typing import IO, Any
 
 import numpy as np
+
+from needlebot.config import to_plain
 
 _UMASK = os.umask(0)
 os.umask(_UMASK)
@@ -75,25 +75,19 @@ def write_bytes(path: str | os.PathLike[str], data: bytes) -> Path:
 
 
 def jsonable(obj: Any) -> Any:
-    """``obj`` as plain JSON data: dataclasses (their init fields) to dicts, numpy scalars and
-    arrays to numbers and lists, tuples to lists, paths to strings, non-finite floats to None."""
-    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
-        return {f.name: jsonable(getattr(obj, f.name)) for f in dataclasses.fields(obj) if f.init}
-    if isinstance(obj, enum.Enum):
-        return jsonable(obj.value)
-    if isinstance(obj, dict):
-        return {str(k): jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return jsonable(obj.tolist())
-    if isinstance(obj, np.generic):
-        return jsonable(obj.item())
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, os.PathLike):
-        return os.fspath(obj)
-    return obj
+    """``obj`` as plain JSON data: :func:`needlebot.config.to_plain` (dataclasses, numpy, paths,
+    enums to plain values) with non-finite floats as None."""
+    return _finite(to_plain(obj))
+
+
+def _finite(value: Any) -> Any:
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_finite(v) for v in value]
+    return value
 
 
 def write_json(path: str | os.PathLike[str], obj: Any, *, indent: int | None = 2) -> Path:
