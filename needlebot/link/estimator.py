@@ -122,6 +122,12 @@ class DelayEstimator:
         """Range (max - min) of the uplink window's samples (s; inf before the first)."""
         return self._up.spread()
 
+    def uplink_steady(self, tolerance_s: float, min_samples: int = 16) -> bool:
+        """Whether the uplink delay is steady: at least ``min_samples`` samples, all within
+        ``tolerance_s`` (s) of each other. A few samples of a jittery link can fall close
+        together by chance; ``min_samples`` makes that unlikely."""
+        return self._up.count >= min_samples and self._up.spread() < tolerance_s
+
     def uplink_s(self) -> float | None:
         """Uplink (command) one-way delay estimate (s), None until enough samples."""
         return self._get(self._up)

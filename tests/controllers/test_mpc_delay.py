@@ -60,6 +60,22 @@ def test_the_delay_is_learned_through_the_loop(plant, link, expect_ms):
     assert np.abs(log.blocks_m[-1] - log.reference_m[-1]).max() < 20e-6
 
 
+def test_chance_early_samples_of_a_jittery_link_do_not_switch_the_delay(plant):
+    # Over 250 +- 50 ms the prior (300 ms) is already the delay planned at; before a fix, the
+    # first three echoes of seeds 9 and 14 fell within half a period of each other, read as a
+    # steady 220 ms, and the switches down and back up cost a 2.5 mm transient at the start.
+    ctrl = create("mpc", _context(plant))
+    for seed in range(20):
+        log = run_loop(
+            plant,
+            ctrl,
+            hold(np.zeros(4), 101),
+            LoopParams(duration_s=1.0, link=preset("jittery-250"), seed=seed),
+        )
+        assert log.stats["delay_switches"] == 0, seed
+        assert log.stats["delay_model_ms"] == pytest.approx(300.0)
+
+
 def test_the_delay_is_learned_on_the_fast_path_from_its_echoes(plant):
     ctrl = create("mpc", _context(plant), initial_delay_ms=0.0)
     log = run_loop(

@@ -52,6 +52,20 @@ def test_command_delay_is_application_minus_meant_time():
     assert est.command_delay_s() == pytest.approx(0.3)
 
 
+def test_a_few_close_samples_are_not_a_steady_delay():
+    est = DelayEstimator(0.01, min_samples=1)
+    # a jittery link's first three samples can fall within 3 ms of each other by chance
+    for i, d in enumerate([0.215, 0.217, 0.218]):
+        est.observe(i * 0.01, _packet(i, i * 0.01, i, d))
+    assert est.uplink_spread_s() < 0.005
+    assert not est.uplink_steady(0.005)
+    for i in range(3, 16):
+        est.observe(i * 0.01, _packet(i, i * 0.01, i, 0.216))
+    assert est.uplink_steady(0.005)
+    est.observe(0.16, _packet(16, 0.16, 16, 0.29))
+    assert not est.uplink_steady(0.005)
+
+
 @pytest.mark.parametrize(
     "kwargs, word",
     [({"period_s": 0.0}, "period_s"), ({"quantile": 1.5}, "quantile"), ({"window": 0}, "window")],

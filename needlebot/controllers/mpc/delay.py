@@ -12,8 +12,8 @@ for whole numbers of control periods of delay:
   at that time, or on arrival when the packet is later, at the row its schedule has reached), and
   the prediction runs through the same P; before the first echoes P comes from
   ``initial_delay_ms``;
-- the core is switched when P changes: up at once, down at once only on a steady delay (the
-  window's samples within half a period), else once the window has settled, since under jitter
+- the core is switched when P changes: up at once, down at once only on a steady delay (16
+  samples or more, all within half a period), else once the window has settled, since under jitter
   the first packets to arrive are the fast ones; the new core takes over the old one's state
   (the model outputs, the disturbance estimate and the commands sent, which the new delay reads
   as in flight or applied);
@@ -196,7 +196,7 @@ class LinkMPC:
         if periods == self._periods:
             return
         est = self._estimator
-        steady = est.uplink_spread_s() < 0.5 * self._ts
+        steady = est.uplink_steady(0.5 * self._ts)
         settled_down = est.settled() and up / self._ts <= self._periods - 1.5
         if periods > self._periods or steady or settled_down:
             self._switch(periods)
