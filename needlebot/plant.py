@@ -218,10 +218,19 @@ class Plant:
         # encoder noise drawn in blocks from self.rng (the same sequence as one draw per sample)
         self._noise = np.zeros((0, 4))
         self._noise_next = 0
-        # MuJoCo's warning counters, as views bound once (read after every physics chunk)
+        # MuJoCo's warning counters, as views bound once (read after every physics chunk): the
+        # instability warnings' counts, as one contiguous slice when their indices are adjacent
         self._unstable = [
             (n, self.data.warning[int(getattr(mujoco.mjtWarning, n))]) for n in _UNSTABLE_WARNINGS
         ]
+        idx = sorted(int(getattr(mujoco.mjtWarning, n)) for n in _UNSTABLE_WARNINGS)
+        counts = self.data.warning.number
+        self._unstable_counts = (
+            counts[idx[0] : idx[-1] + 1] if idx == list(range(idx[0], idx[-1] + 1)) else None
+        )
+        #: simulated time (s) of the state whose stage 1 (kinematics, velocities) was computed
+        #: last by this plant; anything else moving the state makes the two differ
+        self._staged_time = float("nan")
         self.reset()
 
     # ------------------------------------------------------------------ properties
@@ -281,6 +290,7 @@ class Plant:
         d.ctrl[self._act] = beta
         d.act[self._act_state] = beta
         mujoco.mj_forward(m, d)
+        self._staged_time = d.time
 
     def _needle_joints(self, q: np.ndarray) -> tuple[float, float, float]:
         """Gimbal angles (rad) and sleeve travel (m) that put the needle through both pivots.
@@ -321,18 +331,34 @@ class Plant:
             self.data.ctrl[self._act] = beta_rad
 
     def step(self, n: int = 1) -> None:
-        """Advance ``n`` >= 1 physics steps."""
+        """Advance ``n`` >= 1 physics steps.
+
+        Each call ends with ``mj_step1`` of the new state (its position and velocity stages:
+        the kinematics the readings and the renderer use), and the next call's first step is
+        its ``mj_step2``, with the commands set in between; the physics is that of ``mj_step``,
+        without a second kinematics pass per control period to read the tip.
+        """
         if type(n) is not int and int(n) != n or n < 1:
             raise UserError(f"step: n must be a positive integer, got {n!r}")
+        m, d = self.model, self.data
+        if d.time != self._staged_time:  # moved outside the plant: stage the state first
+            mujoco.mj_step1(m, d)
         if self._tissue is not None:
-            self._tissue.step(self.model, self.data, int(n))
+            self._tissue.step(m, d, int(n))
         else:
-            mujoco.mj_step(self.model, self.data, nstep=int(n))
+            mujoco.mj_step2(m, d)
+            if n > 1:
+                mujoco.mj_step(m, d, nstep=int(n) - 1)
+        mujoco.mj_step1(m, d)
+        self._staged_time = d.time
 
     def instability(self) -> str | None:
         """None while the physics is sound; otherwise which of MuJoCo's instability warnings
         (bad accelerations, positions or velocities: MuJoCo then resets the state) fired since
         the last :meth:`reset`, and how often."""
+        counts = self._unstable_counts
+        if counts is not None and not counts.any():
+            return None
         for name, stat in self._unstable:
             if stat.number:
                 return f"{name} x{stat.number} (in DoF {stat.lastinfo})"
@@ -354,9 +380,10 @@ class Plant:
 
     def tip_m(self) -> np.ndarray:
         """(3,) physics tip-site position at the current state (m)."""
-        # After mj_step, site_xpos belongs to the state before the step; recompute for the current
-        # qpos (cheap, and mj_step recomputes it anyway).
-        mujoco.mj_kinematics(self.model, self.data)
+        # After a bare mj_step, site_xpos belongs to the state before the step; :meth:`step`
+        # leaves the current state's kinematics, anything else gets them recomputed.
+        if self.data.time != self._staged_time:
+            mujoco.mj_kinematics(self.model, self.data)
         return self._tip_xpos.copy()
 
     def encoders_m(self) -> np.ndarray:
@@ -369,7 +396,8 @@ class Plant:
         :meth:`encoders_m` does."""
         blocks = self._qpos.take(self._slide_q)  # a copy
         encoders = self._encode(blocks)
-        mujoco.mj_kinematics(self.model, self.data)
+        if self.data.time != self._staged_time:
+            mujoco.mj_kinematics(self.model, self.data)
         return encoders, blocks, self._tip_xpos.copy()
 
     def _encode(self, y: np.ndarray) -> np.ndarray:

@@ -98,16 +98,25 @@ class TissueForce:
         self._xfrc = data.xfrc_applied[self._needle]
 
     def step(self, model: mujoco.MjModel, data: mujoco.MjData, n: int) -> None:
-        """Advance ``n`` physics steps, recomputing the tissue force every ``update_period_s``."""
+        """Advance ``n`` physics steps, recomputing the tissue force every ``update_period_s``.
+        ``data`` must hold ``mj_step1`` of its state (the first step is finished with
+        ``mj_step2``), as :meth:`needlebot.plant.Plant.step` leaves it."""
         if data is not self._bound:
             self._bind(data)
         start, hold, mj_step = self.params.start_s, self._hold_steps, mujoco.mj_step
+        first = True
         while n > 0:
             t_s = data.time
             if t_s >= start:
                 self._apply_bound(t_s)
             chunk = n if n < hold else hold
-            mj_step(model, data, nstep=chunk)
+            rest = chunk
+            if first:
+                mujoco.mj_step2(model, data)
+                rest -= 1
+                first = False
+            if rest:
+                mj_step(model, data, nstep=rest)
             n -= chunk
 
     def force_n(self, data: mujoco.MjData) -> np.ndarray:

@@ -17,7 +17,7 @@ Conventions (SI):
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -30,9 +30,8 @@ if TYPE_CHECKING:  # pragma: no cover
     from needlebot.arx import PlantModel
 
 
-@dataclass(frozen=True)
-class Measurement:
-    """What the controller sees at one control instant.
+class Measurement(NamedTuple):
+    """What the controller sees at one control instant (a named tuple: made every period).
 
     Attributes:
         time_s: time of the sample (s).

@@ -25,6 +25,8 @@ from needlebot.link.packets import LinkEcho, MeasurementPacket
 #: Samples added between recomputations of a window's quantile (the delays change slowly; the
 #: partial sort is most of the estimator's cost).
 _REFRESH = 8
+#: Command packets remembered to count each one once (reordering reaches at most this far back).
+_RX_MEMORY = 64
 
 
 class _Window:
@@ -33,6 +35,7 @@ class _Window:
 
     def __init__(self, size: int, quantile: float) -> None:
         self._buf = np.empty(size)
+        self._size = size
         self._n = 0
         self._i = 0
         self._q = quantile
@@ -40,9 +43,12 @@ class _Window:
         self._stale = 0
 
     def add(self, value: float) -> None:
-        self._buf[self._i] = value
-        self._i = (self._i + 1) % len(self._buf)
-        self._n = min(self._n + 1, len(self._buf))
+        i = self._i
+        self._buf[i] = value
+        i += 1
+        self._i = 0 if i == self._size else i
+        if self._n < self._size:
+            self._n += 1
         self._stale += 1
 
     @property
@@ -90,17 +96,27 @@ class DelayEstimator:
         self._up = _Window(int(window), quantile)
         self._down = _Window(int(window), quantile)
         self._cmd = _Window(int(window), quantile)
-        self._rx_seen: deque[int] = deque(maxlen=64)  # recent echoes, to count each once
+        # recent echoes, to count each command packet once: the set to look up, the deque to
+        # forget the oldest
+        self._rx_seen: set[int] = set()
+        self._rx_order: deque[int] = deque()
         self._in_force = (-1, -1)
         self.newest_seq = -1
+        #: uplink samples taken so far (a caller can tell whether the estimate may have moved)
+        self.uplink_samples = 0
 
     def observe(self, arrival_s: float, packet: MeasurementPacket | LinkEcho) -> bool:
         """Take the samples of a measurement packet that arrived at ``arrival_s`` (s). Returns
         whether it is the newest measurement so far (an older one arrived out of order)."""
         self._down.add(arrival_s - packet.sent_s)
-        if packet.rx_seq >= 0 and packet.rx_seq not in self._rx_seen:
-            self._rx_seen.append(packet.rx_seq)
+        rx_seq = packet.rx_seq
+        if rx_seq >= 0 and rx_seq not in self._rx_seen:
+            self._rx_seen.add(rx_seq)
+            self._rx_order.append(rx_seq)
+            if len(self._rx_order) > _RX_MEMORY:
+                self._rx_seen.discard(self._rx_order.popleft())
             self._up.add(packet.rx_received_s - packet.rx_sent_s)
+            self.uplink_samples += 1
         in_force = (packet.cmd_seq, packet.cmd_row)
         if packet.cmd_seq >= 0 and in_force > self._in_force:
             self._in_force = in_force

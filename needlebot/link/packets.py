@@ -1,18 +1,18 @@
 """Timestamped, sequence-numbered packets of the link, one type per direction.
 
 Times are seconds of the simulation clock, which both ends share (the robot and the controller
-are assumed clock-synchronised, as a playout at "sender time + delay" needs anyway).
+are assumed clock-synchronised, as a playout at "sender time + delay" needs anyway). Packets are
+named tuples: immutable, and cheap to make several times per control period.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
 
-@dataclass(frozen=True, slots=True)
-class CommandPacket:
+class CommandPacket(NamedTuple):
     """Controller -> robot: a short plan of motor-angle commands.
 
     Attributes:
@@ -32,8 +32,7 @@ class CommandPacket:
     apply_s: float | None = None
 
 
-@dataclass(frozen=True, slots=True)
-class MeasurementPacket:
+class MeasurementPacket(NamedTuple):
     """Robot -> controller: encoder readings and echoes of the command side.
 
     Attributes:
@@ -61,8 +60,7 @@ class MeasurementPacket:
     rx_received_s: float = float("nan")
 
 
-@dataclass(frozen=True, slots=True)
-class LinkEcho:
+class LinkEcho(NamedTuple):
     """What the controller learns from the newest measurement packet: the robot's echoes of the
     command side and the packet's own times (s of the shared clock).
 

@@ -157,17 +157,21 @@ class LinkMPC:
         if echo is not None:
             if self._learn and echo.seq > self._echo_seq:  # a new packet (the loop repeats
                 self._echo_seq = echo.seq  # the newest one while nothing newer arrives)
-                self._estimator.observe(echo.received_s, echo)
-                self._update_delay()
-            blocks = self._aged(blocks, measurement.time_s - echo.sent_s)
+                est = self._estimator
+                before = est.uplink_samples
+                est.observe(echo.received_s, echo)
+                if est.uplink_samples != before:  # the uplink estimate can only move then
+                    self._update_delay()
+            if echo.sent_s != measurement.time_s:
+                blocks = self._aged(blocks, measurement.time_s - echo.sent_s)
         core = self.core
         if self.settings.offset_free:
-            self._y_model.append(core._s[core._y_slot].copy())
+            self._y_model.append(core._s.take(core._y_slot))
         if self._plans:  # only where plans are sent (the link path)
             self._pre_xi = core._xi.copy()
             self._blocks = np.asarray(blocks, dtype=float)
         if blocks is not measurement.blocks_m:
-            measurement = replace(measurement, blocks_m=blocks)
+            measurement = measurement._replace(blocks_m=blocks)
         u = core.step(measurement, reference_m)
         self._history.append(u)  # a fresh array of the core's
         self._last_u = u

@@ -112,6 +112,7 @@ class FastPath:
         self._w = np.empty((4, n_col, 1))
         self._out = np.empty((4, n_row, 1))
         self._check = self._out[:, : 2 * nc, 0]
+        self._check_abs = np.empty(self._check.shape)
         src = []
         for i in range(4):
             s_idx, pad, _ = rows[i]
@@ -155,8 +156,8 @@ class FastPath:
         self._y_part[:] = y_m
         self._w_ext.take(self._w_idx, out=self._w_flat)
         np.matmul(self._blocks, self._w, out=self._out)
-        chk = self._check
-        if chk.max() > 1.0 or chk.min() < -1.0:
+        # one reduction over a contiguous buffer: the check rows are strided in the output
+        if np.abs(self._check, out=self._check_abs).max() > 1.0:
             return False
         self._z[self._dst] = self._out_flat.take(self._src)
         return True
