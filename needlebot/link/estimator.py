@@ -31,41 +31,34 @@ _RX_MEMORY = 64
 
 class _Window:
     """The last ``size`` samples and a cached quantile of them, refreshed every ``_REFRESH``
-    samples."""
+    samples. A bounded deque: adding a sample, every control period, is one append."""
 
     def __init__(self, size: int, quantile: float) -> None:
-        self._buf = np.empty(size)
-        self._size = size
-        self._n = 0
-        self._i = 0
+        self._buf: deque[float] = deque(maxlen=size)
+        self.size = size
         self._q = quantile
         self._cache: float | None = None
         self._stale = 0
 
     def add(self, value: float) -> None:
-        i = self._i
-        self._buf[i] = value
-        i += 1
-        self._i = 0 if i == self._size else i
-        if self._n < self._size:
-            self._n += 1
+        self._buf.append(value)
         self._stale += 1
 
     @property
     def count(self) -> int:
-        return self._n
+        return len(self._buf)
 
     def spread(self) -> float:
-        if self._n == 0:
+        if not self._buf:
             return math.inf
-        data = self._buf[: self._n]
-        return float(data.max() - data.min())
+        return float(max(self._buf) - min(self._buf))
 
     def quantile(self) -> float:
         if self._cache is None or self._stale >= _REFRESH:
             self._stale = 0
-            data = self._buf[: self._n]
-            kth = min(int(math.ceil(self._q * (self._n - 1))), self._n - 1)
+            n = len(self._buf)
+            data = np.fromiter(self._buf, dtype=float, count=n)
+            kth = min(int(math.ceil(self._q * (n - 1))), n - 1)
             self._cache = float(np.partition(data, kth)[kth])
         return self._cache
 
@@ -128,11 +121,11 @@ class DelayEstimator:
         return False
 
     def _get(self, window: _Window) -> float | None:
-        return window.quantile() if window.count >= self.min_samples else None
+        return window.quantile() if len(window._buf) >= self.min_samples else None
 
     def settled(self, fraction: float = 0.25) -> bool:
         """Whether the uplink window holds at least ``fraction`` of its size in samples."""
-        return self._up.count >= fraction * len(self._up._buf)
+        return self._up.count >= fraction * self._up.size
 
     def uplink_spread_s(self) -> float:
         """Range (max - min) of the uplink window's samples (s; inf before the first)."""
@@ -142,7 +135,7 @@ class DelayEstimator:
         """Whether the uplink delay is steady: at least ``min_samples`` samples, all within
         ``tolerance_s`` (s) of each other. A few samples of a jittery link can fall close
         together by chance; ``min_samples`` makes that unlikely."""
-        return self._up.count >= min_samples and self._up.spread() < tolerance_s
+        return len(self._up._buf) >= min_samples and self._up.spread() < tolerance_s
 
     def uplink_s(self) -> float | None:
         """Uplink (command) one-way delay estimate (s), None until enough samples."""

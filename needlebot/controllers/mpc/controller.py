@@ -124,7 +124,11 @@ class MPC:
             self._build_tip_group()
         # One buffer z = [s (ns), u_prev (4), d (4), r_g (4 Np)]: the gain K multiplies it as a
         # whole; xi = [s, u_prev] is its head. The views are written in place, never rebound.
-        self._z = np.zeros(ns + 8 + 4 * npred)
+        # z is the head of w = [z, y (4), 1], the fast path's input, so that it is never copied.
+        nz = ns + 8 + 4 * npred
+        self._w = np.zeros(nz + 5)
+        self._w[-1] = 1.0
+        self._z = self._w[:nz]
         self._xi = self._z[: ns + 4]
         self._s = self._z[:ns]
         self._u_prev = self._z[ns : ns + 4]
@@ -221,12 +225,14 @@ class MPC:
         if not self._initialised:
             raise RunError(f"{self.name}: step() called before reset()")
         ref = np.asarray(reference_m, dtype=float)
-        if ref.ndim != 2 or ref.shape[1] != 4 or ref.shape[0] < self.preview_steps:
+        shape = ref.shape
+        if len(shape) != 2 or shape[1] != 4 or shape[0] < self.preview_steps:
             raise RunError(
                 f"{self.name}: reference_m must have shape ({self.preview_steps}, 4), "
                 f"got {ref.shape}"
             )
-        if self._fast is not None and self._fast.step(measurement.blocks_m, ref.ravel()):
+        fast = self._fast
+        if fast is not None and fast.step(measurement.blocks_m, ref.ravel()):
             u = self._u_prev.copy()
             self._last_time = dt = time.perf_counter() - t0
             self._times.append(dt)

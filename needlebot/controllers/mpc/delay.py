@@ -58,6 +58,7 @@ class LinkMPC:
         self.context = context
         self._ts = float(context.ts_s)
         self._learn = settings.delay_compensation == "learned"
+        self._offset_free = settings.offset_free
         d0 = resolved_delay_s(context, settings)
         self._core_settings = replace(settings, delay_compensation="known")
         self._cores: dict[int, MPC] = {}
@@ -164,14 +165,13 @@ class LinkMPC:
                     self._update_delay()
             if echo.sent_s != measurement.time_s:
                 blocks = self._aged(blocks, measurement.time_s - echo.sent_s)
+                measurement = measurement._replace(blocks_m=blocks)
         core = self.core
-        if self.settings.offset_free:
+        if self._offset_free:
             self._y_model.append(core._s.take(core._y_slot))
         if self._plans:  # only where plans are sent (the link path)
             self._pre_xi = core._xi.copy()
             self._blocks = np.asarray(blocks, dtype=float)
-        if blocks is not measurement.blocks_m:
-            measurement = measurement._replace(blocks_m=blocks)
         u = core.step(measurement, reference_m)
         self._history.append(u)  # a fresh array of the core's
         self._last_u = u

@@ -108,11 +108,14 @@ class FastPath:
         self._mpc = mpc
         self._blocks = blocks
         self._w_idx = np.concatenate(cols)
-        self._w_ext = np.zeros(ncol)
+        self._w_ext = mpc._w  # [z, y, 1]: z is the controller's own buffer
+        if len(self._w_ext) != ncol or self._w_ext[one] != 1.0:
+            raise _NotBlockwise  # not the layout this product was built for
         self._w = np.empty((4, n_col, 1))
         self._out = np.empty((4, n_row, 1))
         self._check = self._out[:, : 2 * nc, 0]
         self._check_abs = np.empty(self._check.shape)
+        self._check_over = np.empty(self._check.shape, dtype=bool)
         src = []
         for i in range(4):
             s_idx, pad, _ = rows[i]
@@ -125,9 +128,7 @@ class FastPath:
         self._src = np.concatenate(src)
         self._dst = np.concatenate(dst).astype(int)
         self._ref_idx = mpc._ref_idx
-        self._w_ext[one] = 1.0
         self._z = mpc._z
-        self._z_part = self._w_ext[:nz]
         self._y_part = self._w_ext[nz : nz + 4]
         self._r_g = mpc._r_g
         self._w_flat = self._w.reshape(-1)
@@ -152,12 +153,14 @@ class FastPath:
         # the tracked reference rows go into the controller's own buffer (its r_g, a view of
         # z), so that what reads z after the step (the plan a delay-aware MPC sends) sees them
         ref_flat.take(self._ref_idx, out=self._r_g)
-        self._z_part[:] = self._z
         self._y_part[:] = y_m
         self._w_ext.take(self._w_idx, out=self._w_flat)
         np.matmul(self._blocks, self._w, out=self._out)
-        # one reduction over a contiguous buffer: the check rows are strided in the output
-        if np.abs(self._check, out=self._check_abs).max() > 1.0:
+        # |row| > 1 as a comparison and an any(), not a max(): numpy's float max reduction runs
+        # AVX-512 code on CPUs that have it, and the core's clock transition after it slows the
+        # MuJoCo step that follows (measured with the bench's paired runs)
+        np.abs(self._check, out=self._check_abs)
+        if np.greater(self._check_abs, 1.0, out=self._check_over).any():
             return False
         self._z[self._dst] = self._out_flat.take(self._src)
         return True
