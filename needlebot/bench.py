@@ -79,7 +79,7 @@ class BenchParams:
         backends: QP back ends to time; empty: every back end installed here.
         realtime_duration_s: simulated time of each real-time-factor run (s).
         realtime_repeats: rounds of real-time-factor runs (physics only, MPC, PID in turn);
-            medians over the rounds are reported.
+            the fastest round of each is reported, and the median of the ratios per round.
         qp_heavy_max_motor_speed_rad_s: a second, QP-heavy timing per back end with this lower
             motor-speed limit (rad/s), so that the Δu bound is active in most steps and the back
             ends are compared where they work; 0 skips it.
@@ -98,7 +98,7 @@ class BenchParams:
     backends: tuple[str, ...] = ()
     realtime_duration_s: float = 10.0
     qp_heavy_max_motor_speed_rad_s: float = 110.0
-    realtime_repeats: int = 7
+    realtime_repeats: int = 15
 
     def __post_init__(self) -> None:
         if not isinstance(self.realtime_repeats, int) or self.realtime_repeats < 1:
@@ -324,7 +324,9 @@ def realtime_factors(
     call: no controller, no loop) and of whole closed-loop runs (``run_loop``, physics included,
     no rendering) with the MPC and the PID, each of ``params.realtime_duration_s``. The three
     are measured in turn, round after round (``params.realtime_repeats`` rounds, after one
-    warm-up of each), so that they share the machine's load; medians over the rounds."""
+    warm-up of each), so that they share the machine's load. Each factor is that of its fastest
+    round (a shared machine's load only ever slows a run down); the ratios to the physics are
+    of those, and also the medians of the ratios within a round."""
     plant = make_plant(cfg)
     _, q0, _ = _reference(params, 2)
     n_sub = int(round(params.ts_s / plant.timestep_s))
@@ -355,20 +357,26 @@ def realtime_factors(
             runs[key].append(fn())
     out: dict[str, dict[str, Any]] = {}
     _, base_wall, base_cpu = np.array(runs["physics_only"]).T
+    best = {}
     for key, rows in runs.items():
         sim, wall, cpu = np.array(rows).T  # (rounds,) each
+        # The fastest round: the load of a shared machine only ever adds time to a run.
+        best[key] = (float(np.max(sim / wall)), float(np.max(sim / cpu)))
         out[key] = {
-            "factor": float(np.median(sim / wall)),
+            "factor": best[key][0],
+            "cpu_factor": best[key][1],
             "factors": (sim / wall).tolist(),
-            "cpu_factor": float(np.median(sim / cpu)),
+            "median_factor": float(np.median(sim / wall)),
         }
         if key != "physics_only":
-            # paired: the physics-only run of the same round over this one (equal sim time)
             out[key].update(
                 simulated_s=float(sim[0]),
-                wall_s=float(np.median(wall)),
-                vs_physics_only=float(np.median(base_wall / wall)),
-                vs_physics_only_cpu=float(np.median(base_cpu / cpu)),
+                wall_s=float(np.min(wall)),
+                vs_physics_only=best[key][0] / best["physics_only"][0],
+                vs_physics_only_cpu=best[key][1] / best["physics_only"][1],
+                # paired: the physics-only run of the same round over this one (equal sim time)
+                vs_physics_only_paired_median=float(np.median(base_wall / wall)),
+                vs_physics_only_cpu_paired_median=float(np.median(base_cpu / cpu)),
             )
     return out
 
@@ -477,13 +485,15 @@ def run_bench(
             "physics_only": rtf_physics,
             "mpc": rtf_mpc,
             "pid": rtf_pid,
-            # medians of the ratios within each round (the runs of a round share the load)
+            # the fastest rounds' ratios, in wall time and in this process's CPU time (what
+            # other processes on a shared machine do to the wall clock drops out)
             "mpc_vs_physics_only": rtf_mpc["vs_physics_only"],
             "pid_vs_physics_only": rtf_pid["vs_physics_only"],
-            # the same ratios from this process's CPU time: what other processes on a shared
-            # machine do to the wall clock drops out
             "mpc_vs_physics_only_cpu": rtf_mpc["vs_physics_only_cpu"],
             "pid_vs_physics_only_cpu": rtf_pid["vs_physics_only_cpu"],
+            # medians of the ratios within each round (the runs of a round share the load)
+            "mpc_vs_physics_only_cpu_paired_median": rtf_mpc["vs_physics_only_cpu_paired_median"],
+            "pid_vs_physics_only_cpu_paired_median": rtf_pid["vs_physics_only_cpu_paired_median"],
         },
         "skipped_backends": skipped,
         "physics": physics,

@@ -22,7 +22,8 @@ def targets(result: dict[str, Any]) -> dict[str, dict[str, Any]]:
     m = result["mpc_step_us"][b]
     speedup = result["speedup_vs_naive"][b]
     rtf = result["realtime_factor"]["mpc"]
-    # judged on CPU time: on a shared machine the wall-clock ratio measures the neighbours
+    # judged on CPU time of the fastest rounds: on a shared machine the wall clock, and every
+    # slower round, measures the neighbours
     ratio = result["realtime_details"]["mpc_vs_physics_only_cpu"]
     fps = result["render_fps"]
     return {
@@ -102,11 +103,13 @@ def format_report(result: dict[str, Any]) -> str:
     lines.append(
         f"real time factors, no rendering: physics only {rt['physics_only']['factor']:.1f}x, "
         f"MPC ({b}) {rt['mpc']['factor']:.1f}x ({rt['mpc_vs_physics_only']:.2f} of the physics), "
-        f"PID {rt['pid']['factor']:.1f}x ({rt['pid_vs_physics_only']:.2f}) (median of "
-        f"{len(rt['mpc']['factors'])} runs of {rt['mpc']['simulated_s']:g} s simulated); from "
+        f"PID {rt['pid']['factor']:.1f}x ({rt['pid_vs_physics_only']:.2f}) (fastest of "
+        f"{len(rt['mpc']['factors'])} rounds of {rt['mpc']['simulated_s']:g} s simulated); from "
         f"CPU time: physics only {rt['physics_only']['cpu_factor']:.1f}x, MPC "
         f"{rt['mpc']['cpu_factor']:.1f}x ({rt['mpc_vs_physics_only_cpu']:.2f}), PID "
-        f"{rt['pid']['cpu_factor']:.1f}x ({rt['pid_vs_physics_only_cpu']:.2f})"
+        f"{rt['pid']['cpu_factor']:.1f}x ({rt['pid_vs_physics_only_cpu']:.2f}); median of the "
+        f"ratios per round, CPU time: MPC {rt['mpc_vs_physics_only_cpu_paired_median']:.2f}, "
+        f"PID {rt['pid_vs_physics_only_cpu_paired_median']:.2f}"
     )
     ph = result["physics"]
     lines.append(

@@ -128,3 +128,17 @@ def test_a_second_run_learns_again_from_the_prior(plant):
     )
     assert first.stats["delay_model_ms"] == pytest.approx(120.0)
     assert again.stats["delay_model_ms"] == pytest.approx(60.0)
+
+
+def test_the_counters_are_of_the_run_whichever_core_ran_it(plant):
+    # the learned delay hands the run to another core; a second run must not count the
+    # first run's QP solves again
+    ctrl = create("mpc", _context(plant), max_motor_speed_rad_s=50.0)
+    ref = hold(np.zeros(4), 61)
+    ref[1:] = [5e-3, -5e-3, 5e-3, -5e-3]  # a step the speed limit makes constrained
+    params = LoopParams(duration_s=0.6, command_delay_ms=20)
+    first = run_loop(plant, ctrl, ref, params).stats
+    again = run_loop(plant, ctrl, ref, params).stats
+    assert first["delay_switches"] >= 1 and first["qp_solves"] > 0
+    assert again["qp_solves"] == first["qp_solves"]
+    assert again["constrained_steps"] == first["constrained_steps"]

@@ -194,12 +194,16 @@ class MPC:
                 self._s[self._y_slots[i]] = y[i]
         for g in self._groups:
             g.reset()
+        self.clear_counters()
+        self._jw = None
+        self._initialised = True
+
+    def clear_counters(self) -> None:
+        """Forget the step times and counters of the run so far."""
         self._times.clear()
         self._fallbacks = 0
         self._qp_calls = 0
         self._active_steps = 0
-        self._jw = None
-        self._initialised = True
 
     def reset_from(self, other: MPC, commands_rad: list[np.ndarray]) -> None:
         """Take over a run from ``other`` (the same model at another delay): its model outputs
@@ -258,14 +262,20 @@ class MPC:
         self._times.append(dt)
         return u
 
+    def counters(self) -> dict[str, float]:
+        """The run's counts: QP fallbacks, QP solves and steps with an active bound."""
+        return {
+            "fallbacks": float(self._fallbacks),
+            "qp_solves": float(self._qp_calls),
+            "constrained_steps": float(self._active_steps),
+        }
+
     def stats(self) -> dict[str, float]:
         """Counters and step times (s) of the run so far."""
         t = np.asarray(self._times) if self._times else np.zeros(1)
         return {
             "steps": float(len(self._times)),
-            "fallbacks": float(self._fallbacks),
-            "qp_solves": float(self._qp_calls),
-            "constrained_steps": float(self._active_steps),
+            **self.counters(),
             "solve_time_median_s": float(np.median(t)),
             "solve_time_p99_s": float(np.percentile(t, 99)),
             "solve_time_max_s": float(t.max()),

@@ -141,6 +141,8 @@ class LinkMPC:
         self._echo_seq = -1
         self._last_plan = None
         self._plans = False
+        for core in self._cores.values():  # the counters are of this run, whichever core
+            core.clear_counters()
         self.core.reset(measurement, u0_rad)
         u0 = np.asarray(u0_rad, dtype=float).copy()
         depth = max(self._max_periods, self._periods) + 64
@@ -241,11 +243,11 @@ class LinkMPC:
     def stats(self) -> dict[str, float]:
         """The core's counters, the step times (s) of the whole run (every core, the delay
         learning included) and the delay figures."""
-        out = dict(self.core.stats())
+        out: dict[str, float] = {"steps": float(len(self._times))}
+        cores = {id(c): c for c in self._all()}.values()
         for key in ("fallbacks", "qp_solves", "constrained_steps"):
-            out[key] = float(sum(c.stats()[key] for c in {id(c): c for c in self._all()}.values()))
+            out[key] = float(sum(c.counters()[key] for c in cores))
         t = np.asarray(self._times) if self._times else np.zeros(1)
-        out["steps"] = float(len(self._times))
         out["solve_time_median_s"] = float(np.median(t))
         out["solve_time_p99_s"] = float(np.percentile(t, 99))
         out["solve_time_max_s"] = float(t.max())
