@@ -28,6 +28,8 @@ import math
 import os
 import platform
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -315,6 +317,29 @@ def render_fps(n_frames: int = 90, width: int = 640, height: int = 480) -> dict[
     return out
 
 
+@contextmanager
+def pinned_to_one_cpu() -> Iterator[int | None]:
+    """Run the block on one CPU (the highest this process may use), as benchmark harnesses
+    do: the scheduler then cannot move the process between cores in some rounds and not in
+    others. Yields the CPU, or None where affinity cannot be set; restores it afterwards."""
+    get = getattr(os, "sched_getaffinity", None)
+    set_ = getattr(os, "sched_setaffinity", None)
+    if get is None or set_ is None:
+        yield None
+        return
+    allowed = get(0)
+    cpu = max(allowed)
+    try:
+        set_(0, {cpu})
+    except OSError:
+        yield None
+        return
+    try:
+        yield cpu
+    finally:
+        set_(0, allowed)
+
+
 def realtime_factors(
     cfg: ExperimentConfig, model: PlantModel | None, params: BenchParams
 ) -> dict[str, dict[str, Any]]:
@@ -326,7 +351,17 @@ def realtime_factors(
     are measured in turn, round after round (``params.realtime_repeats`` rounds, after one
     warm-up of each), so that they share the machine's load. Each factor is that of its fastest
     round (a shared machine's load only ever slows a run down); the ratios to the physics are
-    of those, and also the medians of the ratios within a round."""
+    of those, and also the medians of the ratios within a round. The runs are pinned to one
+    CPU (:func:`pinned_to_one_cpu`); ``out["physics_only"]["pinned_cpu"]`` says which."""
+    with pinned_to_one_cpu() as cpu:
+        out = _realtime_rounds(cfg, model, params)
+    out["physics_only"]["pinned_cpu"] = cpu
+    return out
+
+
+def _realtime_rounds(
+    cfg: ExperimentConfig, model: PlantModel | None, params: BenchParams
+) -> dict[str, dict[str, Any]]:
     plant = make_plant(cfg)
     _, q0, _ = _reference(params, 2)
     n_sub = int(round(params.ts_s / plant.timestep_s))

@@ -104,7 +104,8 @@ def format_report(result: dict[str, Any]) -> str:
         f"real time factors, no rendering: physics only {rt['physics_only']['factor']:.1f}x, "
         f"MPC ({b}) {rt['mpc']['factor']:.1f}x ({rt['mpc_vs_physics_only']:.2f} of the physics), "
         f"PID {rt['pid']['factor']:.1f}x ({rt['pid_vs_physics_only']:.2f}) (fastest of "
-        f"{len(rt['mpc']['factors'])} rounds of {rt['mpc']['simulated_s']:g} s simulated); from "
+        f"{len(rt['mpc']['factors'])} rounds of {rt['mpc']['simulated_s']:g} s simulated"
+        f"{_pinned(rt['physics_only'].get('pinned_cpu'))}); from "
         f"CPU time: physics only {rt['physics_only']['cpu_factor']:.1f}x, MPC "
         f"{rt['mpc']['cpu_factor']:.1f}x ({rt['mpc_vs_physics_only_cpu']:.2f}), PID "
         f"{rt['pid']['cpu_factor']:.1f}x ({rt['pid_vs_physics_only_cpu']:.2f}); median of the "
@@ -135,3 +136,7 @@ def format_report(result: dict[str, Any]) -> str:
         )
     lines.append(f"machine: {result['machine']}")
     return "\n".join(lines)
+
+
+def _pinned(cpu: int | None) -> str:
+    return f", pinned to CPU {cpu}" if cpu is not None else ", not pinned to a CPU"

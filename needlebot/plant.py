@@ -357,7 +357,7 @@ class Plant:
         (bad accelerations, positions or velocities: MuJoCo then resets the state) fired since
         the last :meth:`reset`, and how often."""
         counts = self._unstable_counts
-        if counts is not None and not counts.any():
+        if counts is not None and not np.count_nonzero(counts):
             return None
         for name, stat in self._unstable:
             if stat.number:

@@ -156,3 +156,11 @@ def test_render_fps_without_gl_is_null_with_the_reason(monkeypatch):
     monkeypatch.setattr(render, "FrameRenderer", no_gl)
     rd = bench.render_fps(n_frames=2)
     assert rd["fps"] is None and "no GL back end works here" in rd["skipped"]
+
+
+def test_the_realtime_rounds_run_on_one_cpu_and_the_affinity_comes_back(result):
+    before = os.sched_getaffinity(0)
+    with bench.pinned_to_one_cpu() as cpu:
+        assert os.sched_getaffinity(0) == {cpu}
+    assert os.sched_getaffinity(0) == before
+    assert result["realtime_details"]["physics_only"]["pinned_cpu"] in before

@@ -53,6 +53,11 @@ class _Window:
             return math.inf
         return float(max(self._buf) - min(self._buf))
 
+    def stale(self) -> bool:
+        """Whether :meth:`quantile` would recompute (never computed, or ``_REFRESH`` samples
+        added since)."""
+        return self._cache is None or self._stale >= _REFRESH
+
     def quantile(self) -> float:
         if self._cache is None or self._stale >= _REFRESH:
             self._stale = 0
@@ -95,8 +100,6 @@ class DelayEstimator:
         self._rx_order: deque[int] = deque()
         self._in_force = (-1, -1)
         self.newest_seq = -1
-        #: uplink samples taken so far (a caller can tell whether the estimate may have moved)
-        self.uplink_samples = 0
 
     def observe(self, arrival_s: float, packet: MeasurementPacket | LinkEcho) -> bool:
         """Take the samples of a measurement packet that arrived at ``arrival_s`` (s). Returns
@@ -109,7 +112,6 @@ class DelayEstimator:
             if len(self._rx_order) > _RX_MEMORY:
                 self._rx_seen.discard(self._rx_order.popleft())
             self._up.add(packet.rx_received_s - packet.rx_sent_s)
-            self.uplink_samples += 1
         in_force = (packet.cmd_seq, packet.cmd_row)
         if packet.cmd_seq >= 0 and in_force > self._in_force:
             self._in_force = in_force
@@ -136,6 +138,12 @@ class DelayEstimator:
         ``tolerance_s`` (s) of each other. A few samples of a jittery link can fall close
         together by chance; ``min_samples`` makes that unlikely."""
         return len(self._up._buf) >= min_samples and self._up.spread() < tolerance_s
+
+    def uplink_due(self) -> bool:
+        """Whether :meth:`uplink_s` would give a new value (the uplink window has enough samples
+        and its cached quantile is due to be recomputed); until then it gives the same one."""
+        up = self._up
+        return len(up._buf) >= self.min_samples and up.stale()
 
     def uplink_s(self) -> float | None:
         """Uplink (command) one-way delay estimate (s), None until enough samples."""

@@ -82,6 +82,7 @@ class LinkMPC:
         self._pre_xi = np.zeros(0)
         self._blocks = np.zeros(4)
         self._echo_seq = -1
+        self._held_back = False
         self._last_plan: np.ndarray | None = None
         self._plans = False
         self._switches = 0
@@ -139,6 +140,7 @@ class LinkMPC:
             self._ts, quantile=self.settings.delay_quantile, min_samples=3
         )
         self._echo_seq = -1
+        self._held_back = False
         self._last_plan = None
         self._plans = False
         for core in self._cores.values():  # the counters are of this run, whichever core
@@ -161,9 +163,10 @@ class LinkMPC:
             if self._learn and echo.seq > self._echo_seq:  # a new packet (the loop repeats
                 self._echo_seq = echo.seq  # the newest one while nothing newer arrives)
                 est = self._estimator
-                before = est.uplink_samples
                 est.observe(echo.received_s, echo)
-                if est.uplink_samples != before:  # the uplink estimate can only move then
+                # the estimate moves only when refreshed; a switch held back (the window not
+                # yet steady or settled) is looked at again with every new sample
+                if self._held_back or est.uplink_due():
                     self._update_delay()
             if echo.sent_s != measurement.time_s:
                 blocks = self._aged(blocks, measurement.time_s - echo.sent_s)
@@ -194,6 +197,7 @@ class LinkMPC:
         if up is None:
             return
         periods = min(max(int(math.ceil(up / self._ts - 1e-6)), 0), self._max_periods)
+        self._held_back = False
         # Up at once (a packet later than planned is only bridged). Down at once on a steady
         # delay; under jitter only on a settled window (the first packets to arrive are the
         # fast ones) and half a period below the next lower delay, so that a quantile
@@ -207,6 +211,8 @@ class LinkMPC:
         if periods > self._periods or steady or settled_down:
             self._switch(periods)
             self.apply_delay_s = periods * self._ts
+        else:
+            self._held_back = True
 
     def plan_rad(self) -> np.ndarray:
         """(Nc, 4) planned commands (rad): the command just sent, then the core's unconstrained

@@ -156,11 +156,11 @@ class FastPath:
         self._y_part[:] = y_m
         self._w_ext.take(self._w_idx, out=self._w_flat)
         np.matmul(self._blocks, self._w, out=self._out)
-        # |row| > 1 as a comparison and an any(), not a max(): numpy's float max reduction runs
+        # |row| > 1 as a comparison and a count, not a max(): numpy's float max reduction runs
         # AVX-512 code on CPUs that have it, and the core's clock transition after it slows the
         # MuJoCo step that follows (measured with the bench's paired runs)
         np.abs(self._check, out=self._check_abs)
-        if np.greater(self._check_abs, 1.0, out=self._check_over).any():
+        if np.count_nonzero(np.greater(self._check_abs, 1.0, out=self._check_over)):
             return False
         self._z[self._dst] = self._out_flat.take(self._src)
         return True
