@@ -133,7 +133,7 @@ class DelayEstimator:
         """Range (max - min) of the uplink window's samples (s; inf before the first)."""
         return self._up.spread()
 
-    def uplink_steady(self, tolerance_s: float, min_samples: int = 16) -> bool:
+    def uplink_steady(self, tolerance_s: float, min_samples: int = 5) -> bool:
         """Whether the uplink delay is steady: at least ``min_samples`` samples, all within
         ``tolerance_s`` (s) of each other. A few samples of a jittery link can fall close
         together by chance; ``min_samples`` makes that unlikely."""

@@ -59,10 +59,10 @@ def test_a_few_close_samples_are_not_a_steady_delay():
         est.observe(i * 0.01, _packet(i, i * 0.01, i, d))
     assert est.uplink_spread_s() < 0.005
     assert not est.uplink_steady(0.005)
-    for i in range(3, 16):
+    for i in range(3, 8):
         est.observe(i * 0.01, _packet(i, i * 0.01, i, 0.216))
     assert est.uplink_steady(0.005)
-    est.observe(0.16, _packet(16, 0.16, 16, 0.29))
+    est.observe(0.08, _packet(8, 0.08, 8, 0.29))
     assert not est.uplink_steady(0.005)
 
 

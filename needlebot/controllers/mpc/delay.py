@@ -12,11 +12,11 @@ for whole numbers of control periods of delay:
   at that time, or on arrival when the packet is later, at the row its schedule has reached), and
   the prediction runs through the same P; before the first echoes P comes from
   ``initial_delay_ms``;
-- the core is switched when P changes: up at once, down at once only on a steady delay (16
-  samples or more, all within half a period), else once the window has settled, since under jitter
-  the first packets to arrive are the fast ones; the new core takes over the old one's state
-  (the model outputs, the disturbance estimate and the commands sent, which the new delay reads
-  as in flight or applied);
+- the core is switched when P changes: up at once, down at once only on a steady delay
+  (``_STEADY_SAMPLES`` samples or more, all within half a period), else once the window has
+  settled, since under jitter the first packets to arrive are the fast ones; the new core
+  takes over the old one's state (the model outputs, the disturbance estimate and the commands
+  sent, which the new delay reads as in flight or applied);
 - a measurement that is older than the control instant (the downlink delay, from the echo's
   timestamps) is compared with the model output of its own instant.
 
@@ -39,6 +39,11 @@ from needlebot.controllers.base import ControlContext, Measurement
 from needlebot.controllers.mpc.controller import MPC
 from needlebot.controllers.mpc.settings import MPCConfigError, MPCSettings, resolved_delay_s
 from needlebot.link.estimator import DelayEstimator
+
+#: Uplink samples, all within half a period, that make a steady delay. With 3, a jittery link's
+#: first samples fell that close by chance (2 seeds in 16 over 250 +- 50 ms); more samples learn a
+#: constant delay later, which a short lead-in feels (the paper experiment's 250 ms row).
+_STEADY_SAMPLES = 5
 
 
 class LinkMPC:
@@ -206,7 +211,7 @@ class LinkMPC:
         if periods == self._periods:
             return
         est = self._estimator
-        steady = est.uplink_steady(0.5 * self._ts)
+        steady = est.uplink_steady(0.5 * self._ts, _STEADY_SAMPLES)
         settled_down = est.settled() and up / self._ts <= self._periods - 1.5
         if periods > self._periods or steady or settled_down:
             self._switch(periods)
