@@ -3,7 +3,8 @@
 A file is written to a temporary sibling (same folder, same suffix, so libraries that pick a
 format from the name still work) and moved over the target with ``os.replace``: readers see the
 old file or the complete new one, never a truncated one, and a killed process leaves at most a
-hidden ``.NAME.*.tmpSUFFIX`` file, which :func:`remove_stale_temps` clears.
+hidden ``.NAME.PID.*.tmpSUFFIX`` file, which :func:`remove_stale_temps` clears once its writer
+(process PID) is gone: two processes may share a folder (tuning workers on one study).
 """
 
 from __future__ import annotations
@@ -12,7 +13,9 @@ import contextlib
 import json
 import math
 import os
+import re
 import tempfile
+import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import IO, Any
@@ -37,7 +40,7 @@ def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(
-        dir=path.parent, prefix=f".{path.name}.", suffix=".tmp" + path.suffix
+        dir=path.parent, prefix=f".{path.name}.{os.getpid()}.", suffix=".tmp" + path.suffix
     )
     os.close(fd)
     PENDING_TEMPS.add(tmp)
@@ -108,14 +111,43 @@ def savez(path: str | os.PathLike[str], **arrays: Any) -> Path:
     return _write(path, lambda fh: np.savez(fh, **converted), "wb")
 
 
+#: The writer's process id in a temporary file's name: ``.NAME.PID.RANDOM.tmpSUFFIX``.
+_TEMP_PID = re.compile(r"\.(\d+)\.[A-Za-z0-9_]+\.tmp[^/]*$")
+#: A temporary file older than this (s) is stale whoever wrote it (a reused process id).
+STALE_TEMP_AGE_S = 3600.0
+
+
+def _writer_alive(name: str) -> bool:
+    """Whether the process that is writing temporary file ``name`` still runs."""
+    m = _TEMP_PID.search(name)
+    if m is None:
+        return False  # a name without a writer: from an older version, stale
+    pid = int(m.group(1))
+    if pid == os.getpid():
+        return False  # this process writes nothing before it clears its folders
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True  # alive, another user's
+    return True
+
+
 def remove_stale_temps(folder: str | os.PathLike[str]) -> int:
-    """Delete leftover temporary files of interrupted writes under ``folder``; their count."""
+    """Delete leftover temporary files of interrupted writes under ``folder``; their count.
+    A temporary file whose writer still runs (another process writing into the same folder)
+    is kept unless older than ``STALE_TEMP_AGE_S``."""
     n = 0
+    now = time.time()
     for p in Path(folder).rglob(".*.tmp*"):
-        if p.is_file() and p.name.count(".tmp"):
-            with contextlib.suppress(FileNotFoundError):
-                p.unlink()
-                n += 1
+        if not (p.is_file() and p.name.count(".tmp")):
+            continue
+        with contextlib.suppress(FileNotFoundError):
+            if _writer_alive(p.name) and now - p.stat().st_mtime < STALE_TEMP_AGE_S:
+                continue
+            p.unlink()
+            n += 1
     return n
 
 
