@@ -340,15 +340,23 @@ class Plant:
         """
         if type(n) is not int and int(n) != n or n < 1:
             raise UserError(f"step: n must be a positive integer, got {n!r}")
-        m, d = self.model, self.data
+        m, d, tissue = self.model, self.data, self._tissue
         if d.time != self._staged_time:  # moved outside the plant: stage the state first
             mujoco.mj_step1(m, d)
-        if self._tissue is not None:
-            self._tissue.step(m, d, int(n))
-        else:
-            mujoco.mj_step2(m, d)
-            if n > 1:
-                mujoco.mj_step(m, d, nstep=int(n) - 1)
+        n = int(n)
+        hold = n if tissue is None else tissue.hold_steps  # the tissue force is held per chunk
+        left = n
+        while left > 0:
+            if tissue is not None:
+                tissue.apply(d)
+            chunk = left if left < hold else hold
+            rest = chunk
+            if left == n:  # the call's first step: its stage 1 is done
+                mujoco.mj_step2(m, d)
+                rest -= 1
+            if rest:
+                mujoco.mj_step(m, d, nstep=rest)
+            left -= chunk
         mujoco.mj_step1(m, d)
         self._staged_time = d.time
 

@@ -97,27 +97,10 @@ class TissueForce:
         self._needle_xipos = data.xipos[self._needle]
         self._xfrc = data.xfrc_applied[self._needle]
 
-    def step(self, model: mujoco.MjModel, data: mujoco.MjData, n: int) -> None:
-        """Advance ``n`` physics steps, recomputing the tissue force every ``update_period_s``.
-        ``data`` must hold ``mj_step1`` of its state (the first step is finished with
-        ``mj_step2``), as :meth:`needlebot.plant.Plant.step` leaves it."""
-        if data is not self._bound:
-            self._bind(data)
-        start, hold, mj_step = self.params.start_s, self._hold_steps, mujoco.mj_step
-        first = True
-        while n > 0:
-            t_s = data.time
-            if t_s >= start:
-                self._apply_bound(t_s)
-            chunk = n if n < hold else hold
-            rest = chunk
-            if first:
-                mujoco.mj_step2(model, data)
-                rest -= 1
-                first = False
-            if rest:
-                mj_step(model, data, nstep=rest)
-            n -= chunk
+    @property
+    def hold_steps(self) -> int:
+        """Physics steps between recomputations of the force (``update_period_s``)."""
+        return self._hold_steps
 
     def force_n(self, data: mujoco.MjData) -> np.ndarray:
         """(3,) force on the tip (N, world frame) for the state in ``data``'s kinematics."""
@@ -148,11 +131,14 @@ class TissueForce:
         return fx, fy, fz
 
     def apply(self, data: mujoco.MjData) -> None:
-        """Write the tip force (and its moment about the needle's centre of mass) into
-        ``xfrc_applied``."""
+        """From ``start_s`` on, write the tip force (and its moment about the needle's centre
+        of mass) for the state in ``data``'s kinematics into ``xfrc_applied``; held until the
+        next call (the plant calls it every :attr:`hold_steps`)."""
         if data is not self._bound:
             self._bind(data)
-        self._apply_bound(data.time)
+        t_s = data.time
+        if t_s >= self.params.start_s:
+            self._apply_bound(t_s)
 
     def _apply_bound(self, t_s: float) -> None:
         tx, ty, tz = self._tip_xpos.tolist()

@@ -59,13 +59,14 @@ class _Window:
         return self._cache is None or self._stale >= _REFRESH
 
     def quantile(self) -> float:
-        if self._cache is None or self._stale >= _REFRESH:
+        cached = self._cache
+        if cached is None or self.stale():
             self._stale = 0
             n = len(self._buf)
             data = np.fromiter(self._buf, dtype=float, count=n)
             kth = min(int(math.ceil(self._q * (n - 1))), n - 1)
-            self._cache = float(np.partition(data, kth)[kth])
-        return self._cache
+            cached = self._cache = float(np.partition(data, kth)[kth])
+        return cached
 
 
 class DelayEstimator:
@@ -123,7 +124,7 @@ class DelayEstimator:
         return False
 
     def _get(self, window: _Window) -> float | None:
-        return window.quantile() if len(window._buf) >= self.min_samples else None
+        return window.quantile() if window.count >= self.min_samples else None
 
     def settled(self, fraction: float = 0.25) -> bool:
         """Whether the uplink window holds at least ``fraction`` of its size in samples."""
@@ -137,13 +138,12 @@ class DelayEstimator:
         """Whether the uplink delay is steady: at least ``min_samples`` samples, all within
         ``tolerance_s`` (s) of each other. A few samples of a jittery link can fall close
         together by chance; ``min_samples`` makes that unlikely."""
-        return len(self._up._buf) >= min_samples and self._up.spread() < tolerance_s
+        return self._up.count >= min_samples and self._up.spread() < tolerance_s
 
     def uplink_due(self) -> bool:
         """Whether :meth:`uplink_s` would give a new value (the uplink window has enough samples
         and its cached quantile is due to be recomputed); until then it gives the same one."""
-        up = self._up
-        return len(up._buf) >= self.min_samples and up.stale()
+        return self._up.count >= self.min_samples and self._up.stale()
 
     def uplink_s(self) -> float | None:
         """Uplink (command) one-way delay estimate (s), None until enough samples."""
