@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
-from needlebot.errors import UserError
+from needlebot.core.errors import UserError
 
 #: Angular samples used when the preferred inverse solution is out of travel (see ``inverse``).
 _CIRCLE_SAMPLES = 1440

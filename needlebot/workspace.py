@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from needlebot.atomic import atomic_path
-from needlebot.errors import UserError
+from needlebot.core.atomic import atomic_path
+from needlebot.core.errors import UserError
 from needlebot.kinematics import Geometry
 
 #: Fewest samples for a 3-D hull (the 16 corners of the travel box are always included).

@@ -249,7 +249,7 @@ WHEEL_VENV=/tmp/wheelenv
 check "pip install . (not editable) into a fresh venv" "
   python3 -m venv $WHEEL_VENV && cd $CLONE &&
   $WHEEL_VENV/bin/python -m pip install -q --disable-pip-version-check . &&
-  cd / && $WHEEL_VENV/bin/python -c 'import needlebot.resources as r; print(r.model_file())'"
+  cd / && $WHEEL_VENV/bin/python -c 'import needlebot.core.resources as r; print(r.model_file())'"
 check "  from /tmp/x: needlebot reach (wheel)" "
   mkdir -p /tmp/x && cd /tmp/x &&
   $WHEEL_VENV/bin/needlebot reach --tip-mm=26,-14,-43 --controller pid --duration-s 1"
@@ -259,7 +259,7 @@ check "  from /tmp/x: needlebot experiment paper_table1 (wheel)" "
 if [ "$LAST_STATUS" != PASS ]; then # the shipped file by its installed path, to tell the two apart
   check "  from /tmp/x: needlebot experiment <installed path> (wheel)" "
     cd /tmp/x && exp=\$($WHEEL_VENV/bin/python -c \\
-      'from needlebot.resources import experiment_file as f; print(f(\"paper_table1\"))') &&
+      'from needlebot.core.resources import experiment_file as f; print(f(\"paper_table1\"))') &&
     echo \$exp && $WHEEL_VENV/bin/needlebot experiment \$exp --no-video --quiet \\
       --out /tmp/x/out2 && ls /tmp/x/out2/results.json"
 fi

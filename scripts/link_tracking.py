@@ -14,11 +14,13 @@ import json
 import numpy as np
 
 from needlebot.controllers import registry
-from needlebot.experiment import cached_model, load_experiment, make_context, make_plant
+from needlebot.experiment.assemble import make_context, make_plant
+from needlebot.experiment.modelstore import cached_model
+from needlebot.experiment.spec import load_experiment
 from needlebot.link import preset
 from needlebot.loop import run_loop
-from needlebot.metrics import tracking_metrics
-from needlebot.reference import paper_sines, sample_times
+from needlebot.loop.metrics import tracking_metrics
+from needlebot.loop.reference import paper_sines, sample_times
 
 
 def _link(text: str) -> object:

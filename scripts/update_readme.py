@@ -21,7 +21,7 @@ import re
 import sys
 from pathlib import Path
 
-from needlebot import atomic
+from needlebot.core import atomic
 
 ROOT = Path(__file__).resolve().parent.parent
 #: The robustness figure's copy for the README.

@@ -12,8 +12,8 @@ import os
 import numpy as np
 import pytest
 
-from needlebot.arx import ARXModel, PlantModel
 from needlebot.experiment.modelstore import CACHE_ENV
+from needlebot.identification.arx import ARXModel, PlantModel
 from needlebot.plant import PlantParams
 
 #: Control period of the surrogate models (s).

@@ -1,5 +1,5 @@
 """The wheel carries the robot model and the shipped experiments (needlebot/_data/), and
-needlebot.resources finds them, in a checkout or an installed wheel, from any folder."""
+needlebot.core.resources finds them, in a checkout or an installed wheel, from any folder."""
 
 from __future__ import annotations
 
@@ -12,8 +12,8 @@ from pathlib import Path
 
 import pytest
 
-from needlebot import resources
-from needlebot.errors import RunError, UserError
+from needlebot.core import resources
+from needlebot.core.errors import RunError, UserError
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -62,7 +62,7 @@ def test_unpacked_wheel_finds_its_files_from_another_folder(wheel: Path, tmp_pat
     elsewhere.mkdir()
     probe = (
         "import mujoco\n"
-        "from needlebot import resources\n"
+        "from needlebot.core import resources\n"
         "m = resources.model_file()\n"
         "e = resources.experiment_file('paper_table1')\n"
         "mujoco.MjModel.from_xml_path(str(m))\n"

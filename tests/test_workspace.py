@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from needlebot.cli import main
-from needlebot.errors import UserError
+from needlebot.core.errors import UserError
 from needlebot.kinematics import Geometry
 from needlebot.workspace import MAX_SAMPLES, plot_workspace, sample_workspace
 

@@ -27,7 +27,7 @@ from needlebot.link.packets import LinkEcho
 __all__ = ["ControlContext", "Controller", "LinkEcho", "Measurement", "PlanningController"]
 
 if TYPE_CHECKING:  # pragma: no cover
-    from needlebot.arx import PlantModel
+    from needlebot.identification.arx import PlantModel
 
 
 class Measurement(NamedTuple):
@@ -57,7 +57,7 @@ class ControlContext:
         ts_s: control period Ts (s).
         geometry: the robot's kinematics.
         m_per_rad: lead-screw ratio, block travel per motor radian (m/rad).
-        model: the identified 4-axis model (``needlebot.arx.PlantModel``), or None.
+        model: the identified 4-axis model (``needlebot.identification.arx.PlantModel``), or None.
         delay_s: the command transport delay (s) when the controller is told it, or None
             (the delay unknown: a controller must learn it from the link or not need it).
         u_min_rad, u_max_rad: (4,) motor-angle command limits (rad), the blocks' travel.

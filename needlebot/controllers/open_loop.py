@@ -8,8 +8,8 @@ from typing import Any
 
 import numpy as np
 
-from needlebot.config import build
 from needlebot.controllers.base import ControlContext, Measurement
+from needlebot.core.config import build
 
 
 @dataclass(frozen=True)

@@ -29,9 +29,9 @@ from typing import Any, Literal
 
 import numpy as np
 
-from needlebot.config import build
 from needlebot.controllers.base import ControlContext, Measurement
-from needlebot.errors import RunError, UserError
+from needlebot.core.config import build
+from needlebot.core.errors import RunError, UserError
 
 #: The paper's gains (§5.2): Kp = 13, Ki = 2, Kd = 0; the paper's PID has no feed-forward.
 PAPER_PID_GAINS: dict[str, object] = {

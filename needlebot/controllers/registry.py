@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from needlebot.controllers.base import ControlContext, Controller
-from needlebot.errors import UserError
+from needlebot.core.errors import UserError
 
 log = logging.getLogger(__name__)
 

@@ -13,10 +13,9 @@ from typing import Any
 
 import numpy as np
 
-from needlebot.arx import PlantModel
-from needlebot.config import to_plain
 from needlebot.controllers import registry
 from needlebot.controllers.base import ControlContext, Controller
+from needlebot.core.config import to_plain
 from needlebot.experiment.caseloop import case_loop
 from needlebot.experiment.result import (
     DEFAULT_TIMING_STATS,
@@ -30,12 +29,13 @@ from needlebot.experiment.spec import (
     ExperimentConfig,
     ReferenceSpec,
 )
+from needlebot.identification.arx import PlantModel
 from needlebot.kinematics import Geometry
 from needlebot.link import LinkParams
 from needlebot.loop import LoopError, LoopLog, LoopParams, run_loop
-from needlebot.metrics import static_tip_error_mm, step_metrics, tracking_metrics
+from needlebot.loop.metrics import static_tip_error_mm, step_metrics, tracking_metrics
+from needlebot.loop.reference import check_reference, hold, paper_sines, sample_times
 from needlebot.plant import Plant, PlantParams, SensorParams
-from needlebot.reference import check_reference, hold, paper_sines, sample_times
 
 Observer = Callable[[Plant, int, float], None]
 

@@ -7,7 +7,7 @@ import dataclasses
 import math
 from typing import Any
 
-from needlebot.errors import UserError
+from needlebot.core.errors import UserError
 from needlebot.experiment.names import SpecError
 from needlebot.link import LinkParams
 from needlebot.loop import LoopParams

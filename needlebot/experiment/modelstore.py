@@ -18,12 +18,16 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from needlebot import atomic
-from needlebot.arx import PlantModel
-from needlebot.config import stable_hash, to_dict
+from needlebot.core import atomic
+from needlebot.core.config import stable_hash, to_dict
 from needlebot.experiment.spec import ExperimentConfig
-from needlebot.identification import IdentificationParams, IdentificationResult, identify_plant
+from needlebot.identification.arx import PlantModel
 from needlebot.identification.figures import save_figures
+from needlebot.identification.pipeline import (
+    IdentificationParams,
+    IdentificationResult,
+    identify_plant,
+)
 from needlebot.kinematics import Geometry
 from needlebot.plant import Plant, PlantParams, SensorParams
 

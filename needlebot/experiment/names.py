@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import re
 
-from needlebot.errors import UserError
+from needlebot.core.errors import UserError
 
 
 class SpecError(UserError):

@@ -9,13 +9,13 @@ from typing import Any
 
 import numpy as np
 
-from needlebot import atomic
 from needlebot.controllers import registry
+from needlebot.core import atomic
 from needlebot.experiment.assemble import case_reference
 from needlebot.experiment.result import CaseResult
 from needlebot.experiment.spec import Case, ExperimentConfig
 from needlebot.experiment.summary import YA_STD, groups, mean_sd_text, metric_spread
-from needlebot.metrics import cold_start_floor_std_cm
+from needlebot.loop.metrics import cold_start_floor_std_cm
 
 #: Table 1 as printed in the paper (std of the y_a error, cm; its PID-0 entry is a typo for
 #: 0.5860). These are the paper's published numbers, shown next to ours.

@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from needlebot import atomic
+from needlebot.core import atomic
 from needlebot.experiment.paper import find_authors_dir, paper_figures, table1_markdown
 from needlebot.experiment.result import CaseResult
 from needlebot.experiment.robustness import (

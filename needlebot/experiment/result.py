@@ -11,7 +11,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-#: Figures of :func:`needlebot.metrics.tracking_metrics` and ``step_metrics`` that are
+#: Figures of :func:`needlebot.loop.metrics.tracking_metrics` and ``step_metrics`` that are
 #: wall-clock measurements (the rest of those functions' figures are deterministic).
 TIMING_METRICS = frozenset({"step_time_median_us", "step_time_p99_us", "step_time_max_us"})
 #: Controller stats that are timings, for controllers that do not declare their own

@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from needlebot import atomic
+from needlebot.core import atomic
 from needlebot.experiment.result import CaseResult
 from needlebot.experiment.spec import ExperimentConfig
 from needlebot.experiment.summary import TIP_STATIC, YA_STD, groups

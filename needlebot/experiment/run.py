@@ -19,10 +19,9 @@ from pathlib import Path
 
 import numpy as np
 
-from needlebot import atomic
-from needlebot.arx import PlantModel
 from needlebot.controllers import registry
-from needlebot.errors import UserError
+from needlebot.core import atomic
+from needlebot.core.errors import UserError
 from needlebot.experiment.assemble import (
     CaseSetup,
     build_controller,
@@ -31,13 +30,14 @@ from needlebot.experiment.assemble import (
     run_setup,
 )
 from needlebot.experiment.modelstore import identify
+from needlebot.experiment.preflight import validate
+from needlebot.experiment.pretune import tune
 from needlebot.experiment.report import TIMING_JSON, remove_report, timing_table, write_report
 from needlebot.experiment.result import CaseResult
 from needlebot.experiment.spec import Case, ExperimentConfig, cases
-from needlebot.experiment.tuning import tune
-from needlebot.experiment.validate import validate
 from needlebot.experiment.video import write_video
-from needlebot.runner import ARRAYS_KEY, Job, run_jobs
+from needlebot.identification.arx import PlantModel
+from needlebot.jobs.runner import ARRAYS_KEY, Job, run_jobs
 
 LOCK_FILE = ".needlebot.lock"
 IDENTIFICATION_DIR = "identification"

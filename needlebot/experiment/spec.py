@@ -2,7 +2,7 @@
 
 An experiment file (``experiments/*.toml``) is loaded into :class:`ExperimentConfig` by
 :func:`load_experiment`; unknown keys and wrong types are errors naming the file line
-(:mod:`needlebot.config`). Its cases are every controller at every delay (and, for step
+(:mod:`needlebot.core.config`). Its cases are every controller at every delay (and, for step
 experiments, every tip target). Every key is used: a case's command delay comes from the delay
 lists and the loop's random sources are seeded from the experiment's ``seed``, so ``[loop]``
 refuses ``command_delay_ms`` and ``seed``.
@@ -15,16 +15,16 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
-from needlebot.config import ConfigError, build, load_toml
 from needlebot.controllers import registry
-from needlebot.errors import UserError
+from needlebot.core.config import ConfigError, build, load_toml
+from needlebot.core.errors import UserError
 from needlebot.experiment.caseloop import (
     PER_CASE_LOOP_KEYS,
     check_loop,
 )
 from needlebot.experiment.names import SpecError, check_name
 from needlebot.experiment.variation import MismatchSpec, ScenarioSpec
-from needlebot.identification import IdentificationParams
+from needlebot.identification.pipeline import IdentificationParams
 from needlebot.kinematics import Geometry
 from needlebot.loop import LoopParams
 from needlebot.plant import PlantParams, SensorParams

@@ -17,12 +17,12 @@ from typing import Any
 
 import numpy as np
 
-from needlebot.config import build, to_plain
-from needlebot.drive import DriveParams
-from needlebot.errors import UserError
+from needlebot.core.config import build, to_plain
+from needlebot.core.errors import UserError
 from needlebot.experiment.names import SpecError, check_name
 from needlebot.link import PRESETS, ChannelParams, LinkParams, preset
 from needlebot.plant import PlantParams
+from needlebot.plant.drive import DriveParams
 
 #: Largest relative perturbation a mismatch may ask for.
 MAX_SPREAD = 0.5

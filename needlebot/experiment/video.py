@@ -18,8 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from needlebot.arx import PlantModel
-from needlebot.errors import UserError
+from needlebot.core.errors import UserError
 from needlebot.experiment.assemble import (
     CaseSetup,
     case_reference,
@@ -35,8 +34,9 @@ from needlebot.experiment.spec import (
     first_target,
     parse_video_case,
 )
+from needlebot.identification.arx import PlantModel
+from needlebot.jobs.pool import pool_map
 from needlebot.loop import LoopLog
-from needlebot.pool import pool_map
 
 #: The view name of the tip close-up inset in ``[video].views``.
 TIP_VIEW = "tip"

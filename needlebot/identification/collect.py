@@ -13,9 +13,9 @@ from typing import Any
 
 import numpy as np
 
-from needlebot.arx import AXIS_NAMES
 from needlebot.controllers.base import Measurement
-from needlebot.errors import UserError
+from needlebot.core.errors import UserError
+from needlebot.identification.arx import AXIS_NAMES
 from needlebot.identification.estimation import IdentificationDataError
 from needlebot.loop import LoopParams, run_loop
 

@@ -1,6 +1,7 @@
 """ARX order selection and parameter estimation from input/output data (paper §3.1, eqs. 20–27).
 
-Convention (see :mod:`needlebot.arx`): y(k) + sum_i a_i y(k-i) = sum_j b_j u(k-nk-j) + e(k).
+Convention (:mod:`~needlebot.identification.arx`):
+y(k) + sum_i a_i y(k-i) = sum_j b_j u(k-nk-j) + e(k).
 
 Scaling: u is a motor angle (tens of rad) and y a block position (mm, i.e. 1e-3 m), so every
 routine here divides u and y by their RMS before building matrices (conditioning), and returns
@@ -15,8 +16,8 @@ import numpy as np
 from filterpy.kalman import KalmanFilter
 from numpy.typing import ArrayLike
 
-from needlebot.arx import ARXModel
-from needlebot.errors import UserError
+from needlebot.core.errors import UserError
+from needlebot.identification.arx import ARXModel
 
 #: Default Kalman settings, in normalised units (u, y divided by their RMS). The parameter
 #: random walk (eq. 26) has variance KALMAN_Q per sample; P0 is a vague prior.

@@ -11,7 +11,7 @@ import numpy as np
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from needlebot.atomic import atomic_path  # noqa: E402
+from needlebot.core.atomic import atomic_path  # noqa: E402
 from needlebot.identification.pipeline import IdentificationResult  # noqa: E402
 
 #: Figure resolution (dots per inch).

@@ -1,6 +1,6 @@
 """The whole identification procedure on the physics plant (paper §3.1 and §5.1):
 excite -> record -> order test -> structure (nb, nk) by validation -> Kalman + least squares ->
-held-out validation -> 4-axis :class:`~needlebot.arx.PlantModel`."""
+held-out validation -> 4-axis :class:`~needlebot.identification.arx.PlantModel`."""
 
 from __future__ import annotations
 
@@ -11,9 +11,9 @@ from typing import Any
 
 import numpy as np
 
-from needlebot import excitation
-from needlebot.arx import AXIS_NAMES, ARXModel, PlantModel
-from needlebot.errors import RunError, UserError
+from needlebot.core.errors import RunError, UserError
+from needlebot.identification import excitation
+from needlebot.identification.arx import AXIS_NAMES, ARXModel, PlantModel
 from needlebot.identification.collect import IdentificationData, collect, plant_limits
 from needlebot.identification.estimation import (
     DeterminantRatioTest,
@@ -33,7 +33,7 @@ class IdentificationParams:
     """Settings of the identification experiment and estimators (SI units).
 
     Excitation:
-        signal: input kind, one of :data:`needlebot.excitation.SIGNAL_KINDS`.
+        signal: input kind, one of :data:`needlebot.identification.excitation.SIGNAL_KINDS`.
         amplitude_fraction: signal amplitude as a fraction of each axis's travel (block
             position = m_per_rad * motor angle); < 1 leaves room for overshoot. The default,
             5 % of the travel, keeps a PRBS's steps within the drive's speed limit (a larger

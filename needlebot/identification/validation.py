@@ -8,8 +8,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
-from needlebot.arx import ARXModel
-from needlebot.errors import UserError
+from needlebot.core.errors import UserError
+from needlebot.identification.arx import ARXModel
 from needlebot.identification.estimation import check_data, first_sample
 
 #: Residual autocorrelation lags checked for whiteness.

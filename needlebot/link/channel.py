@@ -32,8 +32,8 @@ from typing import Any, Literal
 
 import numpy as np
 
-from needlebot.errors import UserError
-from needlebot.validate import check_range
+from needlebot.core.checks import check_range
+from needlebot.core.errors import UserError
 
 #: Longest delay accepted for any delay parameter (ms).
 MAX_DELAY_MS = 1000.0

@@ -19,7 +19,7 @@ from collections import deque
 
 import numpy as np
 
-from needlebot.errors import UserError
+from needlebot.core.errors import UserError
 from needlebot.link.packets import LinkEcho, MeasurementPacket
 
 #: Samples added between recomputations of a window's quantile (the delays change slowly; the

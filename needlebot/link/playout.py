@@ -24,10 +24,10 @@ from typing import Literal
 
 import numpy as np
 
-from needlebot.errors import UserError
+from needlebot.core.checks import check_range
+from needlebot.core.errors import UserError
 from needlebot.link.channel import MAX_DELAY_MS
 from needlebot.link.packets import CommandPacket, MeasurementPacket
-from needlebot.validate import check_range
 
 _EPS = 1e-9
 PlayoutMode = Literal["arrival", "playout"]

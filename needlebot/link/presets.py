@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from needlebot.errors import UserError
+from needlebot.core.errors import UserError
 from needlebot.link.channel import ChannelParams
 from needlebot.link.link import LinkParams
 

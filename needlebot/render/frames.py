@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from needlebot.errors import UserError
+from needlebot.core.errors import UserError
 from needlebot.render.gl import create_context
 
 if TYPE_CHECKING:  # pragma: no cover

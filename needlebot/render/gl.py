@@ -14,7 +14,7 @@ import importlib
 import os
 from typing import Any
 
-from needlebot.errors import RunError
+from needlebot.core.errors import RunError
 
 #: Back ends tried, in this order, when ``MUJOCO_GL`` is not set.
 AUTO_BACKENDS: tuple[str, ...] = ("egl", "osmesa")

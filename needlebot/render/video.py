@@ -1,5 +1,5 @@
 """Frames to files: H.264 MP4 (:class:`VideoWriter`), PNG (:func:`write_png`), both written
-through :func:`needlebot.atomic.atomic_path`; and :class:`Recorder`, which a loop calls every
+through :func:`needlebot.core.atomic.atomic_path`; and :class:`Recorder`, which a loop calls every
 control instant and which renders only when a video frame is due."""
 
 from __future__ import annotations
@@ -15,8 +15,8 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
-from needlebot.atomic import atomic_path
-from needlebot.errors import UserError
+from needlebot.core.atomic import atomic_path
+from needlebot.core.errors import UserError
 from needlebot.render.frames import FrameRenderer, Marker, check_frame
 
 if TYPE_CHECKING:  # pragma: no cover

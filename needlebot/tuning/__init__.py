@@ -6,5 +6,5 @@ space checked against the controller's declared capabilities (:mod:`~needlebot.t
 that knows the experiment layer) and aggregating a metric (:mod:`~needlebot.tuning.objective`)
 -> a study in a journal file or an RDB (:mod:`~needlebot.tuning.storage`), run by N local
 workers (:mod:`~needlebot.tuning.study`) -> best.toml, study.json and plots
-(:mod:`~needlebot.tuning.outputs`). :func:`needlebot.tuning.run.tune` is the whole run.
+(:mod:`~needlebot.tuning.outputs`). :func:`needlebot.tuning.tune.tune` is the whole run.
 """

@@ -22,9 +22,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
-from needlebot.config import ConfigError, TomlDocument, build, load_toml
 from needlebot.controllers.registry import SearchParam
-from needlebot.errors import UserError
+from needlebot.core.config import ConfigError, TomlDocument, build, load_toml
+from needlebot.core.errors import UserError
 from needlebot.tuning.protocol import Protocol, load_protocol
 
 Aggregate = Literal["mean", "median", "p95", "max"]

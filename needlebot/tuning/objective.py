@@ -19,7 +19,7 @@ import numpy as np
 import optuna
 
 from needlebot.controllers.registry import SearchParam
-from needlebot.errors import RunError, UserError
+from needlebot.core.errors import RunError, UserError
 from needlebot.tuning.definition import Objective
 from needlebot.tuning.protocol import CaseRunner, ProtocolCase, SettingsRefusedError
 from needlebot.tuning.space import suggest

@@ -1,6 +1,6 @@
 """What a study leaves in its output folder: study.json, best.toml and two figures.
 
-All files go through :mod:`needlebot.atomic`.
+All files go through :mod:`needlebot.core.atomic`.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from typing import Any
 
 import optuna
 
-from needlebot import atomic
+from needlebot.core import atomic
 
 #: Figure files in the output folder.
 HISTORY_PNG = "optimization_history.png"

@@ -23,9 +23,8 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
 from typing import Any
 
-from needlebot.arx import PlantModel
-from needlebot.config import ConfigError, build, to_dict
-from needlebot.errors import UserError
+from needlebot.core.config import ConfigError, build, to_dict
+from needlebot.core.errors import UserError
 from needlebot.experiment.assemble import (
     CaseSetup,
     build_controller,
@@ -37,6 +36,7 @@ from needlebot.experiment.modelstore import cached_model
 from needlebot.experiment.result import CaseResult
 from needlebot.experiment.spec import Case, ControllerSpec, ExperimentConfig, VideoSpec, cases
 from needlebot.experiment.variation import MismatchSpec
+from needlebot.identification.arx import PlantModel
 
 #: Label of the one controller slot of the experiment config behind a protocol.
 SLOT = "tuned"

@@ -13,7 +13,7 @@ from typing import Any
 import optuna
 
 from needlebot.controllers.registry import ControllerInfo, SearchParam
-from needlebot.errors import UserError
+from needlebot.core.errors import UserError
 
 
 def resolve_space(space: Mapping[str, SearchParam], info: ControllerInfo) -> dict[str, SearchParam]:

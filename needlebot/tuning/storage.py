@@ -16,7 +16,7 @@ from typing import Any
 import optuna
 import optuna.storages.journal
 
-from needlebot.errors import UserError
+from needlebot.core.errors import UserError
 
 #: The default storage's file in the output folder.
 JOURNAL_NAME = "study.journal"

@@ -24,11 +24,11 @@ from typing import Any
 import numpy as np
 import optuna
 
-from needlebot.arx import PlantModel
-from needlebot.config import stable_hash
 from needlebot.controllers import registry
 from needlebot.controllers.registry import SearchParam
-from needlebot.errors import RunError, UserError
+from needlebot.core.config import stable_hash
+from needlebot.core.errors import RunError, UserError
+from needlebot.identification.arx import PlantModel
 from needlebot.tuning.definition import Search, TuningDefinition
 from needlebot.tuning.objective import (
     CaseFailedError,

@@ -10,9 +10,9 @@ from pathlib import Path
 
 import numpy as np
 
-from needlebot.arx import ARXModel, PlantModel
 from needlebot.controllers import Measurement
 from needlebot.controllers.base import ControlContext
+from needlebot.identification.arx import ARXModel, PlantModel
 from needlebot.kinematics import Geometry
 
 RHO = 0.002 / (2 * np.pi)

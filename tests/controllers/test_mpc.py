@@ -21,13 +21,13 @@ from controllers.surrogate import (
     sines,
     step_ref,
 )
-from needlebot.config import ConfigError
 from needlebot.controllers import Measurement, create
 from needlebot.controllers.base import ControlContext
 from needlebot.controllers.mpc import MPC, MPCConfigError, MPCSettings, effective_arx
 from needlebot.controllers.mpc import controller as mpc_controller
 from needlebot.controllers.qp import QPSolution, QPSolveError
-from needlebot.errors import RunError
+from needlebot.core.config import ConfigError
+from needlebot.core.errors import RunError
 from needlebot.kinematics import Geometry
 
 

@@ -12,8 +12,8 @@ from needlebot.kinematics import Geometry
 from needlebot.link import preset
 from needlebot.link.presets import constant
 from needlebot.loop import LoopParams, run_loop
+from needlebot.loop.reference import hold
 from needlebot.plant import Plant
-from needlebot.reference import hold
 
 
 @pytest.fixture(scope="module")

@@ -7,7 +7,8 @@ import textwrap
 import numpy as np
 import pytest
 
-from needlebot.experiment import load_experiment, run_experiment
+from needlebot.experiment.run import run_experiment
+from needlebot.experiment.spec import load_experiment
 
 TINY = textwrap.dedent(
     """

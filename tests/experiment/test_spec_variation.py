@@ -6,15 +6,16 @@ import textwrap
 import numpy as np
 import pytest
 
-from needlebot.config import ConfigError
-from needlebot.errors import UserError
-from needlebot.experiment import cases, load_experiment, run_experiment
+from needlebot.core.config import ConfigError
+from needlebot.core.errors import UserError
 from needlebot.experiment.assemble import (
     case_setup,
     make_context,
     make_plant,
 )
 from needlebot.experiment.caseloop import case_loop
+from needlebot.experiment.run import run_experiment
+from needlebot.experiment.spec import cases, load_experiment
 from needlebot.link import preset
 from needlebot.loop import LoopParams
 
@@ -189,7 +190,7 @@ def test_a_video_of_a_scenario_case_is_refused_before_anything_is_written(tmp_pa
 
 @pytest.mark.parametrize("name", ["telesurgery", "step_reach", "paper_table1"])
 def test_the_shipped_experiments_load(name):
-    from needlebot.resources import experiment_file
+    from needlebot.core.resources import experiment_file
 
     cfg = load_experiment(experiment_file(name))
     if name == "telesurgery":

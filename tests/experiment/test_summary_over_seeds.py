@@ -9,8 +9,8 @@ import pytest
 
 from needlebot.experiment.result import CaseResult
 from needlebot.experiment.summary import mean_sd_text, spread, summary_rows
-from needlebot.metrics import cold_start_floor_std_cm
-from needlebot.reference import paper_sines, sample_times
+from needlebot.loop.metrics import cold_start_floor_std_cm
+from needlebot.loop.reference import paper_sines, sample_times
 
 
 def result(label, value, scenario=None, delay=250.0, seed=0, error=None, tip=None):

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from needlebot.errors import UserError
+from needlebot.core.errors import UserError
 from needlebot.link.channel import Channel, ChannelParams
 
 N = 20000

@@ -4,7 +4,7 @@ test_playout.py)."""
 import numpy as np
 import pytest
 
-from needlebot.errors import UserError
+from needlebot.core.errors import UserError
 from needlebot.link import DelayEstimator, MeasurementPacket
 
 

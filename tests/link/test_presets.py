@@ -2,7 +2,7 @@
 
 import pytest
 
-from needlebot.errors import UserError
+from needlebot.core.errors import UserError
 from needlebot.link import PRESETS, LinkParams, preset
 from needlebot.link.presets import constant
 

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from needlebot.cli import main
-from needlebot.commands.render import SweepPath, plan_sweep
-from needlebot.errors import UserError
+from needlebot.cli.render import SweepPath, plan_sweep
+from needlebot.core.errors import UserError
 from needlebot.kinematics import Geometry
 
 

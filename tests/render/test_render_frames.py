@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from needlebot import render
-from needlebot.errors import UserError
+from needlebot.core.errors import UserError
 
 pytestmark = pytest.mark.gl
 WIDTH, HEIGHT = 160, 120

@@ -9,7 +9,7 @@ import textwrap
 
 import pytest
 
-from needlebot.errors import RunError
+from needlebot.core.errors import RunError
 from needlebot.render import gl
 
 

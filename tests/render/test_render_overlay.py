@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from needlebot import render
-from needlebot.errors import UserError
+from needlebot.core.errors import UserError
 
 
 def _grey(h: int = 120, w: int = 160, v: int = 90) -> np.ndarray:

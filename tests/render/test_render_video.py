@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from needlebot import render
-from needlebot.errors import UserError
+from needlebot.core.errors import UserError
 
 
 @pytest.mark.gl

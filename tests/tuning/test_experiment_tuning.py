@@ -9,10 +9,11 @@ from pathlib import Path
 
 import pytest
 
-from needlebot.config import ConfigError
-from needlebot.errors import UserError
-from needlebot.experiment import load_experiment, run_experiment
-from needlebot.experiment.tuning import TUNING_DIR, TUNING_FILE
+from needlebot.core.config import ConfigError
+from needlebot.core.errors import UserError
+from needlebot.experiment.pretune import TUNING_DIR, TUNING_FILE
+from needlebot.experiment.run import run_experiment
+from needlebot.experiment.spec import load_experiment
 from tests.tuning.helpers import journal, trials_of
 
 EXPERIMENT = textwrap.dedent(

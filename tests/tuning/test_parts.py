@@ -7,10 +7,10 @@ import tomllib
 import optuna
 import pytest
 
-from needlebot.config import TomlDocument, index_lines
 from needlebot.controllers import registry
 from needlebot.controllers.registry import SearchParam
-from needlebot.errors import UserError
+from needlebot.core.config import TomlDocument, index_lines
+from needlebot.core.errors import UserError
 from needlebot.tuning.definition import load_definition, parse_space
 from needlebot.tuning.objective import aggregate
 from needlebot.tuning.outputs import best_toml, toml_value
@@ -140,8 +140,9 @@ def test_shipped_definitions_load():
 
 def test_a_protocol_case_is_the_experiments_own_case():
     """The runner goes through the experiment's assembly: the same case, the same metrics."""
-    from needlebot.config import build
-    from needlebot.experiment import Case, ExperimentConfig, run_case
+    from needlebot.core.config import build
+    from needlebot.experiment.assemble import run_case
+    from needlebot.experiment.spec import Case, ExperimentConfig
     from needlebot.tuning.protocol import ProtocolCase, experiment_protocol
 
     cfg = build(
@@ -166,8 +167,9 @@ def test_a_protocol_case_is_the_experiments_own_case():
 def test_a_protocol_over_a_link_scenario_runs_the_experiments_scenario_case():
     """A tuning protocol may name link scenarios and a plant mismatch: its cases are each
     scenario at each seed, each the experiment's own case (its link, its seed's plant)."""
-    from needlebot.config import build
-    from needlebot.experiment import Case, ExperimentConfig, run_case
+    from needlebot.core.config import build
+    from needlebot.experiment.assemble import run_case
+    from needlebot.experiment.spec import Case, ExperimentConfig
     from needlebot.tuning.protocol import ProtocolCase, load_protocol
 
     table = {

@@ -22,7 +22,7 @@ from needlebot.controllers.mpc.settings import (
     resolved_delay_s,
 )
 from needlebot.controllers.qp import QPProblem, QPSettings, QPSolveError, QPSolver, make_solver
-from needlebot.errors import RunError
+from needlebot.core.errors import RunError
 
 log = logging.getLogger(__name__)
 

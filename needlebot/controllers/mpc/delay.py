@@ -34,10 +34,10 @@ from typing import Any
 
 import numpy as np
 
-from needlebot.config import build
 from needlebot.controllers.base import ControlContext, Measurement
 from needlebot.controllers.mpc.controller import MPC
 from needlebot.controllers.mpc.settings import MPCConfigError, MPCSettings, resolved_delay_s
+from needlebot.core.config import build
 from needlebot.link.estimator import DelayEstimator
 
 #: Uplink samples, all within half a period, that make a steady delay. With 3, a jittery link's

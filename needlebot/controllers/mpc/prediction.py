@@ -9,8 +9,8 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg as sla
 
-from needlebot.arx import ARXModel, realisation
 from needlebot.controllers.mpc.settings import MPCConfigError, MPCSettings
+from needlebot.identification.arx import ARXModel, realisation
 
 #: A fractional delay below this (in periods) is treated as a whole number of periods.
 _FRACTION_EPS = 1e-6

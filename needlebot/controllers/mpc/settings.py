@@ -6,7 +6,7 @@ import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Literal
 
-from needlebot.errors import UserError
+from needlebot.core.errors import UserError
 
 if TYPE_CHECKING:  # pragma: no cover
     from needlebot.controllers.base import ControlContext

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from needlebot.errors import RunError, UserError
+from needlebot.core.errors import RunError, UserError
 
 
 class QPError(UserError):

@@ -1,0 +1,75 @@
+"""The ``needlebot`` command line.
+
+Each subcommand lives in its own module of this package and provides
+``add_parser(subparsers) -> argparse.ArgumentParser`` (which sets ``func=run`` as default) and
+``run(args) -> int``. Errors are reported by the package's exception tree
+(:mod:`needlebot.core.errors`): a ``UserError`` (input the user can fix) is one line on stderr
+with exit status 2, a ``RunError`` (a run that could not go on, no headless GL back end) one
+line with exit status 1; anything else is a bug and stays a traceback. ``NEEDLEBOT_DEBUG=1``
+shows the traceback for every error. SIGTERM is handled as Ctrl-C (exit status 130 after the
+workers are stopped).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import os
+import signal
+import sys
+from collections.abc import Sequence
+from typing import Any
+
+from needlebot.core.errors import RunError, UserError
+
+#: Subcommand modules, in the order ``needlebot --help`` lists them.
+COMMANDS: tuple[str, ...] = ("workspace", "render", "identify", "reach", "experiment", "bench")
+COMMANDS += ("tune",)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="needlebot",
+        description="MuJoCo testbed for a 4-DOF parallel biopsy-needle robot.",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+    for name in COMMANDS:
+        module = importlib.import_module(f"needlebot.cli.{name}")
+        module.add_parser(sub)
+    return parser
+
+
+def _terminate_as_interrupt(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    debug = bool(os.environ.get("NEEDLEBOT_DEBUG"))
+    previous = signal.signal(signal.SIGTERM, _terminate_as_interrupt)
+    try:
+        return int(args.func(args) or 0)
+    except UserError as exc:
+        if debug:
+            raise
+        print(f"needlebot {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except RunError as exc:
+        if debug:
+            raise
+        print(f"needlebot {args.command}: error: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        from needlebot.core.atomic import remove_pending_temps
+
+        remove_pending_temps()
+        print(f"needlebot {args.command}: interrupted", file=sys.stderr)
+        return 130
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

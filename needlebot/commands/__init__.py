@@ -1,1 +1,0 @@
-"""Subcommands of the ``needlebot`` command line, one module each."""

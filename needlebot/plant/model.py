@@ -1,0 +1,430 @@
+"""The physical plant: the MuJoCo model of the robot (``models/needlebot.xml``) and a thin driver.
+
+Per axis (order (x_a, y_a, x_b, y_b)) a motor rotor (hinge, armature = rotor inertia) drives a lead
+screw (stiff joint equality ``beta = (2 pi / lead) * x``) that moves a carriage slide with viscous
+damping, Coulomb friction and hard end stops at +-travel. The motor driver is MuJoCo's position
+actuator on the rotor angle (the control input is the motor angle in rad) with a torque limit and
+a first-order lag. The needle hangs in a gimbal at block b's pivot and slides through a sleeve held
+in block a's ball socket (connect equality), so the tip site is where the physics puts it.
+
+Every physical parameter lives in :class:`PlantParams` (defaults = the XML's values, documented
+in ``docs/plant.md``); geometry (d, h, travel) comes from :class:`needlebot.kinematics.Geometry`.
+Both are applied by editing a :class:`mujoco.MjSpec` of the XML before compiling.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import mujoco
+import numpy as np
+from numpy.typing import ArrayLike
+
+from needlebot.core.errors import UserError
+from needlebot.core.resources import model_file
+from needlebot.kinematics import Geometry
+from needlebot.plant.drive import apply_drive_limits, finish_drive_limits, nut_qpos_addresses
+from needlebot.plant.mujoco_log import install_warning_handler
+from needlebot.plant.params import INTEGRATORS as _INTEGRATORS
+from needlebot.plant.params import PlantParams, SensorParams
+from needlebot.plant.tissue import TissueForce
+
+__all__ = ["AXES", "MODEL_PATH", "Plant", "PlantParams", "SensorParams", "build_spec"]
+
+#: The robot's MJCF file (the checkout's models/, or the wheel's needlebot/_data/models/).
+MODEL_PATH = model_file()
+#: Axis names in the order used everywhere.
+AXES: tuple[str, ...] = ("x_a", "y_a", "x_b", "y_b")
+#: Needle shaft above block a's pivot, and the hub's length (visual only) (m).
+_NEEDLE_ABOVE_A_M = 0.04
+_HUB_LENGTH_M = 0.012
+#: Length of the conical tip mesh (m); see needlebot.plant.meshes.MeshParams.tip_length.
+_TIP_MESH_LENGTH_M = 0.005
+#: Rows of encoder noise drawn at once.
+_NOISE_BLOCK = 256
+#: Slack allowed on travel limits in ``reset`` (m).
+_TRAVEL_TOL_M = 1e-12
+
+
+def build_spec(
+    params: PlantParams | None = None,
+    geometry: Geometry | None = None,
+    model_path: Path | str = MODEL_PATH,
+) -> mujoco.MjSpec:
+    """Load ``model_path`` as an :class:`mujoco.MjSpec` and write every parameter into it.
+
+    ``None`` means the defaults, ``PlantParams()`` and ``Geometry()``.
+    """
+    spec = mujoco.MjSpec.from_file(str(model_path))
+    p = params if params is not None else PlantParams()
+    g = geometry if geometry is not None else Geometry()
+    k = p.m_per_rad
+    solref = [p.constraint_timeconst_s, 1.0]
+
+    spec.option.timestep = p.timestep_s
+    spec.option.integrator = _INTEGRATORS[p.integrator]
+    spec.option.iterations = int(p.solver_iterations)
+    spec.option.gravity = [0.0, 0.0, -p.gravity_m_s2]
+
+    travel = {"x_a": g.travel_a, "y_a": g.travel_a, "x_b": g.travel_b, "y_b": g.travel_b}
+    for axis in AXES:
+        slide = spec.joint(f"slide_{axis}")
+        slide.range = [-travel[axis], travel[axis]]
+        slide.damping = [p.slide_damping_n_s_per_m, 0.0, 0.0]
+        slide.frictionloss = p.screw_friction_n
+        slide.solref_limit = solref
+        slide.solimp_limit = _solimp(p.stop_solimp)
+        slide.solref_friction = solref
+        slide.solimp_friction = _solimp(p.friction_solimp)
+
+        rotor = spec.joint(f"rotor_{axis}")
+        rotor.armature = p.rotor_inertia_kg_m2
+        rotor.damping = [p.rotor_damping_n_m_s_per_rad, 0.0, 0.0]
+        spec.body(f"rotor_{axis}").mass = p.rotor_mass_kg
+
+        screw = spec.equality(f"screw_{axis}")
+        data = np.array(screw.data, dtype=float)
+        data[:5] = [0.0, 1.0 / k, 0.0, 0.0, 0.0]  # polycoef: rotor = (2 pi / lead) * slide
+        screw.data = data
+        screw.solref = solref
+        screw.solimp = _solimp(p.screw_solimp)
+
+        motor = spec.actuator(f"motor_{axis}")
+        kp, kv = p.servo_kp_n_m_per_rad, p.servo_kv_n_m_s_per_rad
+        gain = np.array(motor.gainprm, dtype=float)
+        gain[0] = kp
+        bias = np.array(motor.biasprm, dtype=float)
+        bias[:3] = [0.0, -kp, -kv]
+        dyn = np.array(motor.dynprm, dtype=float)
+        dyn[0] = p.servo_timeconst_s
+        motor.gainprm, motor.biasprm, motor.dynprm = gain, bias, dyn
+        motor.forcelimited = True
+        motor.forcerange = [-p.servo_torque_limit_n_m, p.servo_torque_limit_n_m]
+
+    socket = spec.equality("sleeve_socket")
+    socket.solref = solref
+    socket.solimp = _solimp(p.screw_solimp)
+
+    for name in ("carriage_a", "carriage_b"):
+        spec.body(name).mass = p.carriage_mass_kg
+    spec.body("block_a").mass = p.block_a_mass_kg
+    spec.body("block_b").mass = p.block_b_mass_kg
+    spec.body("needle").mass = p.needle_mass_kg
+    spec.body("gimbal_b").mass = p.gimbal_mass_kg
+    spec.body("sleeve").mass = p.sleeve_mass_kg
+    for name in ("gimbal_x", "gimbal_y", "sleeve_slide"):
+        spec.joint(name).damping = [p.needle_joint_damping, 0.0, 0.0]
+
+    # Geometry: block a's stack at z = d, the sleeve at d along the needle, the tip h below b.
+    spec.body("base_a").pos = [0.0, 0.0, g.d]
+    spec.body("sleeve").pos = [0.0, 0.0, g.d]
+    spec.site("tip").pos = [0.0, 0.0, -g.h]
+    top = g.d + _NEEDLE_ABOVE_A_M
+    spec.geom("needle_shaft").fromto = [0, 0, -g.h + _TIP_MESH_LENGTH_M, 0, 0, top]
+    spec.geom("needle_tip").pos = [0.0, 0.0, -g.h + _TIP_MESH_LENGTH_M / 2]
+    spec.geom("needle_hub").fromto = [0, 0, top, 0, 0, top + _HUB_LENGTH_M]
+    if p.drive_limits:
+        apply_drive_limits(
+            spec,
+            p.drive,
+            torque_limit_n_m=p.servo_torque_limit_n_m,
+            solref=solref,
+            friction_solimp=_solimp(p.friction_solimp),
+            stop_solimp=_solimp(p.stop_solimp),
+        )
+    return spec
+
+
+def _solimp(imp: tuple[float, float, float]) -> list[float]:
+    """MuJoCo's 5-number solimp from (dmin, dmax, width), with the default midpoint and power."""
+    return [float(imp[0]), float(imp[1]), float(imp[2]), 0.5, 2.0]
+
+
+def _reflect_slide_invweights(model: mujoco.MjModel, params: PlantParams) -> None:
+    """Give each carriage slide the inverse weight it has through its lead screw.
+
+    MuJoCo scales a constraint's regulariser (its softness) with the inverse weights
+    ``dof_invweight0`` that the compiler computes from the mass matrix alone, ignoring the screw
+    equality; a slide then looks like a 0.05-0.25 kg body instead of carrying the rotor's reflected
+    inertia J (2 pi / lead)^2 (about 10 kg). With the true value, the friction below breakaway
+    creeps ~100x less and the end stops are ~50x stiffer. Only the regularisers change.
+    """
+    k = params.m_per_rad
+    reflected_mass = params.rotor_inertia_kg_m2 / k**2
+    for axis in AXES:
+        dof = model.joint(f"slide_{axis}").dofadr[0]
+        own = 1.0 / model.dof_invweight0[dof]
+        model.dof_invweight0[dof] = 1.0 / (own + reflected_mass)
+
+
+#: MuJoCo's warnings that mean the simulation went unstable (it then resets the state).
+_UNSTABLE_WARNINGS: tuple[str, ...] = ("mjWARN_BADQACC", "mjWARN_BADQPOS", "mjWARN_BADQVEL")
+
+
+class Plant:
+    """The robot's physics: a compiled MuJoCo model, its data, and a small driver API.
+
+    Args:
+        params: physical and numerical parameters (default ``PlantParams()``).
+        geometry: d, h and travel (default ``Geometry()``).
+        sensors: encoder model (default ``SensorParams()``).
+        seed: seed of the encoder-noise generator.
+        model_path: MJCF file to load (default ``models/needlebot.xml``).
+    """
+
+    def __init__(
+        self,
+        params: PlantParams | None = None,
+        geometry: Geometry | None = None,
+        sensors: SensorParams | None = None,
+        seed: int = 0,
+        model_path: Path | str = MODEL_PATH,
+    ) -> None:
+        self.params = params if params is not None else PlantParams()
+        self.geometry = geometry if geometry is not None else Geometry()
+        self.sensors = sensors if sensors is not None else SensorParams()
+        self.rng = np.random.default_rng(seed)
+        install_warning_handler()
+        self.spec = build_spec(self.params, self.geometry, model_path)
+        self.model: mujoco.MjModel = self.spec.compile()
+        self.data: mujoco.MjData = mujoco.MjData(self.model)
+        m = self.model
+        _reflect_slide_invweights(m, self.params)
+        if self.params.drive_limits:
+            finish_drive_limits(
+                m,
+                self.params.drive,
+                torque_limit_n_m=self.params.servo_torque_limit_n_m,
+                servo_kv_n_m_s_per_rad=self.params.servo_kv_n_m_s_per_rad,
+                reflected_mass_kg=self.params.rotor_inertia_kg_m2 / self.m_per_rad**2,
+            )
+        self._nut_q = nut_qpos_addresses(m)
+        self._tissue = TissueForce(m, self.params.tissue) if self.params.drive_limits else None
+        self._slide_q = np.array([m.joint(f"slide_{a}").qposadr[0] for a in AXES])
+        self._rotor_q = np.array([m.joint(f"rotor_{a}").qposadr[0] for a in AXES])
+        self._rotor_dof = np.array([m.joint(f"rotor_{a}").dofadr[0] for a in AXES])
+        self._act = np.array([m.actuator(f"motor_{a}").id for a in AXES])
+        self._act_state = m.actuator_actadr[self._act]
+        self._gimbal_x_q = m.joint("gimbal_x").qposadr[0]
+        self._gimbal_y_q = m.joint("gimbal_y").qposadr[0]
+        self._sleeve_q = m.joint("sleeve_slide").qposadr[0]
+        self._tip_site = m.site("tip").id
+        # views bound once (MjData's buffers never move): the per-period reads skip the bindings
+        self._qpos = self.data.qpos
+        self._tip_xpos = self.data.site_xpos[self._tip_site]
+        act = self._act
+        contiguous = bool(np.array_equal(act, np.arange(act[0], act[0] + 4)))
+        self._ctrl = self.data.ctrl[act[0] : act[0] + 4] if contiguous else None
+        # encoder noise drawn in blocks from self.rng (the same sequence as one draw per sample)
+        self._noise = np.zeros((0, 4))
+        self._noise_next = 0
+        # MuJoCo's warning counters, as views bound once (read after every physics chunk): the
+        # instability warnings' counts, as one contiguous slice when their indices are adjacent
+        self._unstable = [
+            (n, self.data.warning[int(getattr(mujoco.mjtWarning, n))]) for n in _UNSTABLE_WARNINGS
+        ]
+        idx = sorted(int(getattr(mujoco.mjtWarning, n)) for n in _UNSTABLE_WARNINGS)
+        counts = self.data.warning.number
+        self._unstable_counts = (
+            counts[idx[0] : idx[-1] + 1] if idx == list(range(idx[0], idx[-1] + 1)) else None
+        )
+        #: simulated time (s) of the state whose stage 1 (kinematics, velocities) was computed
+        #: last by this plant; anything else moving the state makes the two differ
+        self._staged_time = float("nan")
+        self.reset()
+
+    # ------------------------------------------------------------------ properties
+    @property
+    def timestep_s(self) -> float:
+        """Physics step (s)."""
+        return float(self.model.opt.timestep)
+
+    @property
+    def m_per_rad(self) -> float:
+        """Block travel per motor radian, lead / (2 pi) (m/rad)."""
+        return self.params.m_per_rad
+
+    @property
+    def time_s(self) -> float:
+        """Simulated time (s)."""
+        return float(self.data.time)
+
+    def u_limits_rad(self) -> tuple[np.ndarray, np.ndarray]:
+        """(u_min, u_max), each (4,): the motor-angle commands (rad) of the blocks' travel."""
+        u_max = self.geometry.q_max / self.m_per_rad
+        return -u_max, u_max
+
+    # ------------------------------------------------------------------ state
+    def reset(self, q_m: ArrayLike | None = None) -> None:
+        """Put the robot at rest at block coordinates ``q_m`` (4,) (m), default home.
+
+        Rotors, slides, the needle's joints, the drivers' filter states and the commands are all
+        set consistently (command = motor angles of ``q_m``), velocities zero, time zero.
+
+        Raises:
+            ValueError: ``q_m`` has the wrong shape, is not finite, or is out of travel.
+        """
+        q = np.zeros(4) if q_m is None else np.asarray(q_m, dtype=float)
+        if q.shape != (4,):
+            raise UserError(
+                f"reset: q_m must have shape (4,) (x_a, y_a, x_b, y_b) in m, got {q.shape}"
+            )
+        if not np.all(np.isfinite(q)):
+            raise UserError(f"reset: q_m must be finite, got {q.tolist()}")
+        violation = self.geometry.travel_violation(q, tol=_TRAVEL_TOL_M)
+        if violation:
+            raise UserError(f"reset: {violation}")
+        m, d = self.model, self.data
+        mujoco.mj_resetData(m, d)
+        beta = q / self.m_per_rad
+        d.qpos[self._slide_q] = q
+        if len(self._nut_q):
+            d.qpos[self._nut_q] = q
+        d.qpos[self._rotor_q] = beta
+        if self._tissue is not None:
+            self._tissue.reset(d)
+        alpha, gamma, sleeve = self._needle_joints(q)
+        d.qpos[self._gimbal_x_q] = alpha
+        d.qpos[self._gimbal_y_q] = gamma
+        d.qpos[self._sleeve_q] = sleeve
+        d.ctrl[self._act] = beta
+        d.act[self._act_state] = beta
+        mujoco.mj_forward(m, d)
+        self._staged_time = d.time
+
+    def _needle_joints(self, q: np.ndarray) -> tuple[float, float, float]:
+        """Gimbal angles (rad) and sleeve travel (m) that put the needle through both pivots.
+
+        The needle body's +z axis is R_x(alpha) R_y(gamma) e_z = (sin g, -cos g sin a, cos g cos a),
+        which must point from block b's pivot to block a's; the sleeve sits at |p_a - p_b| along
+        it, its slide measured from the model's d.
+        """
+        p_a = np.array([q[0], q[1], self.geometry.d])
+        p_b = np.array([q[2], q[3], 0.0])
+        v = p_a - p_b
+        length = float(np.linalg.norm(v))
+        u = v / length
+        gamma = float(np.arcsin(np.clip(u[0], -1.0, 1.0)))
+        alpha = float(np.arctan2(-u[1], u[2]))
+        return alpha, gamma, length - self.geometry.d
+
+    # ------------------------------------------------------------------ driving
+    def set_command(self, beta_rad: ArrayLike) -> None:
+        """Set the four motor-angle commands (rad), axis order (x_a, y_a, x_b, y_b).
+
+        Raises:
+            ValueError: wrong shape or a non-finite value.
+        """
+        beta = np.asarray(beta_rad, dtype=float)
+        if beta.shape != (4,):
+            raise UserError(f"set_command: beta_rad must have shape (4,), got {beta.shape}")
+        if not np.isfinite(beta).all():
+            raise UserError(f"set_command: motor-angle command must be finite, got {beta.tolist()}")
+        self.set_checked_command(beta)
+
+    def set_checked_command(self, beta_rad: np.ndarray) -> None:
+        """:meth:`set_command` without its checks, for a caller that has already made sure
+        ``beta_rad`` is four finite motor angles (rad), shape (4,)."""
+        if self._ctrl is not None:
+            self._ctrl[:] = beta_rad
+        else:
+            self.data.ctrl[self._act] = beta_rad
+
+    def step(self, n: int = 1) -> None:
+        """Advance ``n`` >= 1 physics steps.
+
+        Each call ends with ``mj_step1`` of the new state (its position and velocity stages:
+        the kinematics the readings and the renderer use), and the next call's first step is
+        its ``mj_step2``, with the commands set in between; the physics is that of ``mj_step``,
+        without a second kinematics pass per control period to read the tip.
+        """
+        if type(n) is not int and int(n) != n or n < 1:
+            raise UserError(f"step: n must be a positive integer, got {n!r}")
+        m, d, tissue = self.model, self.data, self._tissue
+        if d.time != self._staged_time:  # moved outside the plant: stage the state first
+            mujoco.mj_step1(m, d)
+        n = int(n)
+        hold = n if tissue is None else tissue.hold_steps  # the tissue force is held per chunk
+        left = n
+        while left > 0:
+            if tissue is not None:
+                tissue.apply(d)
+            chunk = left if left < hold else hold
+            rest = chunk
+            if left == n:  # the call's first step: its stage 1 is done
+                mujoco.mj_step2(m, d)
+                rest -= 1
+            if rest:
+                mujoco.mj_step(m, d, nstep=rest)
+            left -= chunk
+        mujoco.mj_step1(m, d)
+        self._staged_time = d.time
+
+    def instability(self) -> str | None:
+        """None while the physics is sound; otherwise which of MuJoCo's instability warnings
+        (bad accelerations, positions or velocities: MuJoCo then resets the state) fired since
+        the last :meth:`reset`, and how often."""
+        counts = self._unstable_counts
+        if counts is not None and not np.count_nonzero(counts):
+            return None
+        for name, stat in self._unstable:
+            if stat.number:
+                return f"{name} x{stat.number} (in DoF {stat.lastinfo})"
+        return None
+
+    # ------------------------------------------------------------------ readings
+    def blocks_m(self) -> np.ndarray:
+        """(4,) true block positions (slide qpos) (m)."""
+        return self.data.qpos[self._slide_q].copy()
+
+    def motor_angles_rad(self) -> np.ndarray:
+        """(4,) rotor angles (rad)."""
+        return self.data.qpos[self._rotor_q].copy()
+
+    def motor_torques_n_m(self) -> np.ndarray:
+        """(4,) motor torques of the last step (N m), after saturation (with ``drive_limits``:
+        servo plus back-EMF, after the rotor's total torque limit)."""
+        return self.data.qfrc_actuator[self._rotor_dof].copy()
+
+    def tip_m(self) -> np.ndarray:
+        """(3,) physics tip-site position at the current state (m)."""
+        # After a bare mj_step, site_xpos belongs to the state before the step; :meth:`step`
+        # leaves the current state's kinematics, anything else gets them recomputed.
+        if self.data.time != self._staged_time:
+            mujoco.mj_kinematics(self.model, self.data)
+        return self._tip_xpos.copy()
+
+    def encoders_m(self) -> np.ndarray:
+        """(4,) encoder readings (m): true block position plus Gaussian noise, then quantised."""
+        return self._encode(self.data.qpos[self._slide_q])
+
+    def sample(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(encoders (4,), true blocks (4,), physics tip (3,)) at the current state (m), in one
+        call: what the loop records at a control instant. The encoders draw noise as
+        :meth:`encoders_m` does."""
+        blocks = self._qpos.take(self._slide_q)  # a copy
+        encoders = self._encode(blocks)
+        if self.data.time != self._staged_time:
+            mujoco.mj_kinematics(self.model, self.data)
+        return encoders, blocks, self._tip_xpos.copy()
+
+    def _encode(self, y: np.ndarray) -> np.ndarray:
+        s = self.sensors
+        if s.encoder_noise_m > 0:
+            y = y + self._next_noise(s.encoder_noise_m)
+        if s.encoder_resolution_m > 0:
+            # rint: the same as np.round(., 0) (half to even), without its Python wrapper
+            y = y / s.encoder_resolution_m
+            np.rint(y, out=y)
+            y *= s.encoder_resolution_m
+        return y
+
+    def _next_noise(self, std_m: float) -> np.ndarray:
+        """(4,) Gaussian encoder noise of std ``std_m`` (m): the next row of a block of standard
+        normals drawn from ``self.rng``, the same sequence as one ``normal(0, std, 4)`` per row."""
+        if self._noise_next >= len(self._noise):
+            self._noise = self.rng.standard_normal((_NOISE_BLOCK, 4))
+            self._noise_next = 0
+        row = self._noise[self._noise_next]
+        self._noise_next += 1
+        return std_m * row  # normal(0, std) is 0 + std * standard_normal, bit for bit
