@@ -64,10 +64,7 @@ def sample_workspace(geometry: Geometry, n_samples: int = 20000, seed: int = 0) 
 def plot_workspace(ws: Workspace, path: str | Path, max_points: int = 6000) -> Path:
     """Write a PNG (atomically) of the tip cloud (mm) in three views, coloured by the tip's
     height, with a colour bar. ``path`` must end in ``.png``. Returns the path written."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure  # no pyplot: the caller's backend stays
 
     path = Path(path)
     if path.suffix.lower() != ".png":
@@ -75,7 +72,7 @@ def plot_workspace(ws: Workspace, path: str | Path, max_points: int = 6000) -> P
             f"the workspace plot is a PNG file: the path must end in .png, got {str(path)!r}"
         )
     pts = ws.tips[:: max(1, len(ws.tips) // max_points)] * 1e3
-    fig = plt.figure(figsize=(13, 4.2))
+    fig = Figure(figsize=(13, 4.2))
     grid = fig.add_gridspec(1, 4, width_ratios=[1.2, 1, 1, 0.05])
     ax3 = fig.add_subplot(grid[0, 0], projection="3d")
     height = pts[:, 2]
@@ -96,5 +93,4 @@ def plot_workspace(ws: Workspace, path: str | Path, max_points: int = 6000) -> P
     fig.tight_layout()
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=110)
-    plt.close(fig)
     return path

@@ -28,6 +28,7 @@ __all__ = ["ControlContext", "Controller", "LinkEcho", "Measurement", "PlanningC
 
 if TYPE_CHECKING:  # pragma: no cover
     from needlebot.identification.arx import PlantModel
+    from needlebot.plant import Plant
 
 
 class Measurement(NamedTuple):
@@ -73,6 +74,29 @@ class ControlContext:
     u_min_rad: np.ndarray = field(default_factory=lambda: np.full(4, -np.inf))
     u_max_rad: np.ndarray = field(default_factory=lambda: np.full(4, np.inf))
     max_motor_speed_rad_s: float | None = None
+
+    @classmethod
+    def for_plant(
+        cls,
+        plant: Plant,
+        ts_s: float = 0.01,
+        model: PlantModel | None = None,
+        delay_s: float | None = None,
+    ) -> ControlContext:
+        """What a controller of ``plant`` may know: its geometry, lead-screw ratio, command
+        limits (rad) and drive speed limit, the control period ``ts_s`` (s), the identified
+        ``model`` and, when the controller is told it, the command delay ``delay_s`` (s)."""
+        u_min, u_max = plant.u_limits_rad()
+        return cls(
+            ts_s=ts_s,
+            geometry=plant.geometry,
+            m_per_rad=plant.m_per_rad,
+            model=model,
+            delay_s=delay_s,
+            u_min_rad=u_min,
+            u_max_rad=u_max,
+            max_motor_speed_rad_s=plant.params.max_motor_speed_rad_s,
+        )
 
     @property
     def delay_steps(self) -> int | None:

@@ -1,18 +1,17 @@
 """Figures of an identification run: parameter convergence (paper Fig. 6) and measured vs
-simulated output with the error on held-out data (paper Fig. 7). PNG via matplotlib's Agg."""
+simulated output with the error on held-out data (paper Fig. 7).
+PNG via matplotlib's Figure (no pyplot state)."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
 import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-
-from needlebot.core.atomic import atomic_path  # noqa: E402
-from needlebot.identification.pipeline import IdentificationResult  # noqa: E402
+from needlebot.core.atomic import atomic_path
+from needlebot.identification.pipeline import IdentificationResult
 
 #: Figure resolution (dots per inch).
 DPI: int = 110
@@ -28,19 +27,18 @@ _MM, _UM = 1e3, 1e6
 _STYLES = (("-", 2.4, None), ("--", 1.8, "o"), ("-.", 1.4, "s"), (":", 1.2, "^"), ("-", 0.9, "v"))
 
 
-def _legend_outside(ax: plt.Axes) -> None:
+def _legend_outside(ax: Axes) -> None:
     ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7, frameon=False)
 
 
-def _save(fig: plt.Figure, path: str | Path) -> Path:
+def _save(fig: Figure, path: str | Path) -> Path:
     target = Path(path)
     with atomic_path(target) as tmp:
         fig.savefig(tmp, dpi=DPI)
-    plt.close(fig)
     return target
 
 
-def _curve(ax: plt.Axes, t: np.ndarray, y: np.ndarray, i: int, label: str, ls_value: float) -> None:
+def _curve(ax: Axes, t: np.ndarray, y: np.ndarray, i: int, label: str, ls_value: float) -> None:
     """One estimate over time in style ``i``, with its least-squares value dotted."""
     style, width, marker = _STYLES[i % len(_STYLES)]
     every = max(1, len(t) // 8)
@@ -64,9 +62,8 @@ def plot_convergence(result: IdentificationResult, path: str | Path) -> Path:
     and marker, so that coincident curves stay visible. Returns the PNG path (written
     atomically)."""
     t = result.data.t_s[: result.split]
-    fig, grid = plt.subplots(
-        len(result.axes), 2, figsize=(12, 2.3 * len(result.axes)), sharex=True, squeeze=False
-    )
+    fig = Figure(figsize=(12, 2.3 * len(result.axes)))  # no pyplot: the caller's backend stays
+    grid = fig.subplots(len(result.axes), 2, sharex=True, squeeze=False)
     for row, ax_id in zip(grid, result.axes, strict=True):
         hist, na = ax_id.kalman.history, ax_id.na
         assert hist is not None, "fit_arx_kalman records the estimate history"
@@ -93,9 +90,8 @@ def plot_validation(result: IdentificationResult, path: str | Path) -> Path:
     data, and their difference, per axis (paper Fig. 7). Returns the PNG path (written
     atomically)."""
     t = result.data.t_s[result.split :]
-    fig, grid = plt.subplots(
-        len(result.axes), 2, figsize=(12, 2.3 * len(result.axes)), sharex=True, squeeze=False
-    )
+    fig = Figure(figsize=(12, 2.3 * len(result.axes)))  # no pyplot: the caller's backend stays
+    grid = fig.subplots(len(result.axes), 2, sharex=True, squeeze=False)
     for i, (row, ax_id) in enumerate(zip(grid, result.axes, strict=True)):
         y = result.data.y[result.split :, i]
         y_sim = ax_id.validation.y_sim

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, NamedTuple
 
 import numpy as np
 
@@ -54,6 +54,14 @@ class PlayoutParams:
         check_range("playout_delay_ms", self.playout_delay_ms, 0.0, MAX_DELAY_MS)
 
 
+class Received(NamedTuple):
+    """The command packet the robot took in last, as echoed back (-1 / nan: none yet)."""
+
+    seq: int = -1
+    sent_s: float = math.nan
+    received_s: float = math.nan
+
+
 class Playout:
     """Playout buffer: ``receive`` packets, ask ``command_at`` the command in force."""
 
@@ -66,12 +74,12 @@ class Playout:
         self._active_start_s = 0.0
         self._row = -1
         self._applied_s = math.nan
-        self._rx: tuple[int, float, float] = (-1, math.nan, math.nan)
+        self._rx = Received()
 
     def receive(self, packet: CommandPacket, arrival_s: float) -> None:
         """Take in a packet that arrived at ``arrival_s`` (s); older than the one in force (or a
         duplicate): ignored."""
-        self._rx = (packet.seq, packet.sent_s, arrival_s)
+        self._rx = Received(packet.seq, packet.sent_s, arrival_s)
         if self._active is not None and packet.seq <= self._active.seq:
             return
         if self._arrival:

@@ -5,7 +5,10 @@ trajectories (:mod:`.reference`) and figures of merit (:mod:`.metrics`)."""
 from needlebot.loop.closed_loop import (
     ABSURD_COMMAND_FACTOR,
     MAX_BAD_MEASUREMENTS,
-    Observer,
+    Hook,
+    Loop,
+    StepRecord,
+    effective_link,
     run_loop,
 )
 from needlebot.loop.log import LoopError, LoopLog
@@ -15,10 +18,13 @@ __all__ = [
     "ABSURD_COMMAND_FACTOR",
     "MAX_BAD_MEASUREMENTS",
     "MAX_DELAY_MS",
+    "Hook",
     "ImagingParams",
+    "Loop",
     "LoopError",
     "LoopLog",
     "LoopParams",
-    "Observer",
+    "StepRecord",
+    "effective_link",
     "run_loop",
 ]

@@ -1,18 +1,17 @@
 """The closed loop: physics at its own step, the controller at Ts, latency injected on purpose.
 
-Timeline (SI): the physics steps every ``plant.timestep_s`` (1 ms); at each control instant
-``t_k = k * Ts`` the loop samples the sensors, hands the controller a :class:`Measurement` and the
-reference preview, and sends the returned motor-angle command to the motor drivers through a
-transport delay of ``command_delay_ms`` (1 ms resolution: the command sent at t_k takes effect at
-physics step ``t_k + delay``). The measurement may be delayed and jittered too. Every random source
-draws from generators seeded from ``LoopParams.seed``.
+At each control instant ``t_k = k * Ts`` the robot samples its sensors and sends the encoder
+reading back over the link; the controller gets the newest reading that has arrived (a
+:class:`Measurement`, with the robot's echoes of the command side) and the reference preview;
+its command travels to the robot's playout buffer, which sets it on the motor drivers at the
+physics step (1 ms) it comes due. There is one command path, a link (:mod:`needlebot.link`):
+with ``LoopParams.link = None`` it is the constant command delay ``command_delay_ms`` (and the
+measurement delay and jitter on the way back), commands applied on arrival. The physics steps
+in chunks between the instants at which the command in force may change.
 
-Every run goes through the link model (``docs/link.md``): with ``link = None`` the link is the
-``constant(command_delay_ms)`` preset (commands applied on arrival), run on a fast path without
-packet objects, whose echoes (:class:`~needlebot.link.LinkEcho`: the command in force, when it
-was sent and applied) are still handed to a controller that sends plans
-(:class:`~needlebot.controllers.base.PlanningController`); with a ``link``, packets both ways
-(:mod:`needlebot.link.session`), the robot's playout buffer (``playout``) on the plant side.
+:class:`Loop` steps like dm_control's ``Environment``: ``reset()``, ``step()`` (one control
+period, a :class:`~needlebot.loop.log.StepRecord`), ``run()`` (the whole
+:class:`~needlebot.loop.log.LoopLog`); hooks are called after each logged control instant.
 """
 
 from __future__ import annotations
@@ -20,15 +19,15 @@ from __future__ import annotations
 import time
 import warnings
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
 from needlebot.controllers.base import Controller, Measurement, PlanningController
 from needlebot.core.errors import UserError
-from needlebot.link import LinkEcho
+from needlebot.link import ChannelParams, LinkEcho, LinkParams, PlayoutParams
 from needlebot.link.session import LinkSession
-from needlebot.loop.log import LoopError, LoopLog
+from needlebot.loop.log import LoopError, LoopLog, StepRecord, empty_log
 from needlebot.loop.params import MAX_DELAY_MS, ImagingParams, LoopParams  # noqa: F401
 from needlebot.plant import Plant
 
@@ -38,291 +37,337 @@ ABSURD_COMMAND_FACTOR = 10.0
 #: is held until then, as a drive would).
 MAX_BAD_MEASUREMENTS = 10
 
+#: Called after each logged control instant with (plant, k, t_s); e.g. a video recorder.
+Hook = Callable[[Plant, int, float], None]
 
-#: Called after each control instant with (plant, k, t_s); e.g. a video recorder.
-Observer = Callable[[Plant, int, float], None]
+
+def effective_link(params: LoopParams) -> tuple[LinkParams, PlayoutParams]:
+    """The link a run goes through and the robot's playout: ``params.link`` with its playout,
+    or, without one, the constant command delay and the measurement delay (+ uniform jitter on
+    ``0..measurement_jitter_ms``) on the way back, applied on arrival."""
+    if params.link is not None:
+        return params.link, params.playout
+    jitter = params.measurement_jitter_ms / 2.0
+    down = ChannelParams(
+        delay_ms=params.measurement_delay_ms + jitter,
+        jitter="uniform" if jitter > 0 else "none",
+        jitter_ms=jitter,
+    )
+    link = LinkParams(uplink=ChannelParams(delay_ms=params.command_delay_ms), downlink=down)
+    return link, PlayoutParams(mode="arrival")
+
+
+class Loop:
+    """One closed-loop run of ``controller`` on ``plant`` tracking ``reference_m``.
+
+    Args:
+        plant: the plant; reset at rest to ``q0_m`` (default: the reference's first row).
+        controller: the controller (:class:`~needlebot.controllers.base.Controller`).
+        reference_m: (N, 4) block coordinates (m), one row per Ts; held at its last row past
+            its end.
+        params: timing, delays, link, imaging, lead-in.
+        q0_m: (4,) initial block coordinates (m).
+        hooks: called after each logged control instant with (plant, k, t_s).
+
+    Raises:
+        UserError: bad timing (Ts not a whole number of physics steps, a delay finer than the
+            physics step) or a reference of the wrong shape.
+    """
+
+    def __init__(
+        self,
+        plant: Plant,
+        controller: Controller,
+        reference_m: np.ndarray,
+        params: LoopParams | None = None,
+        q0_m: np.ndarray | None = None,
+        hooks: Sequence[Hook] = (),
+    ) -> None:
+        self.plant, self.controller = plant, controller
+        self.params = params = params if params is not None else LoopParams()
+        self.hooks: list[Hook] = list(hooks)
+        dt = plant.timestep_s
+        self._n_sub = _whole_steps(params.ts_s, dt, "control period ts_s")
+        for name in ("command_delay_ms", "measurement_delay_ms", "measurement_jitter_ms"):
+            _whole_steps(getattr(params, name) * 1e-3, dt, name, allow_zero=True)
+        ref = np.asarray(reference_m, dtype=float)
+        if ref.ndim != 2 or ref.shape[1] != 4 or len(ref) == 0:
+            raise UserError(f"reference must have shape (N, 4), got {ref.shape}")
+        if not np.all(np.isfinite(ref)):
+            raise UserError("reference contains NaN or inf")
+        self.n_lead = int(round(params.lead_in_s / params.ts_s))
+        self.n = int(round(params.duration_s / params.ts_s)) + 1 + self.n_lead
+        if self.n_lead:
+            ref = np.vstack([np.repeat(ref[:1], self.n_lead, 0), ref])
+        self.preview = max(int(getattr(controller, "preview_steps", 1)), 1)
+        total = self.n + self.preview  # padded so that every preview slice exists
+        if len(ref) < total:
+            ref = np.vstack([ref, np.repeat(ref[-1:], total - len(ref), 0)])
+        self.reference_m = ref
+        self._q0 = ref[0] if q0_m is None else np.asarray(q0_m, dtype=float)
+        # without a link (the paper's transport delay) the command goes alone: a plan's later
+        # rows are for bridging lost packets, which a constant delay does not lose
+        self._sends_plans = isinstance(controller, PlanningController) and params.link is not None
+        self._link, self._playout = effective_link(params)
+        self._k = 0
+        self._started = False
+
+    # -- state -----------------------------------------------------------------------------
+
+    @property
+    def k(self) -> int:
+        """Index (from 0, lead-in included) of the next control instant."""
+        return self._k
+
+    @property
+    def done(self) -> bool:
+        """Every control instant has been stepped."""
+        return self._started and self._k >= self.n
+
+    def t_s(self, k: int) -> float:
+        """Time (s) of control instant ``k`` (lead-in included, so negative before t = 0)."""
+        return (k - self.n_lead) * self.params.ts_s
+
+    def hold_reference(self, q_m: np.ndarray) -> None:
+        """From the next control instant on, track ``q_m`` (4,) m (a live target)."""
+        q = np.asarray(q_m, dtype=float).reshape(4)
+        if not np.isfinite(q).all():
+            raise UserError(f"reference row must be 4 finite block coordinates, got {q}")
+        self.reference_m[self._k :] = q
+        self._log.reference_m[self._k :] = q
+
+    # -- the loop --------------------------------------------------------------------------
+
+    def reset(self) -> None:
+        """Put the plant at rest at the start, clear the log, open the link."""
+        plant, params = self.plant, self.params
+        plant.reset(self._q0)
+        u0 = plant.motor_angles_rad().copy()
+        plant.set_command(u0)
+        self._u0 = u0
+        self._rng = np.random.default_rng(params.seed)
+        self._log = empty_log(
+            self.n,
+            plant.timestep_s,
+            str(getattr(self.controller, "name", type(self.controller).__name__)),
+            float(params.command_delay_ms if params.link is None else params.link.uplink.delay_ms),
+        )
+        self._log.t_s[:] = (np.arange(self.n) - self.n_lead) * params.ts_s
+        self._log.reference_m[:] = self.reference_m[: self.n]
+        t_origin = -self.n_lead * params.ts_s  # time of physics step 0
+        self.session = LinkSession(
+            self._link,
+            self._playout,
+            params.seed,
+            plant.timestep_s,
+            t_origin,
+            u0,
+            stamp_at_steps=params.link is None,
+        )
+        self._change_steps: list[int] = [0]
+        self._change_values: list[np.ndarray] = [u0.copy()]
+        self.session.change_steps = self._change_steps
+        self.session.change_values = self._change_values
+        self._step = 0
+        self._k = 0
+        self._measured = plant.blocks_m()
+        self._last_echo: LinkEcho | None = None
+        self._last_good = plant.blocks_m()
+        self._bad = {"total": 0, "consecutive": 0}
+        img = params.imaging
+        self._img_period = max(int(round(img.period_s / params.ts_s)), 1)
+        self._img_delay = int(round(img.delay_s / params.ts_s))
+        self._img_queue: deque[tuple[int, np.ndarray]] = deque()
+        self._u_absurd = ABSURD_COMMAND_FACTOR * float(np.max(np.abs(plant.u_limits_rad())))
+        self._wall0 = time.perf_counter()
+        self._started = True
+
+    def step(self) -> StepRecord:
+        """One control period: sense, control, send; then the physics to the next instant.
+
+        Raises:
+            LoopError: the controller failed or returned a bad command, the physics diverged
+                or went unstable, the encoders stayed broken; its ``log`` has the samples so far.
+        """
+        if not self._started:
+            self.reset()
+        if self._k >= self.n:
+            raise UserError(f"the run is over: all {self.n} control instants were stepped")
+        k, t_k = self._k, self.t_s(self._k)
+        plant, log = self.plant, self._log
+        enc_now, blocks, tip_true = plant.sample()
+        enc_now = self._check_encoders(enc_now, blocks, k, t_k)
+        meas = self._measure(k, t_k, enc_now, tip_true)
+        log.measured_m[k] = meas.blocks_m
+        log.blocks_m[k] = blocks
+        log.tip_m[k] = tip_true
+        u, solve_s = self._control(k, t_k, meas)
+        log.solve_time_s[k] = solve_s
+        log.command_sent_rad[k] = u
+        u = u.copy()  # the controller may reuse its array
+        session = self.session
+        if self._sends_plans:
+            assert isinstance(self.controller, PlanningController)
+            plan = np.asarray(self.controller.plan_rad(), dtype=float)
+            delay = self.controller.apply_delay_s
+            apply_s = None if delay is None else t_k + float(delay)
+        else:
+            plan, apply_s = u[None, :], None
+        session.send(t_k, k, plan, self.params.ts_s, apply_s)
+        applied = session.apply_now(plant, self._step)
+        log.command_applied_rad[k] = applied  # in force over [t_k, t_k + dt)
+        self._k = k + 1
+        if k >= self.n_lead:
+            for hook in self.hooks:
+                hook(plant, k - self.n_lead, t_k)
+        if k < self.n - 1:
+            self._step = session.advance(plant, self._step, self._step + self._n_sub)
+            unstable = plant.instability()
+            if unstable is not None:
+                raise self._error(
+                    f"the physics went unstable before t = {t_k + self.params.ts_s:.3f} s: "
+                    f"MuJoCo reported {unstable} and reset its state; check the plant "
+                    "parameters (servo gains, armature, timestep)",
+                    k + 1,
+                )
+        return StepRecord(
+            k - self.n_lead, t_k, meas.blocks_m, blocks, tip_true, u, applied, solve_s
+        )
+
+    def run(self) -> LoopLog:
+        """Reset, step every control instant, and return the log (the lead-in dropped).
+
+        Raises:
+            LoopError: as :meth:`step`; its ``log`` has the samples recorded so far.
+        """
+        self.reset()
+        step = self.step
+        for _ in range(self.n):
+            step()
+        return self.log(completed=True)
+
+    def log(self, completed: bool = False) -> LoopLog:
+        """The log of the instants stepped so far (the lead-in dropped)."""
+        if not self._started:
+            raise UserError("the loop has not been reset: call reset() or step() first")
+        return self._finish(self._k, completed and self._k >= self.n)
+
+    # -- the pieces of a step --------------------------------------------------------------
+
+    def _check_encoders(
+        self, enc: np.ndarray, blocks: np.ndarray, k: int, t_k: float
+    ) -> np.ndarray:
+        """The reading with non-finite axes held at the last good value (a drive's behaviour)."""
+        bad = self._bad
+        # |enc|^2 < inf is a cheap test of the common case (every reading finite); the exact
+        # test runs only when it fails. Non-finite blocks make the encoders non-finite too.
+        if not enc.dot(enc) < np.inf and not np.isfinite(enc).all():
+            if not np.isfinite(blocks).all():
+                raise self._error(
+                    f"physics diverged at t = {t_k:.3f} s (non-finite block positions)", k
+                )
+            bad["total"] += 1
+            bad["consecutive"] += 1
+            enc = np.where(np.isfinite(enc), enc, self._last_good)
+            if bad["consecutive"] > MAX_BAD_MEASUREMENTS:
+                raise self._error(
+                    f"the encoders gave {bad['consecutive']} non-finite readings in a row at "
+                    f"t = {t_k:.3f} s (limit {MAX_BAD_MEASUREMENTS}); the last good reading "
+                    "was held until then",
+                    k,
+                )
+        elif bad["consecutive"]:
+            bad["consecutive"] = 0
+        self._last_good = enc
+        return enc
+
+    def _measure(self, k: int, t_k: float, enc: np.ndarray, tip_true: np.ndarray) -> Measurement:
+        """The robot sends its reading; the controller takes the newest that has arrived."""
+        session = self.session
+        session.robot_sample(t_k, enc)
+        got = session.receive(t_k)
+        if got is not None:
+            self._measured, echo = got
+            self._last_echo = echo
+        elif k == 0:
+            self._measured, echo = enc, None  # the plant at rest, known at the start
+        else:
+            echo = self._last_echo  # nothing newer arrived: the newest packet's echo again
+        tip_meas = None
+        img = self.params.imaging
+        if img.enabled:
+            queue = self._img_queue
+            if k % self._img_period == 0:
+                noisy = tip_true + self._rng.normal(0.0, img.noise_m, 3)
+                queue.append((k + self._img_delay, noisy))
+            while queue and queue[0][0] <= k:
+                tip_meas = queue.popleft()[1]
+        return Measurement(t_k, self._measured.copy(), tip_meas, echo)
+
+    def _control(self, k: int, t_k: float, meas: Measurement) -> tuple[np.ndarray, float]:
+        """The controller's command (4,) rad for instant ``k``, checked, and its solve time."""
+        controller, log = self.controller, self._log
+        t0 = time.perf_counter()
+        try:
+            if k == 0:
+                controller.reset(meas, self._u0.copy())
+            ref = self.reference_m
+            rows = (
+                np.repeat(ref[k : k + 1], self.preview, 0)
+                if self.params.live_reference
+                else ref[k : k + self.preview]
+            )
+            u = np.asarray(controller.step(meas, rows), dtype=float)
+        except Exception as exc:  # noqa: BLE001 - a failing controller ends the case, log kept
+            log.command_sent_rad[k] = np.nan
+            raise self._error(
+                f"controller {log.controller!r} failed at t = {t_k:.3f} s: "
+                f"{type(exc).__name__}: {exc}",
+                k + 1,
+            ) from exc
+        solve_s = time.perf_counter() - t0
+        limit = self._u_absurd
+        # one test for NaN, inf and the absurd: a NaN compares False; |u|^2 within the limit's
+        # square is the cheap sufficient test, the maximum the exact one
+        if u.shape != (4,) or not (u.dot(u) <= limit * limit or abs(u).max() <= limit):
+            log.command_sent_rad[k] = np.nan
+            raise self._error(_bad_command(log.controller, t_k, u, limit), k + 1)
+        return u, solve_s
+
+    def _error(self, message: str, stop: int) -> LoopError:
+        return LoopError(message, self._finish(stop, False))
+
+    def _finish(self, stop: int, completed: bool) -> LoopLog:
+        """The log's summary fields filled in, samples ``n_lead:stop`` kept."""
+        log, start = self._log, self.n_lead
+        log.applied_change_step = np.asarray(self._change_steps, dtype=np.int64)
+        log.applied_change_value_rad = np.asarray(self._change_values, dtype=float).reshape(-1, 4)
+        log.wall_time_s = time.perf_counter() - self._wall0
+        try:
+            log.stats = dict(self.controller.stats())
+        except Exception as exc:  # a plug-in's stats() must not lose the run
+            warnings.warn(f"controller stats() failed: {exc}", stacklevel=3)
+        if self._bad["total"]:
+            log.stats["bad_measurements"] = float(self._bad["total"])
+        if self.params.link is not None:
+            log.stats.update(self.session.stats())
+        if completed and start == 0:
+            log.completed = True
+            return log
+        return log.window(start, max(stop, start), completed)
 
 
 def run_loop(
     plant: Plant,
     controller: Controller,
     reference_m: np.ndarray,
-    params: LoopParams = LoopParams(),
+    params: LoopParams | None = None,
     q0_m: np.ndarray | None = None,
-    observer: Observer | None = None,
+    observer: Hook | None = None,
 ) -> LoopLog:
-    """Run ``controller`` on ``plant`` tracking ``reference_m`` (N, 4) (m, one row per Ts).
-
-    The plant is reset at rest to ``q0_m`` (default: the reference's first row). The run has
-    ``round(duration / Ts) + 1`` samples; the reference is held at its last row past its end.
-
-    Raises:
-        ValueError: bad timing (Ts not a whole number of physics steps, a delay finer than the
-            physics step) or a reference of the wrong shape.
-        LoopError: the controller returned a non-finite command or the physics diverged; the
-            error's ``log`` has the samples recorded so far.
-    """
-    dt = plant.timestep_s
-    n_sub = _whole_steps(params.ts_s, dt, "control period ts_s")
-    delay_steps = _whole_steps(
-        params.command_delay_ms * 1e-3, dt, "command_delay_ms", allow_zero=True
-    )
-    meas_delay_steps = _whole_steps(
-        params.measurement_delay_ms * 1e-3, dt, "measurement_delay_ms", allow_zero=True
-    )
-    jitter_steps = _whole_steps(
-        params.measurement_jitter_ms * 1e-3, dt, "measurement_jitter_ms", allow_zero=True
-    )
-    reference_m = np.asarray(reference_m, dtype=float)
-    if reference_m.ndim != 2 or reference_m.shape[1] != 4 or len(reference_m) == 0:
-        raise UserError(f"reference must have shape (N, 4), got {reference_m.shape}")
-    if not np.all(np.isfinite(reference_m)):
-        raise UserError("reference contains NaN or inf")
-
-    n_lead = int(round(params.lead_in_s / params.ts_s))
-    n = int(round(params.duration_s / params.ts_s)) + 1 + n_lead
-    if n_lead:
-        reference_m = np.vstack([np.repeat(reference_m[:1], n_lead, 0), reference_m])
-    preview = max(int(getattr(controller, "preview_steps", 1)), 1)
-    # reference padded by holding its last row, so that every preview slice exists
-    total = n + preview
-    if len(reference_m) < total:
-        reference_m = np.vstack(
-            [reference_m, np.repeat(reference_m[-1:], total - len(reference_m), 0)]
-        )
-
-    rng = np.random.default_rng(params.seed)
-    q0 = reference_m[0] if q0_m is None else np.asarray(q0_m, dtype=float)
-    plant.reset(q0)
-    u0 = plant.motor_angles_rad().copy()
-    plant.set_command(u0)
-
-    # Per-step encoder history is needed only when the measurement delay is not a whole number
-    # of control periods or is jittered; otherwise the control-instant samples suffice.
-    fine_history = (meas_delay_steps % n_sub != 0) or jitter_steps > 0
-    max_lag = meas_delay_steps + jitter_steps
-    fine_enc: list[np.ndarray] = []
-
-    log = _empty_log(n, dt, controller, params)
-    # (physics step at which it applies, command, seq, sent time); with no delay a command
-    # applies at once
-    pending: deque[tuple[int, np.ndarray, int, float]] = deque()
-    direct = delay_steps == 0
-    applied = u0.copy()
-    change_steps: list[int] = [0]
-    change_values: list[np.ndarray] = [u0.copy()]
-    planner = isinstance(controller, PlanningController)
-    t_origin = -n_lead * params.ts_s  # time of physics step 0
-    session = (
-        LinkSession(params.link, params.playout, params.seed, dt, t_origin, u0)
-        if params.link is not None
-        else None
-    )
-    if session is not None:
-        session.change_steps, session.change_values = change_steps, change_values
-    # the fast path's echo: (seq, sent time, applied time) of the command in force
-    force: list[float] = [-1, np.nan, np.nan]
-    live = params.live_reference
-    last_echo: LinkEcho | None = None
-
-    img = params.imaging
-    img_period = max(int(round(img.period_s / params.ts_s)), 1)
-    img_delay = int(round(img.delay_s / params.ts_s))
-    img_queue: deque[tuple[int, np.ndarray]] = deque()
-
-    def apply_due(step: int, applied: np.ndarray) -> np.ndarray:
-        """Send the pending commands due at physics ``step`` to the drivers; the one in force."""
-        while pending and pending[0][0] <= step:
-            _, applied, seq, sent = pending.popleft()
-            force[0], force[1], force[2] = seq, sent, t_origin + step * dt
-            plant.set_checked_command(applied)  # checked when the controller returned it
-            change_steps.append(step)
-            change_values.append(applied)
-        return applied
-
-    # the log's arrays, bound once: the loop below writes one row of each per control instant
-    log_t, log_ref, log_meas = log.t_s, log.reference_m, log.measured_m
-    log_blocks, log_tip, log_solve = log.blocks_m, log.tip_m, log.solve_time_s
-    log_sent, log_applied = log.command_sent_rad, log.command_applied_rad
-    ts_s = params.ts_s
-    # known before the run: the sample times and the reference rows
-    log_t[:] = (np.arange(n) - n_lead) * ts_s
-    log_ref[:] = reference_m[:n]
-    keep_instants = meas_delay_steps > 0 and not fine_history
-    enc_at_instants = np.empty((n, 4))
-    u_absurd = ABSURD_COMMAND_FACTOR * float(np.max(np.abs(plant.u_limits_rad())))
-    u_absurd_sq = u_absurd * u_absurd
-    last_good = plant.blocks_m()
-    bad = {"total": 0, "consecutive": 0}
-    isfinite = np.isfinite
-    inf = np.inf
-    perf_counter = time.perf_counter
-    wall0 = perf_counter()
-    step = 0
-    for k in range(n):
-        t_k = (k - n_lead) * ts_s
-        enc_now, blocks, tip_true = plant.sample()
-        # |enc|^2 < inf is a cheap test of the common case (every reading finite); the exact
-        # test runs only when it fails. Non-finite blocks make the encoders non-finite too.
-        if not enc_now.dot(enc_now) < inf and not isfinite(enc_now).all():
-            if not isfinite(blocks).all():
-                raise LoopError(
-                    f"physics diverged at t = {t_k:.3f} s (non-finite block positions)",
-                    _finish(
-                        log, n_lead, k, change_steps, change_values, controller, wall0, bad, session
-                    ),
-                )
-            enc_now = _hold_last_good(enc_now, last_good, bad)
-            if bad["consecutive"] > MAX_BAD_MEASUREMENTS:
-                raise LoopError(
-                    f"the encoders gave {bad['consecutive']} non-finite readings in a row at "
-                    f"t = {t_k:.3f} s (limit {MAX_BAD_MEASUREMENTS}); the last good reading "
-                    "was held until then",
-                    _finish(
-                        log, n_lead, k, change_steps, change_values, controller, wall0, bad, session
-                    ),
-                )
-        elif bad["consecutive"]:
-            bad["consecutive"] = 0
-        last_good = enc_now
-        if keep_instants:
-            enc_at_instants[k] = enc_now
-        if fine_history:
-            fine_enc.append(enc_now)
-        echo = None
-        if session is not None:
-            session.robot_sample(t_k, enc_now)
-            got = session.receive(t_k)
-            if got is not None:
-                measured, echo = got
-                last_echo = echo
-            elif k == 0:
-                measured = enc_now  # the plant at rest, known at the start
-            else:
-                echo = last_echo  # nothing newer arrived: the newest packet's echo again
-        else:
-            lag = meas_delay_steps + (int(rng.integers(0, jitter_steps + 1)) if jitter_steps else 0)
-            if lag == 0:
-                measured = enc_now
-            elif not fine_history:
-                measured = enc_at_instants[max(k - lag // n_sub, 0)]
-            else:
-                measured = fine_enc[max(len(fine_enc) - 1 - lag, 0)]
-            if planner:
-                seq = int(force[0])
-                echo = LinkEcho(
-                    k, t_k - lag * dt, t_k, seq, 0 if seq >= 0 else -1, force[1], force[2],
-                    seq, force[1], force[2],
-                )  # fmt: skip
-        tip_meas = None
-        if img.enabled:
-            if k % img_period == 0:
-                noisy = tip_true + rng.normal(0.0, img.noise_m, 3)
-                img_queue.append((k + img_delay, noisy))
-            while img_queue and img_queue[0][0] <= k:
-                tip_meas = img_queue.popleft()[1]
-        meas = Measurement(t_k, measured.copy(), tip_meas, echo)
-        log_meas[k] = measured
-        log_blocks[k] = blocks
-        log_tip[k] = tip_true
-
-        t0 = perf_counter()
-        try:
-            if k == 0:
-                controller.reset(meas, u0.copy())
-            rows = (
-                np.repeat(reference_m[k : k + 1], preview, 0)
-                if live
-                else reference_m[k : k + preview]
-            )
-            u = np.asarray(controller.step(meas, rows), dtype=float)
-        except Exception as exc:  # noqa: BLE001 - a failing controller ends the case, log kept
-            log_sent[k] = np.nan
-            raise LoopError(
-                f"controller {log.controller!r} failed at t = {t_k:.3f} s: "
-                f"{type(exc).__name__}: {exc}",
-                _finish(
-                    log, n_lead, k + 1, change_steps, change_values, controller, wall0, bad, session
-                ),
-            ) from exc
-        log_solve[k] = perf_counter() - t0
-        # one test for NaN, inf and the absurd: a NaN compares False; |u|^2 within the limit's
-        # square is the cheap sufficient test, the maximum the exact one
-        if u.shape != (4,) or not (u.dot(u) <= u_absurd_sq or abs(u).max() <= u_absurd):
-            log_sent[k] = np.nan
-            raise LoopError(
-                _bad_command(log.controller, t_k, u, u_absurd),
-                _finish(
-                    log, n_lead, k + 1, change_steps, change_values, controller, wall0, bad, session
-                ),
-            )
-        log_sent[k] = u
-        u = u.copy()  # the controller may reuse its array
-        if session is not None:
-            if planner:
-                assert isinstance(controller, PlanningController)
-                plan = np.asarray(controller.plan_rad(), dtype=float)
-                delay = controller.apply_delay_s
-                apply_s = None if delay is None else t_k + float(delay)
-            else:
-                plan, apply_s = u[None, :], None
-            session.send(t_k, k, plan, ts_s, apply_s)
-            applied = session.apply_now(plant, step)
-        elif direct:
-            plant.set_checked_command(u)
-            change_steps.append(step)
-            change_values.append(u)
-            applied = u
-            force[0], force[1], force[2] = k, t_k, t_k
-        else:
-            pending.append((step + delay_steps, u, k, t_k))
-            applied = apply_due(step, applied)
-        log_applied[k] = applied  # in force over [t_k, t_k + dt)
-        if observer is not None and k >= n_lead:
-            observer(plant, k - n_lead, t_k)
-        if k == n - 1:
-            break
-
-        end = step + n_sub
-        if session is not None:
-            step = session.advance(plant, step, end)
-        elif direct and not fine_history:
-            plant.step(n_sub)
-            step = end
-        # advance the physics to the next control instant, switching the applied command at the
-        # exact physics step each pending command comes due
-        while session is None and step < end:
-            applied = apply_due(step, applied)
-            next_change = pending[0][0] if pending else end
-            chunk = min(end, max(next_change, step + 1)) - step
-            if fine_history:
-                for _ in range(chunk):
-                    plant.step(1)
-                    fine_enc.append(plant.encoders_m())
-                del fine_enc[: max(len(fine_enc) - max_lag - 1, 0)]
-            else:
-                plant.step(chunk)
-            step += chunk
-        unstable = plant.instability()
-        if unstable is not None:
-            raise LoopError(
-                f"the physics went unstable before t = {t_k + ts_s:.3f} s: MuJoCo "
-                f"reported {unstable} and reset its state; check the plant parameters (servo "
-                "gains, armature, timestep)",
-                _finish(
-                    log, n_lead, k + 1, change_steps, change_values, controller, wall0, bad, session
-                ),
-            )
-    return _finish(
-        log, n_lead, n, change_steps, change_values, controller, wall0, bad, session, True
-    )
-
-
-def _hold_last_good(enc: np.ndarray, last_good: np.ndarray, bad: dict[str, int]) -> np.ndarray:
-    """The reading with its non-finite axes replaced by the last good values; counts it."""
-    bad["total"] += 1
-    bad["consecutive"] += 1
-    return np.where(np.isfinite(enc), enc, last_good)
+    """``Loop(plant, controller, reference_m, params, q0_m, hooks=[observer]).run()``."""
+    hooks = () if observer is None else (observer,)
+    return Loop(plant, controller, reference_m, params, q0_m, hooks).run()
 
 
 def _bad_command(controller: str, t_s: float, u: np.ndarray, limit_rad: float) -> str:
@@ -339,55 +384,6 @@ def _bad_command(controller: str, t_s: float, u: np.ndarray, limit_rad: float) -
         f"controller {controller!r} commanded {u[i]:.6g} rad on axis {i} at t = {t_s:.3f} s, "
         f"beyond {ABSURD_COMMAND_FACTOR:g} x the travel's largest command ({limit_rad:.6g} rad "
         "in all)"
-    )
-
-
-def _finish(
-    log: LoopLog,
-    start: int,
-    stop: int,
-    change_steps: list[int],
-    change_values: list[np.ndarray],
-    controller: Controller,
-    wall0: float,
-    bad: dict[str, int],
-    session: LinkSession | None = None,
-    completed: bool = False,
-) -> LoopLog:
-    """Fill in the log's summary fields and keep samples ``start:stop`` (the lead-in dropped)."""
-    log.applied_change_step = np.asarray(change_steps, dtype=np.int64)
-    log.applied_change_value_rad = np.asarray(change_values, dtype=float).reshape(-1, 4)
-    log.wall_time_s = time.perf_counter() - wall0
-    try:
-        log.stats = dict(controller.stats())
-    except Exception as exc:  # a plug-in's stats() must not lose the run
-        warnings.warn(f"controller stats() failed: {exc}", stacklevel=2)
-    if bad["total"]:
-        log.stats["bad_measurements"] = float(bad["total"])
-    if session is not None:
-        log.stats.update(session.stats())
-    if completed and start == 0:
-        return log
-    return log.window(start, max(stop, start), completed)
-
-
-def _empty_log(n: int, dt: float, controller: Controller, params: LoopParams) -> LoopLog:
-    return LoopLog(
-        t_s=np.zeros(n),
-        reference_m=np.zeros((n, 4)),
-        command_sent_rad=np.zeros((n, 4)),
-        command_applied_rad=np.zeros((n, 4)),
-        measured_m=np.zeros((n, 4)),
-        blocks_m=np.zeros((n, 4)),
-        tip_m=np.zeros((n, 3)),
-        solve_time_s=np.zeros(n),
-        applied_change_step=np.zeros(0, dtype=np.int64),
-        applied_change_value_rad=np.zeros((0, 4)),
-        physics_dt_s=dt,
-        controller=str(getattr(controller, "name", type(controller).__name__)),
-        command_delay_ms=float(
-            params.command_delay_ms if params.link is None else params.link.uplink.delay_ms
-        ),
     )
 
 

@@ -4,40 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from needlebot.identification.arx import AXIS_NAMES
 from needlebot.kinematics import Geometry
-from needlebot.loop.log import LoopLog
+from needlebot.loop.log import LoopLog, solver_metrics, tracking_metrics
 
-
-def tracking_metrics(log: LoopLog, geometry: Geometry) -> dict[str, float]:
-    """Tracking errors of a run: Table 1's figure and the per-axis and tip errors.
-
-    ``ya_error_std_cm`` is the sample std (N - 1) of the y_a error (reference - true block) in cm,
-    as the authors computed Table 1; ``ya_error_var_cm2`` its square (the paper's caption).
-    """
-    err = log.reference_m - log.blocks_m
-    out: dict[str, float] = {
-        "ya_error_std_cm": float(np.std(err[:, 1], ddof=1) * 100.0),
-    }
-    out["ya_error_var_cm2"] = out["ya_error_std_cm"] ** 2
-    for i, name in enumerate(AXIS_NAMES):
-        out[f"{name}_rms_mm"] = float(np.sqrt(np.mean(err[:, i] ** 2)) * 1e3)
-        out[f"{name}_max_mm"] = float(np.max(np.abs(err[:, i])) * 1e3)
-    tip_err = np.linalg.norm(log.tip_m - geometry.forward(log.reference_m), axis=1)
-    out["tip_rms_mm"] = float(np.sqrt(np.mean(tip_err**2)) * 1e3)
-    out["tip_max_mm"] = float(np.max(tip_err) * 1e3)
-    out.update(solver_metrics(log))
-    return out
-
-
-def solver_metrics(log: LoopLog) -> dict[str, float]:
-    """Controller step-time statistics (us)."""
-    st = log.solve_time_s * 1e6
-    return {
-        "step_time_median_us": float(np.median(st)),
-        "step_time_p99_us": float(np.percentile(st, 99)),
-        "step_time_max_us": float(np.max(st)),
-    }
+__all__ = ["solver_metrics", "tracking_metrics"]  # defined beside LoopLog.metrics
 
 
 def tip_errors_m(log: LoopLog, tip_target_m: np.ndarray) -> np.ndarray:

@@ -24,13 +24,19 @@ def sample_times(duration_s: float, ts_s: float) -> np.ndarray:
 
 
 def paper_sines(
-    t_s: np.ndarray,
+    t_s: np.ndarray | None = None,
     amplitude_m: float = 0.0185,
     clip_m: float = 0.02,
+    *,
+    duration_s: float | None = None,
+    ts_s: float = 0.01,
 ) -> np.ndarray:
     """The paper's §5 references (SPEC §6): x_a = A sin t, y_a = A sin 2t, x_b = A sin(t + pi),
-    y_b = A sin(2t + pi), clipped to +-clip_m. Returns (N, 4) (m)."""
-    t = np.asarray(t_s, dtype=float)
+    y_b = A sin(2t + pi), clipped to +-clip_m. Sampled at the times ``t_s`` (s), or every
+    ``ts_s`` over ``duration_s`` (s). Returns (N, 4) (m)."""
+    if (t_s is None) == (duration_s is None):
+        raise UserError("paper_sines needs either the sample times t_s or a duration_s")
+    t = sample_times(duration_s, ts_s) if duration_s is not None else np.asarray(t_s, float)
     ref = amplitude_m * np.column_stack(
         [np.sin(t), np.sin(2 * t), np.sin(t + np.pi), np.sin(2 * t + np.pi)]
     )

@@ -117,7 +117,7 @@ def test_entry_point_plugin(tmp_path, monkeypatch):
 @pytest.mark.parametrize("doc", ["docs/controllers.md", "README.md"])
 def test_docs_example_plugin_runs(doc):
     text = (ROOT / doc).read_text()
-    code = re.findall(r"```python\n(.*?)```", text, re.S)[0]
+    code = next(c for c in re.findall(r"```python\n(.*?)```", text, re.S) if "my-p" in c)
     try:
         exec(compile(code, doc, "exec"), {})
         ctrl = create("my-p", context(), kp=0.8)
