@@ -77,3 +77,28 @@ def test_importing_needlebot_loads_neither_mujoco_nor_a_matplotlib_backend():
     )
     assert bare.stdout.strip() == "False"
     assert "Loop" in dir(needlebot)
+
+
+def test_hold_reference_changes_the_target_live(model_cache):
+    from needlebot import ControlContext, Loop, LoopParams, Plant, create_controller, hold
+
+    plant = Plant(seed=2)
+    ctx = ControlContext.for_plant(plant, ts_s=0.01)
+    loop = Loop(plant, create_controller("pid", ctx), hold(np.zeros(4), 1), LoopParams(duration_s=1.5))
+    loop.reset()
+    for _ in range(20):
+        loop.step()
+    target = np.array([0.004, -0.003, 0.002, 0.001])
+    loop.hold_reference(target)
+    while not loop.done:
+        last = loop.step()
+    log = loop.log(completed=True)
+    np.testing.assert_array_equal(log.reference_m[20:], np.tile(target, (len(log.t_s) - 20, 1)))
+    assert np.all(log.reference_m[:20] == 0)
+    np.testing.assert_allclose(last.blocks_m, target, atol=1e-4)  # the PID got there
+    try:
+        loop.step()
+    except ValueError as exc:
+        assert "over" in str(exc)
+    else:
+        raise AssertionError("a finished loop must refuse another step")
