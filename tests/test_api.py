@@ -73,7 +73,9 @@ def test_importing_needlebot_loads_neither_mujoco_nor_a_matplotlib_backend():
     assert out.stdout.split() == ["True", "False"]
     bare = subprocess.run(
         [sys.executable, "-c", "import sys, needlebot; print('mujoco' in sys.modules)"],
-        capture_output=True, text=True, check=True,
+        capture_output=True,
+        text=True,
+        check=True,
     )
     assert bare.stdout.strip() == "False"
     assert "Loop" in dir(needlebot)
@@ -84,7 +86,9 @@ def test_hold_reference_changes_the_target_live(model_cache):
 
     plant = Plant(seed=2)
     ctx = ControlContext.for_plant(plant, ts_s=0.01)
-    loop = Loop(plant, create_controller("pid", ctx), hold(np.zeros(4), 1), LoopParams(duration_s=1.5))
+    loop = Loop(
+        plant, create_controller("pid", ctx), hold(np.zeros(4), 1), LoopParams(duration_s=1.5)
+    )
     loop.reset()
     for _ in range(20):
         loop.step()
