@@ -49,6 +49,7 @@ class LinkSession:
         self._newest = -1
         self._in_force = (-1, -1)
         self._stamp_at_steps = stamp_at_steps
+        self._events_step = -1  # the physics step whose events were processed last
         self.change_steps: list[int] = []
         self.change_values: list[np.ndarray] = []
 
@@ -87,6 +88,7 @@ class LinkSession:
 
         With ``stamp_at_steps``, a packet that crossed no delay arrives at its sending time
         exactly, and the others at the time of this step."""
+        self._events_step = step
         t = now = self.time_of(step)
         robot = self.robot
         for arrival_s, packet in self.link.commands_due(t):
@@ -114,7 +116,8 @@ class LinkSession:
         of each change (arrival, playout start, plan row). Returns ``end``."""
         link, robot = self.link, self.robot
         while step < end:
-            self._events(plant, step)
+            if step != self._events_step:  # apply_now may have processed this step already
+                self._events(plant, step)
             t = self.time_of(step)
             nxt = robot.next_change_s(t)
             arrival = link.next_command_arrival_s()
