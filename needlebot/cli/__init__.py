@@ -24,7 +24,7 @@ from needlebot.core.errors import RunError, UserError
 
 #: Subcommand modules, in the order ``needlebot --help`` lists them.
 COMMANDS: tuple[str, ...] = ("workspace", "render", "identify", "reach", "experiment", "bench")
-COMMANDS += ("tune",)
+COMMANDS += ("tune", "igtl", "igtl-session")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -35,7 +35,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     for name in COMMANDS:
-        module = importlib.import_module(f"needlebot.cli.{name}")
+        module = importlib.import_module(f"needlebot.cli.{name.replace('-', '_')}")
         module.add_parser(sub)
     return parser
 

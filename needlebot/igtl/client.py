@@ -89,8 +89,10 @@ class IgtlClient:
                         return r
                 left = deadline - time.monotonic()
                 if left <= 0 or self.closed_by_peer:
-                    why = "the server closed the connection" if self.closed_by_peer else (
-                        f"nothing matching within {timeout_s:g} s"
+                    why = (
+                        "the server closed the connection"
+                        if self.closed_by_peer
+                        else (f"nothing matching within {timeout_s:g} s")
                     )
                     raise RunError(f"waiting for a reply: {why}")
                 self._cond.wait(left)

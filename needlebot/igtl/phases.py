@@ -21,11 +21,11 @@ machine that turns each incoming message into the replies (pyigtl messages) and 
 from __future__ import annotations
 
 import logging
-from enum import Enum
+from enum import StrEnum
 from typing import Protocol
 
 import numpy as np
-from pyigtl import MessageBase, PointMessage, StringMessage, TransformMessage
+from pyigtl import MessageBase, StringMessage, TransformMessage
 
 from needlebot.igtl import frames
 from needlebot.igtl.status import StatusCode, StatusMessage
@@ -34,7 +34,7 @@ from needlebot.kinematics import Geometry, UnreachableError
 log = logging.getLogger(__name__)
 
 
-class Phase(str, Enum):
+class Phase(StrEnum):
     START_UP = "START_UP"
     PLANNING = "PLANNING"
     CALIBRATION = "CALIBRATION"
@@ -219,9 +219,7 @@ class Workphases:
         if self.calibration is None or self.phase not in (P.MOVE_TO_TARGET, P.STOP):
             return []
         out: list[MessageBase] = []
-        moving = self.robot.moving() or (
-            self.phase is P.MOVE_TO_TARGET and not self.robot.reached
-        )
+        moving = self.robot.moving() or (self.phase is P.MOVE_TO_TARGET and not self.robot.reached)
         if moving or "final" not in self._announced:
             out.append(self.position())
             if not moving:

@@ -133,10 +133,10 @@ class RealTimeRobot:
         stepper: PeriodStepper,
         controller: HoldSwitch,
         ts_s: float,
-        motion: MotionParams = MotionParams(),
+        motion: MotionParams | None = None,
     ) -> None:
         self.plant, self.stepper, self.switch = plant, stepper, controller
-        self.ts_s, self.motion = ts_s, motion
+        self.ts_s, self.motion = ts_s, motion if motion is not None else MotionParams()
         self.geometry: Geometry = plant.geometry
         self._lock = threading.Lock()
         self._traj: Trajectory = Hold(np.zeros(4))
@@ -275,7 +275,7 @@ def make_robot(
     controller: str = "pid",
     ts_s: float = 0.01,
     seed: int = 0,
-    motion: MotionParams = MotionParams(),
+    motion: MotionParams | None = None,
     say: object = None,
 ) -> RealTimeRobot:
     """The in-process robot: the default plant, the registry's ``controller`` built for it (with

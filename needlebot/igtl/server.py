@@ -66,9 +66,10 @@ class IgtlServer:
     def __init__(
         self,
         phases: Workphases,
-        params: ServerParams = ServerParams(),
+        params: ServerParams | None = None,
         on_message: Callable[[str, MessageBase], None] | None = None,
     ) -> None:
+        params = params if params is not None else ServerParams()
         self.phases, self.params, self.on_message = phases, params, on_message
         self._lock = threading.Lock()  # the workphases: the reader and the streamer share them
         self._stop = threading.Event()

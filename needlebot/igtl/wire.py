@@ -189,7 +189,7 @@ class MessageReader:
         while len(self._buffer) < n:
             try:
                 chunk = self.sock.recv(max(n - len(self._buffer), 65536))
-            except (socket.timeout, BlockingIOError):
+            except (TimeoutError, BlockingIOError):
                 if not started and not self._buffer:
                     return False
                 if time.monotonic() - last > self.stall_timeout_s:
