@@ -51,7 +51,7 @@ _ANYTIME = frozenset({P.STOP, P.EMERGENCY})
 #: robot before its first command.
 ALLOWED: dict[Phase | None, frozenset[Phase]] = {
     None: frozenset({P.START_UP}) | _ANYTIME,
-    P.START_UP: frozenset({P.START_UP, P.PLANNING, P.CALIBRATION}) | _ANYTIME,
+    P.START_UP: frozenset({P.START_UP, P.PLANNING, P.CALIBRATION, P.TARGETING}) | _ANYTIME,
     P.PLANNING: frozenset({P.START_UP, P.PLANNING, P.CALIBRATION, P.TARGETING}) | _ANYTIME,
     P.CALIBRATION: frozenset({P.PLANNING, P.CALIBRATION, P.TARGETING}) | _ANYTIME,
     P.TARGETING: frozenset({P.PLANNING, P.CALIBRATION, P.TARGETING, P.MOVE_TO_TARGET, P.MANUAL})

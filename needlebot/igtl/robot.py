@@ -23,7 +23,7 @@ from needlebot.controllers.base import Controller, Measurement
 from needlebot.core.errors import RunError
 from needlebot.igtl.motion import Brake, Hold, MinJerk, MotionParams, Trajectory
 from needlebot.kinematics import Geometry
-from needlebot.plant import Plant
+from needlebot.plant import AXES, Plant
 
 log = logging.getLogger(__name__)
 
@@ -138,6 +138,8 @@ class RealTimeRobot:
         self.plant, self.stepper, self.switch = plant, stepper, controller
         self.ts_s, self.motion = ts_s, motion if motion is not None else MotionParams()
         self.geometry: Geometry = plant.geometry
+        model = plant.model
+        self._filter_adr = model.actuator_actadr[[model.actuator(f"motor_{a}").id for a in AXES]]
         self._lock = threading.Lock()
         self._traj: Trajectory = Hold(np.zeros(4))
         self._k = 0
@@ -150,6 +152,8 @@ class RealTimeRobot:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.failure: str | None = None
+        #: simulated time (s) of the last emergency stop
+        self.emergency_sim_s = float("nan")
         self.stepper.reset(np.zeros(4))
         self._record()
 
@@ -180,9 +184,14 @@ class RealTimeRobot:
         """Freeze the motors where they are, now (EMERGENCY): the drivers hold the current
         motor angles from this instant, the controller is bypassed until :meth:`release`."""
         with self._lock:
+            self.emergency_sim_s = self._k * self.ts_s
             u = self.plant.motor_angles_rad()
             self.switch.hold(u)
             self.plant.set_checked_command(u)
+            # a drive's quick stop: its setpoint filter jumps to the actual angle too (else the
+            # filter, still ahead of the rotor, keeps pushing for its time constant)
+            has_filter = self._filter_adr >= 0
+            self.plant.data.act[self._filter_adr[has_filter]] = u[has_filter]
             self._traj = Hold(self.plant.blocks_m())
             self._target_tip = None
 

@@ -160,8 +160,8 @@ class IgtlServer:
             streamer.join(timeout=2.0)
             with self._lock:
                 self.phases.client_lost()
+            self._busy.clear()  # before the close: a client seeing it closed may come back
             conn.close()
-            self._busy.clear()
             log.info("client %s gone; the robot holds; serving the next client", who)
 
     def _read_loop(self, reader: MessageReader, writer: MessageWriter, who: str) -> None:
