@@ -104,8 +104,8 @@ class Workphases:
             return self._calibrate(name[4:], np.asarray(message.matrix, dtype=float))
         if kind == "TRANSFORM" and name.startswith("TGT_"):
             return self._target(name[4:], np.asarray(message.matrix, dtype=float)[:3, 3])
-        if kind == "POINT" and message.positions:
-            return self._target(None, np.asarray(message.positions[0], dtype=float))
+        if kind == "POINT" and message.positions is not None and len(message.positions):
+            return self._target(None, np.asarray(message.positions, dtype=float).reshape(-1, 3)[0])
         if kind == "STATUS":
             return []  # the navigation software's own status: nothing to answer
         text = f"{kind} {name!r} is not a message of this robot's protocol"
