@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import math
+from pathlib import Path
 
 
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -25,7 +26,14 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     )
     p.add_argument("--stream-hz", default="20", help="CURRENT_POSITION rate during a move (Hz)")
     p.add_argument("--speed-mm-s", default="10", help="peak block speed of a move (mm/s)")
-    p.add_argument("--seed", default="0", help="seed of the plant's sensor noise")
+    p.add_argument("--seed", default="0", help="seed of the plant's sensor noise and the scan")
+    p.add_argument(
+        "--truth",
+        type=Path,
+        default=None,
+        help="the scene's truth.json (`needlebot ct phantom`): after HAS_REACHED_TARGET send the "
+        "confirmation CT of the needle as IMAGE CONFIRMATION (LPS; needs needlebot.ct)",
+    )
     p.add_argument(
         "--serve-s", default=None, help="stop after this many seconds (default: until Ctrl-C)"
     )
@@ -64,10 +72,21 @@ def run(args: argparse.Namespace) -> int:
         level=logging.DEBUG if args.verbose else logging.INFO,
         format="%(asctime)s %(name)s %(levelname)s %(message)s",
     )
+    confirmation = None
+    if args.truth is not None:
+        from needlebot.igtl.confirmation import ConfirmationScan
+
+        scan = ConfirmationScan(args.truth, seed=seed)
+
+        def confirmation():  # type: ignore[no-untyped-def]
+            now = robot.latest()
+            return scan.message(now.blocks_m, now.tip_m)
+
     robot = make_robot(
         args.controller, seed=seed, motion=MotionParams(max_speed_m_s=speed * 1e-3), say=print
     )
-    server = IgtlServer(Workphases(robot), ServerParams(args.host, port, stream_hz))
+    params = ServerParams(args.host, port, stream_hz)
+    server = IgtlServer(Workphases(robot), params, confirmation=confirmation)
     robot.start()
     server.start()
     host, bound = server.address

@@ -40,6 +40,12 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         "robot-frame tip (3, 2, -48) mm",
     )
     p.add_argument("--timeout-s", default="30", help="longest wait for any reply (s)")
+    p.add_argument(
+        "--confirmation-s",
+        default="0",
+        help="wait this long (s) after HAS_REACHED_TARGET for the confirmation IMAGE (a server "
+        "started with --truth) and report the needle tip found in it; 0: do not wait",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=run)
     return p
@@ -57,12 +63,15 @@ def run(args: argparse.Namespace) -> int:
 
     port = int(_number(args.port, "--port", integer=True))
     timeout = _number(args.timeout_s, "--timeout-s")
+    confirm_s = _number(args.confirmation_s, "--confirmation-s")
     robot_to_ras, source = load_calibration(args.series, args.calibration)
     if args.target_lps_mm is not None:
         target_ras = frames.lps_to_ras_point(parse_tip_mm(args.target_lps_mm, "--target-lps-mm"))
     else:
         target_ras = frames.apply(robot_to_ras, EXAMPLE_TIP_ROBOT_MM)
-    report = run_session(args.host, port, robot_to_ras, np.asarray(target_ras), timeout)
+    report = run_session(
+        args.host, port, robot_to_ras, np.asarray(target_ras), timeout, confirmation_s=confirm_s
+    )
     out = {**report.to_dict(), "calibration": source}
     if args.json:
         print(json.dumps(out))
@@ -78,4 +87,13 @@ def run(args: argparse.Namespace) -> int:
         f"positions    {report.positions} CURRENT_POSITION over {report.move_s:.2f} s: "
         f"{report.position_rate_hz:.2f} Hz, latency {report.position_latency_ms:.2f} ms (median)"
     )
+    if report.confirmation is not None:
+        c = report.confirmation
+        print(f"confirmation IMAGE {c['shape_kji']} (k, j, i), {c['frame'].upper()}", end="")
+        if "tip_lps_mm" in c:
+            print(f": needle tip {fmt(c['tip_lps_mm'])}, {c['error_mm']:.3f} mm from the target")
+        elif "finder_error" in c:
+            print(f": {c['finder_error']}")
+        else:
+            print(" (needlebot.ct absent: the tip is not sought)")
     return 0

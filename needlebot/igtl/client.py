@@ -18,6 +18,9 @@ from pyigtl import MessageBase
 from needlebot.core.errors import RunError
 from needlebot.igtl.wire import MessageReader, MessageWriter, PeerClosed, ProtocolError, describe
 
+#: Largest body the client accepts (bytes): a confirmation IMAGE is megabytes.
+CLIENT_MAX_BODY_BYTES = 1 << 30
+
 
 @dataclass(frozen=True)
 class Received:
@@ -52,7 +55,7 @@ class IgtlClient:
         return f"{at_s - self._t0:8.3f} s {arrow} {describe(message)}"
 
     def _read(self) -> None:
-        reader = MessageReader(self.sock)
+        reader = MessageReader(self.sock, max_body_bytes=CLIENT_MAX_BODY_BYTES)
         while not self._stop.is_set():
             try:
                 message = reader.read()

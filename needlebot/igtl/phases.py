@@ -46,19 +46,20 @@ class Phase(StrEnum):
 
 
 P = Phase
-_ANYTIME = frozenset({P.STOP, P.EMERGENCY})
-#: Phase -> the phases a CMD may go to from it (STOP and EMERGENCY: from anywhere). None is the
-#: robot before its first command.
+#: START_UP (a restart: a new session begins with it), STOP and EMERGENCY go from every phase;
+#: EMERGENCY is left only by START_UP.
+_ANYTIME = frozenset({P.START_UP, P.STOP, P.EMERGENCY})
+#: Phase -> the phases a CMD may go to from it. None is the robot before its first command.
 ALLOWED: dict[Phase | None, frozenset[Phase]] = {
-    None: frozenset({P.START_UP}) | _ANYTIME,
-    P.START_UP: frozenset({P.START_UP, P.PLANNING, P.CALIBRATION, P.TARGETING}) | _ANYTIME,
-    P.PLANNING: frozenset({P.START_UP, P.PLANNING, P.CALIBRATION, P.TARGETING}) | _ANYTIME,
+    None: _ANYTIME,
+    P.START_UP: frozenset({P.PLANNING, P.CALIBRATION, P.TARGETING}) | _ANYTIME,
+    P.PLANNING: frozenset({P.PLANNING, P.CALIBRATION, P.TARGETING}) | _ANYTIME,
     P.CALIBRATION: frozenset({P.PLANNING, P.CALIBRATION, P.TARGETING}) | _ANYTIME,
     P.TARGETING: frozenset({P.PLANNING, P.CALIBRATION, P.TARGETING, P.MOVE_TO_TARGET, P.MANUAL})
     | _ANYTIME,
     P.MOVE_TO_TARGET: frozenset({P.PLANNING, P.TARGETING, P.MANUAL}) | _ANYTIME,
     P.MANUAL: frozenset({P.PLANNING, P.TARGETING}) | _ANYTIME,
-    P.STOP: frozenset({P.START_UP, P.PLANNING, P.TARGETING, P.MANUAL}) | _ANYTIME,
+    P.STOP: frozenset({P.PLANNING, P.TARGETING, P.MANUAL}) | _ANYTIME,
     P.EMERGENCY: frozenset({P.START_UP, P.EMERGENCY}),
 }
 
@@ -93,6 +94,8 @@ class Workphases:
         self.target_q_m: np.ndarray | None = None
         self.target_tip_m: np.ndarray | None = None
         self._announced: set[str] = set()
+        #: set when HAS_REACHED_TARGET goes out: the server may send a confirmation scan
+        self.confirmation_due = False
 
     # ------------------------------------------------------------------ incoming
     def handle(self, message: MessageBase) -> list[MessageBase]:
@@ -155,6 +158,9 @@ class Workphases:
     def _enter(self, wanted: Phase) -> None:
         previous, self.phase = self.phase, wanted
         log.info("workphase %s -> %s", previous.value if previous else "UNDEFINED", wanted.value)
+        leaving_move = previous is P.MOVE_TO_TARGET and wanted is not P.MOVE_TO_TARGET
+        if leaving_move and wanted is not P.EMERGENCY and self.robot.moving():
+            self.robot.stop()  # leaving the move mid-way: brake, do not jump
         if wanted is P.EMERGENCY:
             self.robot.emergency()
         elif wanted is P.STOP:
@@ -167,8 +173,6 @@ class Workphases:
             self._announced.clear()
             duration = self.robot.move_to(self.target_q_m, self.target_tip_m)
             log.info("moving to the target: %.2f s", duration)
-        elif previous is P.MOVE_TO_TARGET and self.robot.moving():
-            self.robot.stop()  # leaving the move mid-way: brake, do not jump
 
     def _calibrate(self, query_id: str, matrix: np.ndarray) -> list[MessageBase]:
         if self.phase is not P.CALIBRATION:
@@ -232,6 +236,7 @@ class Workphases:
                 if flag and device not in self._announced:
                     self._announced.add(device)
                     out.append(StringMessage("TRUE", device_name=device))
+                    self.confirmation_due = device == "HAS_REACHED_TARGET"
         return out
 
     def position(self) -> TransformMessage:

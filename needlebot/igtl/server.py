@@ -61,6 +61,8 @@ class IgtlServer:
     """Serves ``phases`` (and through it the robot) to one client at a time.
 
     ``on_message``: called with (direction ``"in"``/``"out"``, message) for a transcript.
+    ``confirmation``: makes the confirmation IMAGE of the robot as it is now; sent after
+    HAS_REACHED_TARGET (rendered outside the lock: commands are still served meanwhile).
     """
 
     def __init__(
@@ -68,8 +70,10 @@ class IgtlServer:
         phases: Workphases,
         params: ServerParams | None = None,
         on_message: Callable[[str, MessageBase], None] | None = None,
+        confirmation: Callable[[], MessageBase] | None = None,
     ) -> None:
         params = params if params is not None else ServerParams()
+        self.confirmation = confirmation
         self.phases, self.params, self.on_message = phases, params, on_message
         self._lock = threading.Lock()  # the workphases: the reader and the streamer share them
         self._stop = threading.Event()
@@ -191,15 +195,30 @@ class IgtlServer:
             for reply in replies:
                 self._send(writer, reply)
 
+    def _confirmation(self) -> MessageBase:
+        """The confirmation IMAGE, or a STATUS saying why there is none."""
+        assert self.confirmation is not None
+        try:
+            return self.confirmation()
+        except Exception as exc:  # noqa: BLE001 - a failed scan must not end the stream
+            log.exception("the confirmation scan failed")
+            text = f"confirmation scan failed: {type(exc).__name__}: {exc}"
+            return StatusMessage(
+                StatusCode.UNKNOWN_ERROR, 0, "CONFIRMATION", text, device_name="CONFIRMATION"
+            )
+
     def _stream(self, writer: MessageWriter, done: threading.Event) -> None:
         period = 1.0 / self.params.stream_hz
         next_s = time.perf_counter()
         while not done.is_set() and not self._stop.is_set():
             with self._lock:
                 messages = self.phases.poll()
+                confirm, self.phases.confirmation_due = self.phases.confirmation_due, False
             try:
                 for m in messages:
                     self._send(writer, m)
+                if confirm and self.confirmation is not None:
+                    self._send(writer, self._confirmation())
             except OSError:
                 return
             next_s += period

@@ -8,10 +8,11 @@ rate (Hz, from receipt times) and latency (ms, server stamp to client receipt, m
 
 from __future__ import annotations
 
+import importlib
 from dataclasses import dataclass, field
 
 import numpy as np
-from pyigtl import StringMessage, TransformMessage
+from pyigtl import ImageMessage, MessageBase, StringMessage, TransformMessage
 
 from needlebot.core.errors import RunError
 from needlebot.igtl import frames
@@ -31,6 +32,7 @@ class SessionReport:
     positions: int
     move_s: float
     transcript: list[str] = field(default_factory=list)
+    confirmation: dict | None = None
 
     def to_dict(self) -> dict:
         return dict(self.__dict__)
@@ -65,8 +67,10 @@ def run_session(
     robot_to_ras_mm: np.ndarray,
     target_ras_mm: np.ndarray,
     timeout_s: float = 30.0,
+    confirmation_s: float = 0.0,
 ) -> SessionReport:
-    """Run the session against the server at ``host:port``; RunError when a step fails."""
+    """Run the session against the server at ``host:port``; RunError when a step fails.
+    ``confirmation_s`` > 0: wait that long after HAS_REACHED_TARGET for IMAGE CONFIRMATION."""
     client = IgtlClient(host, port)
     try:
         for query, phase in enumerate(("START_UP", "PLANNING", "CALIBRATION"), start=1):
@@ -90,6 +94,9 @@ def run_session(
             for r in client.received[move_start:]
             if r.message.device_name == "CURRENT_POSITION" and r.at_s <= done.at_s
         ]
+        scan = None
+        if confirmation_s > 0:
+            scan = client.wait_for(named("CONFIRMATION"), confirmation_s, move_start).message
     finally:
         client.close()
     if len(positions) < 2:
@@ -110,4 +117,46 @@ def run_session(
         positions=len(positions),
         move_s=float(arrivals[-1] - arrivals[0]),
         transcript=list(client.transcript),
+        confirmation=None
+        if scan is None
+        else confirmation_figures(scan, target_ras_mm, positions[-1].message.matrix),
     )
+
+
+def confirmation_figures(
+    scan: MessageBase, target_ras_mm: np.ndarray, pose_ras: np.ndarray
+) -> dict:
+    """What the confirmation scan shows: its size, and (with ``needlebot.ct``'s needle finder,
+    told the needle's direction by the last ``pose_ras`` (4, 4)) the needle tip found in it
+    (LPS, mm) and its distance to the target (mm)."""
+    if isinstance(scan, StatusMessage):
+        raise RunError(f"no confirmation scan: {scan.status_string}")
+    assert isinstance(scan, ImageMessage)
+    out: dict = {"shape_kji": list(scan.image.shape), "frame": scan.world_coordinate_system}
+    toward_lps = frames.lps_to_ras_point(np.asarray(pose_ras, dtype=float)[:3, 2])
+    try:
+        found = find_tip_lps_mm(scan, toward_lps)
+    except RunError as exc:  # the scan holds no needle the finder sees
+        out["finder_error"] = str(exc)
+        return out
+    if found is not None:
+        target_lps = frames.lps_to_ras_point(target_ras_mm)
+        out["tip_lps_mm"] = found.tolist()
+        out["error_mm"] = float(np.linalg.norm(found - target_lps))
+    return out
+
+
+def find_tip_lps_mm(scan: ImageMessage, toward_lps: np.ndarray) -> np.ndarray | None:
+    """The needle tip (LPS, mm) in an IMAGE in LPS, by ``needlebot.ct``'s finder (``toward_lps``
+    (3,): roughly the way the needle points, hub to tip); None without that package."""
+    try:
+        grid_mod = importlib.import_module("needlebot.ct.grid")
+        confirm = importlib.import_module("needlebot.ct.confirm")
+    except ImportError:
+        return None
+    m = np.asarray(scan.ijk_to_world_matrix, dtype=float)
+    spacing = np.linalg.norm(m[:3, :3], axis=0)
+    grid = grid_mod.Grid.make(m[:3, 3], m[:3, :3] / spacing, spacing, scan.image.shape)
+    volume = grid_mod.Volume(np.asarray(scan.image, dtype=np.float32), grid)
+    found = confirm.find_needle(volume, np.asarray(toward_lps, dtype=float))
+    return np.asarray(found.tip_lps_mm, dtype=float)
