@@ -16,6 +16,9 @@ from needlebot.igtl.robot import make_robot
 from needlebot.igtl.server import IgtlServer, ServerParams
 from needlebot.igtl.session import run_session
 
+#: A robot-frame tip close to home (mm): a short move.
+NEAR_TIP_MM = np.array([0.5, 0.3, -49.9])
+
 
 def _serve(confirmation):
     robot = make_robot("pid")
@@ -25,7 +28,8 @@ def _serve(confirmation):
     return robot, server
 
 
-def test_the_server_sends_the_confirmation_after_reaching(robot_to_ras, target_ras) -> None:
+def test_the_server_sends_the_confirmation_after_reaching(robot_to_ras) -> None:
+    target_ras = frames.apply(robot_to_ras, NEAR_TIP_MM)
     calls = []
 
     def confirmation() -> ImageMessage:
@@ -46,7 +50,9 @@ def test_the_server_sends_the_confirmation_after_reaching(robot_to_ras, target_r
     assert "IMAGE CONFIRMATION" in report.transcript[reached + 1]
 
 
-def test_a_failed_scan_is_a_status(robot_to_ras, target_ras) -> None:
+def test_a_failed_scan_is_a_status(robot_to_ras) -> None:
+    target_ras = frames.apply(robot_to_ras, NEAR_TIP_MM)
+
     def confirmation() -> ImageMessage:
         raise ValueError("no scanner")
 
