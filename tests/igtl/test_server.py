@@ -250,3 +250,18 @@ def test_stop_and_emergency_are_allowed_from_anywhere(served, phase) -> None:
         assert command(client, 1, phase).string == phase
     finally:
         client.close()
+
+
+def test_header_version_2_with_metadata_is_understood(served) -> None:
+    # OpenIGTLink 3 senders (3D Slicer) use header version 2: extended header and metadata
+    message = StringMessage("START_UP", device_name="CMD_0009")
+    message.header_version = 2
+    message.metadata = {"sender": "slicer"}
+    sock = _raw(served.port)
+    try:
+        sock.sendall(message.pack())
+        ack, status = _replies(sock, 2)
+    finally:
+        sock.close()
+    assert (ack.device_name, ack.string) == ("ACK_0009", "START_UP")
+    assert status.code == StatusCode.OK
