@@ -141,6 +141,7 @@ class RealTimeRobot:
         model = plant.model
         self._filter_adr = model.actuator_actadr[[model.actuator(f"motor_{a}").id for a in AXES]]
         self._lock = threading.Lock()
+        self._ticked = threading.Condition(self._lock)
         self._traj: Trajectory = Hold(np.zeros(4))
         self._k = 0
         self._target_tip: np.ndarray | None = None
@@ -210,6 +211,14 @@ class RealTimeRobot:
         with self._lock:
             return self.history[-1]
 
+    def wait_next_sample(self, timeout_s: float) -> RobotSample:
+        """The next control instant's sample (waiting up to ``timeout_s``), or the newest one:
+        a stream that sends right after the robot samples sends a fresh pose."""
+        with self._ticked:
+            newest = self.history[-1]
+            self._ticked.wait_for(lambda: self.history[-1] is not newest, timeout_s)
+            return self.history[-1]
+
     def moving(self) -> bool:
         """The reference is still changing (a move or a stop under way)."""
         with self._lock:
@@ -252,6 +261,7 @@ class RealTimeRobot:
             self._k += 1
             self._record()
             self._update_band()
+            self._ticked.notify_all()
 
     def _record(self) -> None:
         q = self.plant.blocks_m()

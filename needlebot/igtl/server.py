@@ -210,7 +210,10 @@ class IgtlServer:
     def _stream(self, writer: MessageWriter, done: threading.Event) -> None:
         period = 1.0 / self.params.stream_hz
         next_s = time.perf_counter()
+        wait_sample = getattr(self.phases.robot, "wait_next_sample", None)
         while not done.is_set() and not self._stop.is_set():
+            if wait_sample is not None:
+                wait_sample(period)  # send right after the robot samples: a fresh pose
             with self._lock:
                 messages = self.phases.poll()
                 confirm, self.phases.confirmation_due = self.phases.confirmation_due, False

@@ -217,12 +217,15 @@ def test_a_disconnect_mid_move_brakes_and_holds(served, robot_to_ras, target_ras
     deadline = time.monotonic() + 5.0
     while (served.robot.moving() or served.server._busy.is_set()) and time.monotonic() < deadline:
         time.sleep(0.05)
-    time.sleep(0.5)  # the braked reference at rest: the blocks settle on it
-    held = served.robot.latest().tip_m
-    time.sleep(0.3)
     assert served.phases.phase.value == "STOP"
-    assert np.linalg.norm(served.robot.latest().tip_m - held) < 5e-6
-    assert np.linalg.norm(held - served.phases.target_tip_m) > 1e-3
+    # the braked reference is at rest: the blocks settle on it and stay
+    held, settled = served.robot.latest().tip_m, False
+    while not settled and time.monotonic() < deadline + 5.0:
+        time.sleep(0.1)
+        now = served.robot.latest().tip_m
+        settled, held = bool(np.linalg.norm(now - held) < 1e-6), now
+    assert settled
+    assert np.linalg.norm(held - served.phases.target_tip_m) > 1e-3  # stopped short
     assert _serves_a_new_client(served)
 
 
