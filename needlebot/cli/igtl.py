@@ -24,6 +24,13 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         help="controller name: pid (default: starts at once), mpc (identifies the plant once, "
         "cached), mpc-paper, pid-paper or a plug-in",
     )
+    p.add_argument(
+        "--link",
+        default=None,
+        metavar="PRESET",
+        help="a named link between the controller and the robot (constant, lan, transatlantic, "
+        "jittery-250, bursty-150, drift-100-300); default: none, commands applied at once",
+    )
     p.add_argument("--stream-hz", default="20", help="CURRENT_POSITION rate during a move (Hz)")
     p.add_argument("--speed-mm-s", default="10", help="peak block speed of a move (mm/s)")
     p.add_argument("--seed", default="0", help="seed of the plant's sensor noise and the scan")
@@ -83,14 +90,22 @@ def run(args: argparse.Namespace) -> int:
             return scan.message(now.blocks_m, now.tip_m)
 
     robot = make_robot(
-        args.controller, seed=seed, motion=MotionParams(max_speed_m_s=speed * 1e-3), say=print
+        args.controller,
+        seed=seed,
+        motion=MotionParams(max_speed_m_s=speed * 1e-3),
+        say=print,
+        link=args.link,
     )
     params = ServerParams(args.host, port, stream_hz)
     server = IgtlServer(Workphases(robot), params, confirmation=confirmation)
     robot.start()
     server.start()
     host, bound = server.address
-    print(f"needlebot igtl: listening on {host}:{bound} ({args.controller}, real time)", flush=True)
+    over = f", link {args.link}" if args.link else ""
+    print(
+        f"needlebot igtl: listening on {host}:{bound} ({args.controller}{over}, real time)",
+        flush=True,
+    )
     try:
         threading.Event().wait(serve_s)  # None: until interrupted
     finally:

@@ -2,8 +2,8 @@
 control period at a time by a thread paced to the wall clock, following a reference trajectory
 (:mod:`.motion`) that the server changes (move, decelerating stop, emergency hold).
 
-The loop machinery is behind :class:`PeriodStepper` (reset, then one control period per
-``step``): :class:`InterimLoop` until ``needlebot.loop.Loop`` is steppable, then that class.
+The loop is the project's :class:`~needlebot.loop.Loop` (one ``step`` per control period),
+behind the small :class:`PeriodStepper` interface (:class:`LoopStepper`).
 EMERGENCY does not bypass the loop: the controller is wrapped (:class:`HoldSwitch`) so that it
 returns the motor angles frozen at the emergency instant, and the drivers get them at once.
 """
@@ -20,9 +20,10 @@ from typing import Protocol
 import numpy as np
 
 from needlebot.controllers.base import Controller, Measurement
-from needlebot.core.errors import RunError
 from needlebot.igtl.motion import Brake, Hold, MinJerk, MotionParams, Trajectory
 from needlebot.kinematics import Geometry
+from needlebot.link import preset
+from needlebot.loop import Loop, LoopParams
 from needlebot.plant import AXES, Plant
 
 log = logging.getLogger(__name__)
@@ -35,40 +36,52 @@ class PeriodStepper(Protocol):
     """One control period at a time: what the real-time robot needs of the loop."""
 
     def reset(self, q0_m: np.ndarray) -> None:
-        """The plant at rest at ``q0_m`` (4,) (m), the controller reset, time zero."""
+        """The plant at rest at ``q0_m`` (4,) (m), the controller reset."""
         ...
 
     def step(self, reference_m: np.ndarray) -> None:
         """Sample, control with ``reference_m`` (preview rows, 4) (m), advance one period."""
         ...
 
+    @property
+    def wants_renewal(self) -> bool:
+        """The run is past half its length: renew it (``reset`` where the robot is) at rest."""
+        ...
 
-class InterimLoop:
-    """The closed loop as one call per control period (no link, no injected delay): stands in
-    for ``needlebot.loop.Loop`` until that class lands; same plant and controller API."""
 
-    def __init__(self, plant: Plant, controller: Controller, ts_s: float) -> None:
-        self.plant, self.controller, self.ts_s = plant, controller, ts_s
-        self.n_sub = int(round(ts_s / plant.timestep_s))
-        self.k = 0
+class LoopStepper:
+    """The project's :class:`~needlebot.loop.Loop` as an endless real-time stepper: a run of
+    ``params.duration_s`` (a bounded log) renewed, at rest, where the robot is once it is past
+    half its length (forced at its end); the reference's preview rows written live."""
+
+    def __init__(self, plant: Plant, controller: Controller, params: LoopParams) -> None:
+        self.plant, self.controller, self.params = plant, controller, params
+        self.loop: Loop | None = None
+        self.renewals = 0
 
     def reset(self, q0_m: np.ndarray) -> None:
-        self.plant.reset(q0_m)
-        u0 = self.plant.motor_angles_rad()
-        self.plant.set_command(u0)
-        self.k = 0
-        self.controller.reset(Measurement(0.0, self.plant.encoders_m()), u0)
+        q0 = np.asarray(q0_m, dtype=float)
+        self.loop = Loop(self.plant, self.controller, q0[None, :], self.params, q0_m=q0)
+        self.loop.reset()
+
+    @property
+    def wants_renewal(self) -> bool:
+        loop = self.loop
+        return loop is None or loop.k > loop.n // 2
 
     def step(self, reference_m: np.ndarray) -> None:
-        encoders = self.plant.encoders_m()
-        u = np.asarray(
-            self.controller.step(Measurement(self.k * self.ts_s, encoders), reference_m), float
-        )
-        if u.shape != (4,) or not np.isfinite(u).all():
-            raise RunError(f"controller returned a bad command {u!r} at step {self.k}")
-        self.plant.set_checked_command(u)
-        self.plant.step(self.n_sub)
-        self.k += 1
+        loop = self.loop
+        if loop is None or loop.k >= loop.n:
+            log.warning("the loop's run ended mid-motion: renewed where the robot is")
+            self.renewals += 1
+            self.reset(self.plant.blocks_m())
+            loop = self.loop
+            assert loop is not None
+        k, rows = loop.k, np.asarray(reference_m, dtype=float)
+        if not np.array_equal(loop.reference_m[k], rows[0]):
+            loop.hold_reference(rows[0])  # from now on, in the run's log too
+        loop.reference_m[k + 1 : k + len(rows)] = rows[1:]  # the preview ahead
+        loop.step()
 
 
 class HoldSwitch:
@@ -83,7 +96,8 @@ class HoldSwitch:
         self._rejoin = False
 
     def reset(self, measurement: Measurement, u0_rad: np.ndarray) -> None:
-        self.held = None
+        if self.held is not None:  # a run renewed during an emergency stays held where it is
+            self.held = np.asarray(u0_rad, dtype=float).copy()
         self.inner.reset(measurement, u0_rad)
 
     def step(self, measurement: Measurement, reference_m: np.ndarray) -> np.ndarray:
@@ -256,8 +270,12 @@ class RealTimeRobot:
         with self._lock:
             n = self.switch.preview_steps
             t = self._k * self.ts_s
+            if self.stepper.wants_renewal and t >= self._traj.end_s + self.motion.settle_s:
+                self.stepper.reset(self.plant.blocks_m())  # at rest: seamless
             rows = self._traj.positions(t + self.ts_s * np.arange(n))
             self.stepper.step(rows)
+            if self.switch.held is not None:  # commands still in flight on a link are void
+                self.plant.set_checked_command(self.switch.held)
             self._k += 1
             self._record()
             self._update_band()
@@ -290,15 +308,23 @@ class RealTimeRobot:
             self.reached = True
 
 
+#: Length of one run of the loop (s): its log is bounded by it; renewed at rest from half of it.
+RUN_S = 600.0
+
+
 def make_robot(
     controller: str = "pid",
     ts_s: float = 0.01,
     seed: int = 0,
     motion: MotionParams | None = None,
     say: object = None,
+    link: str | None = None,
+    run_s: float = RUN_S,
 ) -> RealTimeRobot:
     """The in-process robot: the default plant, the registry's ``controller`` built for it (with
-    the identified model, cached, when it needs one), at home, not yet started.
+    the identified model, cached, when it needs one), at home, not yet started; ``link``: a
+    named link preset (``needlebot.link.preset``) between the controller and the robot, or None
+    (commands applied at once); ``run_s``: the length of one run of the loop (s).
 
     ``say``: a callable for progress lines (identification), or None for silence.
     """
@@ -306,6 +332,7 @@ def make_robot(
     from needlebot.controllers.base import ControlContext
 
     info = registry.info(controller)  # an unknown name fails here, listing the known ones
+    link_params = None if link is None else preset(link)  # an unknown name fails here too
     plant = Plant(seed=seed)
     model = None
     if info.needs_model:
@@ -313,16 +340,8 @@ def make_robot(
 
         quiet = say if callable(say) else (lambda msg: None)
         model = cached_model(ModelInputs(), log=quiet)
-    u_min, u_max = plant.u_limits_rad()
-    ctx = ControlContext(
-        ts_s=ts_s,
-        geometry=plant.geometry,
-        m_per_rad=plant.m_per_rad,
-        model=model,
-        delay_s=0.0,
-        u_min_rad=u_min,
-        u_max_rad=u_max,
-        max_motor_speed_rad_s=plant.params.max_motor_speed_rad_s,
-    )
+    # without a link the delay is known to be none; over one the controller learns it
+    ctx = ControlContext.for_plant(plant, ts_s, model, delay_s=0.0 if link is None else None)
     switch = HoldSwitch(registry.create(controller, ctx))
-    return RealTimeRobot(plant, InterimLoop(plant, switch, ts_s), switch, ts_s, motion)
+    params = LoopParams(ts_s=ts_s, duration_s=run_s, seed=seed, link=link_params)
+    return RealTimeRobot(plant, LoopStepper(plant, switch, params), switch, ts_s, motion)
