@@ -70,6 +70,7 @@ class RobotPort(Protocol):
     geometry: Geometry
     in_position: bool
     reached: bool
+    failure: str | None
 
     def move_to(self, q_m: np.ndarray, tip_target_m: np.ndarray) -> float: ...
     def stop(self) -> None: ...
@@ -143,6 +144,8 @@ class Workphases:
         ]
 
     def _refusal(self, wanted: Phase) -> tuple[StatusCode, str] | None:
+        if self.robot.failure is not None:
+            return StatusCode.HARDWARE_FAILURE, f"the robot's loop failed: {self.robot.failure}"
         if wanted not in ALLOWED[self.phase]:
             allowed = ", ".join(sorted(p.value for p in ALLOWED[self.phase]))
             return (
@@ -170,7 +173,7 @@ class Workphases:
             self.target_q_m = self.target_tip_m = None
         elif wanted is P.MOVE_TO_TARGET:
             assert self.target_q_m is not None and self.target_tip_m is not None
-            self._announced.clear()
+            self._announced -= {"final", "IS_IN_TARGETING_POS", "HAS_REACHED_TARGET"}
             duration = self.robot.move_to(self.target_q_m, self.target_tip_m)
             log.info("moving to the target: %.2f s", duration)
 
@@ -220,6 +223,11 @@ class Workphases:
     def poll(self) -> list[MessageBase]:
         """What the robot streams now (called at the stream rate): CURRENT_POSITION while it
         moves under MOVE_TO_TARGET or STOP, and the in-position strings once each."""
+        if self.robot.failure is not None and "failure" not in self._announced:
+            self._announced.add("failure")  # once: the loop stopped, the motors hold
+            self.phase = P.EMERGENCY
+            why = f"the robot's loop failed and its motors hold: {self.robot.failure}"
+            return [_status("CURRENT_STATUS", StatusCode.HARDWARE_FAILURE, "EMERGENCY", why)]
         if self.calibration is None or self.phase not in (P.MOVE_TO_TARGET, P.STOP):
             return []
         out: list[MessageBase] = []

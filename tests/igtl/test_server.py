@@ -268,3 +268,26 @@ def test_header_version_2_with_metadata_is_understood(served) -> None:
         sock.close()
     assert (ack.device_name, ack.string) == ("ACK_0009", "START_UP")
     assert status.code == StatusCode.OK
+
+
+def test_a_failing_loop_is_a_hardware_failure_and_the_motors_hold(served) -> None:
+    client = served.client()
+    try:
+        command(client, 1, "START_UP")
+        start = client.mark()
+
+        def broken(measurement, reference_m):
+            raise FloatingPointError("the controller broke")
+
+        served.robot.switch.inner.step = broken  # a controller that fails mid-run
+        failure = client.wait_for(
+            lambda m: m.message_type == "STATUS" and m.code == StatusCode.HARDWARE_FAILURE,
+            5.0,
+            start,
+        ).message
+        refused = command(client, 2, "PLANNING")
+    finally:
+        client.close()
+    assert "the controller broke" in failure.status_string
+    assert served.robot.emergency_held
+    assert refused.code == StatusCode.HARDWARE_FAILURE
