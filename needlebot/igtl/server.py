@@ -77,7 +77,12 @@ class IgtlServer:
         self.phases, self.params, self.on_message = phases, params, on_message
         self._lock = threading.Lock()  # the workphases: the reader and the streamer share them
         self._stop = threading.Event()
-        self._listener = socket.create_server((params.host, params.port), reuse_port=False)
+        try:
+            self._listener = socket.create_server((params.host, params.port))
+        except OSError as exc:
+            raise UserError(
+                f"cannot listen on {params.host}:{params.port}: {exc.strerror or exc}"
+            ) from None
         self._listener.settimeout(_POLL_S)
         self.address: tuple[str, int] = self._listener.getsockname()[:2]
         self._busy = threading.Event()

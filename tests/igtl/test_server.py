@@ -291,3 +291,11 @@ def test_a_failing_loop_is_a_hardware_failure_and_the_motors_hold(served) -> Non
     assert "the controller broke" in failure.status_string
     assert served.robot.emergency_held
     assert refused.code == StatusCode.HARDWARE_FAILURE
+
+
+def test_a_port_in_use_is_a_user_error(served) -> None:
+    from needlebot.core.errors import UserError
+    from needlebot.igtl.server import IgtlServer, ServerParams
+
+    with pytest.raises(UserError, match=f"cannot listen on 127.0.0.1:{served.port}"):
+        IgtlServer(served.phases, ServerParams(port=served.port))
