@@ -309,7 +309,7 @@ class RealTimeRobot:
 
 
 #: Length of one run of the loop (s): its log is bounded by it; renewed at rest from half of it.
-RUN_S = 600.0
+RUN_S = 120.0
 
 
 def make_robot(
