@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import logging
 from enum import StrEnum
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 from pyigtl import MessageBase, StringMessage, TransformMessage
@@ -30,6 +30,9 @@ from pyigtl import MessageBase, StringMessage, TransformMessage
 from needlebot.igtl import frames
 from needlebot.igtl.status import StatusCode, StatusMessage
 from needlebot.kinematics import Geometry, UnreachableError
+
+if TYPE_CHECKING:  # pragma: no cover
+    from needlebot.igtl.robot import RobotSample
 
 log = logging.getLogger(__name__)
 
@@ -77,7 +80,7 @@ class RobotPort(Protocol):
     def emergency(self) -> None: ...
     def release(self) -> None: ...
     def moving(self) -> bool: ...
-    def latest(self) -> object: ...
+    def latest(self) -> RobotSample: ...
 
 
 def _status(device: str, code: StatusCode, error_name: str = "", text: str = "") -> StatusMessage:
@@ -251,8 +254,8 @@ class Workphases:
         """TRANSFORM CURRENT_POSITION: the needle pose in RAS (mm), stamped when sampled."""
         assert self.calibration is not None
         s = self.robot.latest()
-        pose = frames.needle_pose(self.calibration, s.tip_m, s.direction)  # type: ignore[attr-defined]
-        return TransformMessage(pose, timestamp=s.wall_s, device_name="CURRENT_POSITION")  # type: ignore[attr-defined]
+        pose = frames.needle_pose(self.calibration, s.tip_m, s.direction)
+        return TransformMessage(pose, timestamp=s.wall_s, device_name="CURRENT_POSITION")
 
     def client_lost(self) -> None:
         """The navigation software went away: a move under way is braked to rest (STOP)."""
