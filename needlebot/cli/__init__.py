@@ -7,7 +7,8 @@ Each subcommand lives in its own module of this package and provides
 with exit status 2, a ``RunError`` (a run that could not go on, no headless GL back end) one
 line with exit status 1; anything else is a bug and stays a traceback. ``NEEDLEBOT_DEBUG=1``
 shows the traceback for every error. SIGTERM is handled as Ctrl-C (exit status 130 after the
-workers are stopped).
+workers are stopped). ``--plugin MODULE`` (anywhere on the line, repeatable) and
+``NEEDLEBOT_PLUGINS`` import a user's modules first (:mod:`needlebot.core.plugins`).
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ import sys
 from collections.abc import Sequence
 from typing import Any
 
+from needlebot.core import plugins
 from needlebot.core.errors import RunError, UserError
 
 #: Subcommand modules, in the order ``needlebot --help`` lists them.
@@ -31,6 +33,13 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="needlebot",
         description="MuJoCo testbed for a 4-DOF parallel biopsy-needle robot.",
+    )
+    parser.add_argument(
+        "--plugin",
+        action="append",
+        metavar="MODULE",
+        help="import MODULE (or a .py file) first: a plug-in that registers controllers; "
+        f"repeatable, anywhere on the line; also ${plugins.ENV_VAR} (':' or ',' separated)",
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
@@ -45,11 +54,17 @@ def _terminate_as_interrupt(signum: int, frame: Any) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    try:
+        argv, plugin_names = plugins.take_plugin_args(sys.argv[1:] if argv is None else argv)
+    except UserError as exc:
+        print(f"needlebot: error: {exc}", file=sys.stderr)
+        return 2
     parser = build_parser()
     args = parser.parse_args(argv)
     debug = bool(os.environ.get("NEEDLEBOT_DEBUG"))
     previous = signal.signal(signal.SIGTERM, _terminate_as_interrupt)
     try:
+        plugins.load_plugins(plugins.names_from_env(os.environ.get(plugins.ENV_VAR)) + plugin_names)
         return int(args.func(args) or 0)
     except UserError as exc:
         if debug:

@@ -15,14 +15,12 @@ from pathlib import Path
 import numpy as np
 
 from needlebot.core.errors import UserError
+from needlebot.core.limits import MAX_DURATION_S
 from needlebot.experiment.modelstore import MODEL_FILE, SUMMARY_FILE
 from needlebot.experiment.preflight import check_writable
 from needlebot.identification.excitation import SIGNAL_KINDS
 from needlebot.identification.figures import FIGURE_FILES
 from needlebot.identification.pipeline import IdentificationParams, IdentificationResult
-
-#: Longest identification experiment (s).
-MAX_DURATION_S = 3600.0
 
 DEFAULT_OUT = "results/identify"
 

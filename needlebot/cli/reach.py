@@ -12,10 +12,8 @@ from pathlib import Path
 import numpy as np
 
 from needlebot.core.errors import UserError
+from needlebot.core.limits import MAX_REACH_DURATION_S
 from needlebot.link import LinkParams
-
-#: Longest simulated reach (s).
-MAX_DURATION_S = 600.0
 
 
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -49,6 +47,14 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         "--controller",
         default="mpc",
         help="controller name: mpc, mpc-paper, pid, pid-paper, open-loop or a plug-in",
+    )
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="a controller setting (repeatable), VALUE as in TOML (a number, true/false, a "
+        "string), e.g. --set np_steps=40 --set backend=osqp; checked like an experiment's",
     )
     p.add_argument(
         "--delay-ms",
@@ -110,6 +116,26 @@ def parse_tip_mm(text: str, flag: str = "--tip-mm") -> tuple[float, float, float
     return values  # type: ignore[return-value]
 
 
+def parse_settings(items: list[str]) -> dict[str, object]:
+    """``["KEY=VALUE", ...]`` -> settings; a VALUE is read as a TOML value (``40``, ``0.5``,
+    ``true``, ``"osqp"``, ``[1, 2]``), else taken as a plain string (``osqp``)."""
+    import tomllib
+
+    settings: dict[str, object] = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise UserError(f"--set needs KEY=VALUE, got {item!r}")
+        if key in settings:
+            raise UserError(f"--set {key} is given twice")
+        try:
+            settings[key] = tomllib.loads(f"v = {text.strip()}")["v"]
+        except tomllib.TOMLDecodeError:
+            settings[key] = text.strip()
+    return settings
+
+
 def run(args: argparse.Namespace) -> int:
     from needlebot.controllers import registry
     from needlebot.experiment.assemble import run_case
@@ -141,18 +167,22 @@ def run(args: argparse.Namespace) -> int:
     if seed < 0:
         raise UserError(f"--seed must be a non-negative integer, got {args.seed}")
     duration = _number(args.duration_s, "--duration-s")
-    if not 0 < duration <= MAX_DURATION_S:
-        raise UserError(f"--duration-s must be in (0, {MAX_DURATION_S:g}] s, got {args.duration_s}")
+    if not 0 < duration <= MAX_REACH_DURATION_S:
+        raise UserError(
+            f"--duration-s must be in (0, {MAX_REACH_DURATION_S:g}] s, got {args.duration_s}"
+        )
     tol_mm = _number(args.tolerance_mm, "--tolerance-mm")
     if tol_mm <= 0:
         raise UserError(f"--tolerance-mm must be > 0, got {args.tolerance_mm}")
     noise_um = _number(args.noise_um, "--noise-um")
     if noise_um < 0:
         raise UserError(f"--noise-um must be >= 0, got {args.noise_um}")
-    registry.info(args.controller)  # unknown names fail here, listing the known ones
+    settings = parse_settings(args.set)
+    # unknown names fail here, listing the known ones; then the settings, by the declared type
+    registry.check_settings(args.controller, settings, source="--set", prefix="")
     cfg = ExperimentConfig(
         name="reach",
-        controllers=(ControllerSpec(label=args.controller),),
+        controllers=(ControllerSpec(label=args.controller, settings=settings),),
         seed=seed,
         delays_ms=(0.0,),  # the delay is in the link, not told to the controller
         sensors=SensorParams(encoder_noise_m=noise_um * 1e-6),
@@ -223,31 +253,37 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(out))
     else:
-        settle = out["settle_time_s"]
-        print(f"target  ({', '.join(f'{v * 1e3:.3f}' for v in target)}) mm")
-        print(
-            f"tip     ({', '.join(f'{v * 1e3:.3f}' for v in tip)}) mm after {duration:g} s "
-            f"with {args.controller}, delay {delay:g} ms"
-        )
-        print(
-            f"error   {out['error_m'] * 1e3:.4f} mm; settled within {tol_mm:g} mm "
-            + (f"at {settle:.3f} s" if settle is not None else "never")
-        )
-        print(
-            f"blocks  ({', '.join(f'{v * 1e3:.3f}' for v in out['q_m'])}) mm (x_a, y_a, x_b, y_b)"
-        )
-        link_out = out["link"]
-        learned = out["delay_estimate_ms"]
-        print(
-            f"link    {link_out.get('commands_lost', 0):g} of "
-            f"{link_out.get('commands_sent', 0):g} command packets lost"
-            + (f"; the controller learned a {learned:g} ms delay" if learned is not None else "")
-        )
-        if out["stopped_early"]:
-            print(f"note: the run stopped early: {out['stopped_early']}")
-        if args.video is not None:
-            print(f"video   {args.video}")
+        _print_report(out, args, target, tip, tol_mm)
     return 0 if not out["stopped_early"] else 1
+
+
+def _print_report(
+    out: dict, args: argparse.Namespace, target: np.ndarray, tip: np.ndarray, tol_mm: float
+) -> None:
+    """The reach's outcome as lines of text (``out`` is the JSON object)."""
+    duration, delay = out["duration_s"], out["delay_ms"]
+    settle = out["settle_time_s"]
+    print(f"target  ({', '.join(f'{v * 1e3:.3f}' for v in target)}) mm")
+    print(
+        f"tip     ({', '.join(f'{v * 1e3:.3f}' for v in tip)}) mm after {duration:g} s "
+        f"with {args.controller}, delay {delay:g} ms"
+    )
+    print(
+        f"error   {out['error_m'] * 1e3:.4f} mm; settled within {tol_mm:g} mm "
+        + (f"at {settle:.3f} s" if settle is not None else "never")
+    )
+    print(f"blocks  ({', '.join(f'{v * 1e3:.3f}' for v in out['q_m'])}) mm (x_a, y_a, x_b, y_b)")
+    link_out = out["link"]
+    learned = out["delay_estimate_ms"]
+    print(
+        f"link    {link_out.get('commands_lost', 0):g} of "
+        f"{link_out.get('commands_sent', 0):g} command packets lost"
+        + (f"; the controller learned a {learned:g} ms delay" if learned is not None else "")
+    )
+    if out["stopped_early"]:
+        print(f"note: the run stopped early: {out['stopped_early']}")
+    if args.video is not None:
+        print(f"video   {args.video}")
 
 
 def reach_link(
@@ -273,7 +309,7 @@ def reach_link(
         flag = {"delay_ms": "--delay-ms", "jitter_ms": "--jitter-ms", "loss": "--loss"}
         text = str(exc)
         for key, name_ in flag.items():
-            text = text.replace(f"link {key}", name_)
+            text = text.replace(f"link.{key}", name_)
         raise UserError(text) from None
     return dataclasses.replace(base, uplink=up)
 

@@ -24,14 +24,16 @@ search space the PID declares in its registration.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Literal
 
 import numpy as np
 
 from needlebot.controllers.base import ControlContext, Measurement
+from needlebot.core.checks import bounds, check_fields
 from needlebot.core.config import build
 from needlebot.core.errors import RunError, UserError
+from needlebot.core.limits import MAX_DURATION_S
 
 #: The paper's gains (§5.2): Kp = 13, Ki = 2, Kd = 0; the paper's PID has no feed-forward.
 PAPER_PID_GAINS: dict[str, object] = {
@@ -76,37 +78,24 @@ class PIDSettings:
             its size (so that a block resting off target is always brought in).
     """
 
-    kp: float = 0.05
-    ki: float = 8.0
-    kd: float = 0.0
-    derivative_tau_s: float = 0.02
+    kp: float = field(default=0.05, metadata=bounds(0.0, 1e6))
+    ki: float = field(default=8.0, metadata=bounds(0.0, 1e6))
+    kd: float = field(default=0.0, metadata=bounds(0.0, 1e6))
+    derivative_tau_s: float = field(default=0.02, metadata=bounds(0.0, 10.0, "s", low_open=True))
     derivative_on: Literal["measurement", "error"] = "measurement"
     feedforward: bool = True
     form: Literal["position", "velocity"] = "position"
     anti_windup: Literal["clamp", "back-calculation", "none"] = "clamp"
-    tracking_gain_per_s: float = 20.0
+    tracking_gain_per_s: float = field(default=20.0, metadata=bounds(0.0, 1e6, "1/s"))
     travel_limits: bool = True
-    integral_band_m: float = 1.0e-3
-    integral_speed_m_s: float = 1.0e-3
-    integral_rest_s: float = 0.1
+    integral_band_m: float = field(
+        default=1.0e-3, metadata=bounds(0.0, math.inf, "m", low_open=True)
+    )
+    integral_speed_m_s: float = field(default=1.0e-3, metadata=bounds(0.0, 10.0, "m/s"))
+    integral_rest_s: float = field(default=0.1, metadata=bounds(0.0, MAX_DURATION_S, "s"))
 
     def __post_init__(self) -> None:
-        for name in ("kp", "ki", "kd"):
-            v = getattr(self, name)
-            if not math.isfinite(v) or v < 0:
-                raise PIDConfigError(f"PID gain {name} must be finite and >= 0, got {v}")
-        if not self.derivative_tau_s > 0:
-            raise PIDConfigError(f"derivative_tau_s must be > 0 s, got {self.derivative_tau_s}")
-        if not self.tracking_gain_per_s >= 0:
-            raise PIDConfigError("tracking_gain_per_s must be >= 0")
-        if not self.integral_band_m > 0:
-            raise PIDConfigError(f"integral_band_m must be > 0 m, got {self.integral_band_m}")
-        if not self.integral_rest_s >= 0:
-            raise PIDConfigError(f"integral_rest_s must be >= 0 s, got {self.integral_rest_s}")
-        if not self.integral_speed_m_s >= 0:
-            raise PIDConfigError(
-                f"integral_speed_m_s must be >= 0 m/s, got {self.integral_speed_m_s}"
-            )
+        check_fields(self, "pid")
 
 
 class PID:

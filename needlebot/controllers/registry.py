@@ -16,14 +16,18 @@ no delay compensation, no disturbance model), ``pid`` (the preset tuned for this
 
 from __future__ import annotations
 
+import difflib
 import importlib.metadata
+import inspect
 import logging
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
 from needlebot.controllers.base import ControlContext, Controller
-from needlebot.core.errors import UserError
+from needlebot.core.config import ConfigError, build, key_path
+from needlebot.core.errors import NeedlebotError, UserError
+from needlebot.core.tomllines import lookup_line
 
 log = logging.getLogger(__name__)
 
@@ -161,6 +165,51 @@ def info(name: str) -> ControllerInfo:
     )
 
 
+def _keyword_names(factory: Factory) -> list[str] | None:
+    """The settings ``factory(context, **settings)`` names in its signature, or None when it
+    takes any (``**settings``) or has no signature to read."""
+    try:
+        params = list(inspect.signature(factory).parameters.values())[1:]
+    except (TypeError, ValueError):
+        return None
+    if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params):
+        return None
+    kinds = (inspect.Parameter.POSITIONAL_OR_KEYWORD, inspect.Parameter.KEYWORD_ONLY)
+    return [p.name for p in params if p.kind in kinds]
+
+
+def check_settings(
+    name: str,
+    settings: Mapping[str, Any],
+    *,
+    source: str = "<dict>",
+    lines: Mapping[str, int] | None = None,
+    prefix: str = "settings",
+) -> None:
+    """Check ``settings`` for the controller ``name`` before any run, a plug-in's as a
+    built-in's: by its declared ``settings_type`` (keys, types, ranges), else by the keywords
+    its factory names (when it names them).
+
+    Raises:
+        UnknownControllerError: no controller ``name``.
+        ConfigError: an unknown (misspelt) or bad setting, naming it (and its line).
+    """
+    entry = info(name)
+    if entry.settings_type is not None:
+        build(entry.settings_type, settings, source=source, lines=lines, prefix=prefix)
+        return
+    names = _keyword_names(entry.factory)
+    if names is None:
+        return
+    for key in settings:
+        if key not in names:
+            path = key_path(prefix, str(key))
+            close = difflib.get_close_matches(str(key), names, n=1, cutoff=0.6)
+            hint = f"did you mean '{close[0]}'?" if close else f"valid keys: {', '.join(names)}"
+            line = lookup_line(lines, path)
+            raise ConfigError(source, path, line, f"unknown key '{path}' ({hint})")
+
+
 def get_factory(name: str) -> Factory:
     """The factory registered (or advertised by an entry point) under ``name``."""
     return info(name).factory
@@ -169,7 +218,15 @@ def get_factory(name: str) -> Factory:
 def create(name: str, context: ControlContext, **settings: Any) -> Controller:
     """Build the controller ``name`` for ``context`` with keyword ``settings``."""
     factory = get_factory(name)
-    ctrl = factory(context, **settings)
+    try:
+        ctrl = factory(context, **settings)
+    except NeedlebotError:
+        raise
+    except (TypeError, ValueError) as exc:
+        # a plug-in refusing its settings (an unexpected keyword, a bad value): one line
+        if not settings or (isinstance(exc, TypeError) and "argument" not in str(exc)):
+            raise
+        raise UserError(f"controller {name!r} refused its settings: {exc}") from exc
     missing = [
         attr
         for attr in ("name", "preview_steps", "reset", "step", "stats")

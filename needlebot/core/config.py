@@ -34,6 +34,7 @@ from typing import Any, Literal, TypeVar, Union, get_args, get_origin
 
 import numpy as np
 
+from needlebot.core.checks import BoundError
 from needlebot.core.tomllines import (
     ConfigError,
     TomlDocument,
@@ -137,7 +138,8 @@ def _build_dataclass(cls: type, data: Any, path: str, ctx: _Ctx) -> Any:
         for part in key.split(".") if isinstance(key, str) and key else ():
             at = key_path(at, part)
         if at != path:
-            raise ctx.error(at, str(exc)) from exc
+            message = exc.message_at(at) if isinstance(exc, BoundError) else str(exc)
+            raise ctx.error(at, message) from exc
         what = f"'{path}'" if path else "the document"
         raise ctx.error(path, f"invalid {what}: {exc}") from exc
 

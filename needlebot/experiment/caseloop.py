@@ -4,16 +4,11 @@ experiment-level checks of ``[loop]``."""
 from __future__ import annotations
 
 import dataclasses
-import math
 from typing import Any
 
 from needlebot.core.errors import UserError
-from needlebot.experiment.names import SpecError
 from needlebot.link import LinkParams
 from needlebot.loop import LoopParams
-
-#: Longest simulated run of one case (s): beyond it the logs would not fit in memory.
-MAX_DURATION_S = 3600.0
 
 #: ``[loop]`` keys an experiment does not take: the delay and the link come from the case
 #: (``delays_ms``, ``[[scenarios]]``), the seed from the experiment's ``seeds``, the live
@@ -25,24 +20,8 @@ CASE_ONLY_LOOP_KEYS = ("command_delay_ms", "seed")
 
 
 def check_loop(loop: LoopParams) -> None:
-    """The experiment-level checks of ``[loop]``: finite, within :data:`MAX_DURATION_S`, no
-    per-case key set."""
-    for key in ("ts_s", "duration_s"):
-        v = getattr(loop, key)
-        if not (math.isfinite(v) and v > 0):
-            raise SpecError(
-                f"loop.{key}", f"loop.{key} must be a positive finite number of s, got {v!r}"
-            )
-    if loop.duration_s > MAX_DURATION_S:
-        raise SpecError(
-            "loop.duration_s",
-            f"loop.duration_s = {loop.duration_s:g} s is beyond the {MAX_DURATION_S:g} s limit",
-        )
-    if loop.lead_in_s > MAX_DURATION_S:
-        raise SpecError(
-            "loop.lead_in_s",
-            f"loop.lead_in_s = {loop.lead_in_s:g} s is beyond {MAX_DURATION_S:g} s",
-        )
+    """The experiment-level check of ``[loop]``: no per-case key set (the ranges of its
+    settings are :class:`LoopParams`' own)."""
     for key in CASE_ONLY_LOOP_KEYS:
         if getattr(loop, key, None):
             raise UserError(

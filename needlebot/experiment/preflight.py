@@ -10,35 +10,23 @@ from pathlib import Path
 import numpy as np
 
 from needlebot.controllers import registry
-from needlebot.core.config import build
+from needlebot.core.checks import whole_steps
 from needlebot.core.errors import UserError
+from needlebot.core.limits import MAX_SAMPLES
 from needlebot.experiment.assemble import case_reference, plan_target
 from needlebot.experiment.caseloop import case_loop
 from needlebot.experiment.pretune import tunable_info
 from needlebot.experiment.spec import ExperimentConfig, cases
 from needlebot.experiment.video import video_cases, video_path
 
-#: Most samples of one run (duration / Ts): the log of a longer run would not fit in memory.
-MAX_SAMPLES = 1_000_000
-
-
-def _whole_steps(value_s: float, dt_s: float, key: str, allow_zero: bool) -> None:
-    steps = value_s / dt_s
-    if abs(steps - round(steps)) > 1e-6 or (round(steps) == 0 and not allow_zero):
-        need = "a whole number" if allow_zero else "a positive whole number"
-        raise UserError(
-            f"{key} = {value_s * 1e3:g} ms must be {need} of physics steps "
-            f"(plant.timestep_s = {dt_s * 1e3:g} ms)"
-        )
-
 
 def check_timing(cfg: ExperimentConfig) -> None:
     """Ts, the loop's delays and every case's delay: within limits, whole physics steps."""
     dt = cfg.plant.timestep_s
     loop = cfg.loop
-    _whole_steps(loop.ts_s, dt, "loop.ts_s", allow_zero=False)
-    _whole_steps(loop.measurement_delay_ms * 1e-3, dt, "loop.measurement_delay_ms", True)
-    _whole_steps(loop.measurement_jitter_ms * 1e-3, dt, "loop.measurement_jitter_ms", True)
+    whole_steps(loop.ts_s, dt, "loop.ts_s", allow_zero=False)
+    whole_steps(loop.measurement_delay_ms * 1e-3, dt, "loop.measurement_delay_ms", True)
+    whole_steps(loop.measurement_jitter_ms * 1e-3, dt, "loop.measurement_jitter_ms", True)
     n = (loop.duration_s + loop.lead_in_s) / loop.ts_s
     if n > MAX_SAMPLES:
         raise UserError(
@@ -56,7 +44,7 @@ def check_timing(cfg: ExperimentConfig) -> None:
         except UserError as exc:
             raise UserError(f"{key}: {exc}") from None
         if not case.scenario:
-            _whole_steps(case.delay_ms * 1e-3, dt, key, allow_zero=True)
+            whole_steps(case.delay_ms * 1e-3, dt, key, allow_zero=True)
 
 
 def check_references(cfg: ExperimentConfig) -> None:
@@ -76,14 +64,9 @@ def check_controllers(cfg: ExperimentConfig) -> None:
     """Every controller known; its settings valid for its declared settings type; a tuned one
     tunable."""
     for spec in cfg.controllers:
-        info = registry.info(spec.registry_name)
-        if info.settings_type is not None:
-            build(
-                info.settings_type,
-                spec.settings,
-                source=f"controller {spec.label!r}",
-                prefix="settings",
-            )
+        registry.check_settings(
+            spec.registry_name, spec.settings, source=f"controller {spec.label!r}"
+        )
         if spec.tune:
             tunable_info(spec)
 

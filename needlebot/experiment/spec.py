@@ -10,226 +10,31 @@ refuses ``command_delay_ms`` and ``seed``.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
 
 from needlebot.controllers import registry
+from needlebot.core.checks import bounds, check_fields
 from needlebot.core.config import ConfigError, build, load_toml
 from needlebot.core.errors import UserError
+from needlebot.core.limits import MAX_CASES, MAX_DELAY_MS, MAX_JOBS
 from needlebot.experiment.caseloop import (
     PER_CASE_LOOP_KEYS,
     check_loop,
 )
 from needlebot.experiment.names import SpecError, check_name
+from needlebot.experiment.tables import (
+    ControllerSpec,
+    ReferenceSpec,
+    TuneSpec,
+    VideoSpec,
+    parse_video_case,
+)
 from needlebot.experiment.variation import MismatchSpec, ScenarioSpec
-from needlebot.identification.pipeline import IdentificationParams
+from needlebot.identification.params import IdentificationParams
 from needlebot.kinematics import Geometry
 from needlebot.loop import LoopParams
 from needlebot.plant import PlantParams, SensorParams
-
-#: Most cases in one experiment.
-MAX_CASES = 10_000
-
-
-@dataclass(frozen=True)
-class TuneSpec:
-    """How a controller marked ``tune = true`` is tuned (its ``[controllers.tuning]`` table):
-    an Optuna study (one worker, seeded) over the controller's declared search space, on this
-    experiment's plant, loop, reference and seed.
-
-    Attributes:
-        trials: trials of the study (a rerun into the same folder reuses those already run).
-        delays_ms: command delays (ms) the trials run at.
-        metric: the deterministic case metric minimised, e.g. ``ya_error_std_cm``.
-        aggregate: ``mean``, ``median``, ``p95`` or ``max`` of the metric over the delays.
-        seed: seeds the sampler.
-    """
-
-    trials: int = 40
-    delays_ms: tuple[float, ...] = (0.0,)
-    metric: str = "ya_error_std_cm"
-    aggregate: Literal["mean", "median", "p95", "max"] = "mean"
-    seed: int = 0
-
-    def __post_init__(self) -> None:
-        if not 1 <= self.trials <= 10_000:
-            raise SpecError("trials", f"tuning.trials = {self.trials} must be in 1..10000")
-        if not self.delays_ms or not all(math.isfinite(d) and d >= 0 for d in self.delays_ms):
-            raise SpecError(
-                "delays_ms",
-                f"tuning.delays_ms = {list(self.delays_ms)} must be non-negative ms, at least one",
-            )
-        if self.seed < 0:
-            raise SpecError("seed", f"tuning.seed = {self.seed} must be >= 0")
-
-
-@dataclass(frozen=True)
-class ControllerSpec:
-    """One controller of an experiment.
-
-    Attributes:
-        label: the case name in results (e.g. ``"pid-tuned"``); unique within the experiment.
-        name: the registry name (``needlebot.controllers.registry``); defaults to ``label``.
-        settings: keyword settings for the controller's factory (checked against the
-            controller's declared settings type before any run).
-        delays_ms: constant delays (ms) to run this controller at; not given: the
-            experiment's ``delays_ms``.
-        scenarios: names of the experiment's ``[[scenarios]]`` (links) to run it over; not
-            given: every scenario of the experiment (``[]``: none).
-        tune: tune the controller's declared search space on the physics before the runs
-            (``tuning`` says how; the study and its summary go to ``tuning/`` and tuning.json).
-        tuning: how it is tuned (delays, objective, trials, seed).
-        lead_in_s: this controller's lead-in (s) before t = 0 (see ``LoopParams.lead_in_s``);
-            negative: the experiment's ``loop.lead_in_s``.
-        supplementary: a variant shown for comparison: its rows go to ``results.json``'s
-            ``supplementary_cases`` (``cases`` keeps the experiment's main controllers) and are
-            still in every table and figure.
-        delay_known: the controller is told the case's delay (``ControlContext.delay_s``: the
-            constant delay, or a scenario's nominal uplink delay), as the paper's authors assumed
-            theirs known; false: ``delay_s`` is None and a controller that needs the delay
-            learns it from the link.
-        live_reference: the operator streams the reference live: the controller sees no
-            preview of it (``LoopParams.live_reference``).
-    """
-
-    label: str
-    name: str = ""
-    settings: dict[str, Any] = field(default_factory=dict)
-    delays_ms: tuple[float, ...] | None = None
-    scenarios: tuple[str, ...] | None = None
-    tune: bool = False
-    tuning: TuneSpec = field(default_factory=TuneSpec)
-    lead_in_s: float = -1.0
-    supplementary: bool = False
-    delay_known: bool = False
-    live_reference: bool = False
-
-    def __post_init__(self) -> None:
-        check_name(self.label, "controllers.label")
-        if self.tuning != TuneSpec() and not self.tune:
-            raise SpecError(
-                "tuning", f"controller {self.label!r}: a tuning table needs tune = true"
-            )
-        if not math.isfinite(self.lead_in_s):
-            raise SpecError("lead_in_s", f"lead_in_s must be finite, got {self.lead_in_s!r}")
-        for d in self.delays_ms or ():
-            if not (math.isfinite(d) and d >= 0):
-                raise SpecError(
-                    "delays_ms", f"delays_ms must be non-negative numbers of ms, got {d}"
-                )
-        if self.delays_ms is not None and self.scenarios is not None:
-            if not self.delays_ms and not self.scenarios:
-                raise SpecError(
-                    "delays_ms", f"controller {self.label!r} has no delay and no scenario to run"
-                )
-
-    @property
-    def registry_name(self) -> str:
-        return self.name or self.label
-
-
-@dataclass(frozen=True)
-class ReferenceSpec:
-    """The reference the cases track.
-
-    Attributes:
-        kind: ``"paper-sines"`` (block coordinates) or ``"tip-steps"`` (a step from
-            ``start_tip_mm`` to each of ``targets_mm``).
-        amplitude_m, clip_m: sine amplitude and clip (m), paper-sines only.
-        targets_mm: tip targets (mm) for tip-steps.
-        start_tip_mm: tip position (mm) at rest before each step.
-        entry_mm: tip-steps only: when given, each target is reached with the needle along the
-            line from this entry point (mm) to the target (``Geometry.inverse_line``); when
-            empty, the planner's default needle pose (``Geometry.inverse``).
-        hold_s: paper-sines only: the last ``hold_s`` seconds of the run hold the reference at
-            rest (at its value when the hold starts); the static tip error
-            (``tip_static_error_mm``) is measured over the hold's second half.
-    """
-
-    kind: Literal["paper-sines", "tip-steps"] = "paper-sines"
-    amplitude_m: float = 0.0185
-    clip_m: float = 0.02
-    targets_mm: tuple[tuple[float, float, float], ...] = ()
-    start_tip_mm: tuple[float, float, float] = (0.0, 0.0, -50.0)
-    entry_mm: tuple[float, ...] = ()
-    hold_s: float = 0.0
-
-    def __post_init__(self) -> None:
-        if not (math.isfinite(self.hold_s) and self.hold_s >= 0):
-            raise SpecError("hold_s", f"reference.hold_s = {self.hold_s!r} must be >= 0 s")
-        if self.entry_mm and len(self.entry_mm) != 3:
-            raise UserError(f"entry_mm needs 3 coordinates, got {len(self.entry_mm)}")
-        values = [self.amplitude_m, self.clip_m, *self.start_tip_mm, *self.entry_mm]
-        values += [v for t in self.targets_mm for v in t]
-        if not all(math.isfinite(v) for v in values):
-            raise UserError("reference values must be finite numbers")
-
-
-@dataclass(frozen=True)
-class VideoSpec:
-    """The experiment's video (written unless ``--no-video``).
-
-    Attributes:
-        enabled: write a video at all.
-        cases: the cases shown, as ``"label@delay_ms"``, side by side in this order.
-        path: the MP4 path (relative to the current directory); ``{name}`` is the experiment name.
-        camera: model camera to render from when ``views`` is empty.
-        views: what each case's panel shows: model cameras (one above the other) and ``"tip"``
-            (the tip close-up inset); empty: ``(camera, "tip")``.
-        width, height: frame size of each camera view (px, even, 16..4096).
-        fps: frames per second (1..240).
-        shadows: render shadows (slower).
-    """
-
-    enabled: bool = True
-    cases: tuple[str, ...] = ()
-    path: str = "renders/{name}.mp4"
-    camera: str = "robot"
-    views: tuple[str, ...] = ()
-    width: int = 640
-    height: int = 480
-    fps: float = 30.0
-    shadows: bool = False
-
-    def __post_init__(self) -> None:
-        for key in ("width", "height"):
-            v = getattr(self, key)
-            if not 16 <= v <= 4096 or v % 2:
-                raise SpecError(key, f"video.{key} = {v} must be an even number of px in 16..4096")
-        if not (math.isfinite(self.fps) and 1.0 <= self.fps <= 240.0):
-            raise SpecError("fps", f"video.fps = {self.fps!r} must be in 1..240")
-        if not self.path.endswith(".mp4"):
-            raise SpecError("path", f"video.path = {self.path!r} must end in .mp4")
-        for text in self.cases:
-            parse_video_case(text)
-        cams = [v for v in self.views if v != "tip"]
-        if self.views and (not cams or len(set(self.views)) < len(self.views)):
-            raise SpecError(
-                "views",
-                f"video.views = {list(self.views)!r} must name at least one camera and each "
-                "view once ('tip' is the tip close-up)",
-            )
-
-    @property
-    def shown_views(self) -> tuple[str, ...]:
-        """The views of each panel (``views``, or ``(camera, "tip")`` when that is empty)."""
-        return self.views or (self.camera, "tip")
-
-
-def parse_video_case(text: str) -> tuple[str, float]:
-    """``"label@delay_ms"`` -> (label, delay in ms)."""
-    label, sep, delay = text.rpartition("@")
-    if not sep or not label:
-        raise UserError(f"video case {text!r} must look like 'label@delay_ms', e.g. 'mpc@250'")
-    try:
-        value = float(delay)
-    except ValueError:
-        raise UserError(f"video case {text!r}: delay {delay!r} is not a number of ms") from None
-    if not math.isfinite(value):
-        raise UserError(f"video case {text!r}: delay must be finite")
-    return label, value
 
 
 @dataclass(frozen=True)
@@ -263,12 +68,12 @@ class ExperimentConfig:
     name: str
     controllers: tuple[ControllerSpec, ...]
     description: str = ""
-    seed: int = 0
-    seeds: tuple[int, ...] = ()
-    delays_ms: tuple[float, ...] = (0.0,)
+    seed: int = field(default=0, metadata=bounds(0, 2**63 - 1, integer=True))
+    seeds: tuple[int, ...] = field(default=(), metadata=bounds(0, 2**63 - 1, integer=True))
+    delays_ms: tuple[float, ...] = field(default=(0.0,), metadata=bounds(0.0, MAX_DELAY_MS, "ms"))
     scenarios: tuple[ScenarioSpec, ...] = ()
     mismatch: MismatchSpec = field(default_factory=MismatchSpec)
-    jobs: int = 2
+    jobs: int = field(default=2, metadata=bounds(0, MAX_JOBS, integer=True))
     geometry: Geometry = field(default_factory=Geometry)
     plant: PlantParams = field(default_factory=PlantParams)
     sensors: SensorParams = field(default_factory=SensorParams)
@@ -276,16 +81,15 @@ class ExperimentConfig:
     loop: LoopParams = field(default_factory=LoopParams)
     reference: ReferenceSpec = field(default_factory=ReferenceSpec)
     video: VideoSpec = field(default_factory=VideoSpec)
-    settle_tolerance_m: float = 0.05e-3
+    settle_tolerance_m: float = field(
+        default=0.05e-3, metadata=bounds(0.0, 0.01, "m", low_open=True)
+    )
     authors_reference: str = "../shared/reference"
 
     def __post_init__(self) -> None:
+        check_fields(self, "")
         check_loop(self.loop)
         check_name(self.name)
-        if self.seed < 0:
-            raise SpecError("seed", f"seed = {self.seed} must be a non-negative integer")
-        if not 0 <= self.jobs <= 256:
-            raise SpecError("jobs", f"jobs = {self.jobs} must be in 0..256 (0 = every CPU)")
         labels = [c.label for c in self.controllers]
         if not labels:
             raise UserError("an experiment needs at least one [[controllers]] entry")
@@ -294,16 +98,6 @@ class ExperimentConfig:
             raise UserError(f"controller labels must be unique; repeated: {', '.join(dup)}")
         if self.reference.kind == "tip-steps" and not self.reference.targets_mm:
             raise UserError("reference.kind = 'tip-steps' needs reference.targets_mm")
-        if not (math.isfinite(self.settle_tolerance_m) and self.settle_tolerance_m > 0):
-            raise SpecError(
-                "settle_tolerance_m",
-                f"settle_tolerance_m = {self.settle_tolerance_m!r} must be > 0",
-            )
-        for d in self.delays_ms:
-            if not (math.isfinite(d) and d >= 0):
-                raise SpecError(
-                    "delays_ms", f"delays_ms must be non-negative numbers of ms, got {d}"
-                )
         self._check_seeds()
         self._check_conditions()
         self._check_hold()
@@ -313,9 +107,6 @@ class ExperimentConfig:
             raise UserError(f"the experiment has {n} cases, beyond the {MAX_CASES} limit")
 
     def _check_seeds(self) -> None:
-        for s in self.seeds:
-            if s < 0:
-                raise SpecError("seeds", f"seeds: {s} must be a non-negative integer")
         dup = sorted({s for s in self.seeds if self.seeds.count(s) > 1})
         if dup:
             raise SpecError("seeds", f"seeds repeats {', '.join(map(str, dup))}")
@@ -450,10 +241,10 @@ def load_experiment(path: str | Path) -> ExperimentConfig:
     for i, spec in enumerate(cfg.controllers):  # settings checked by their declared type
         if spec.registry_name not in known:
             continue
-        settings_type = registry.info(spec.registry_name).settings_type
-        if settings_type is not None:
-            prefix = f"controllers[{i}].settings"
-            build(settings_type, spec.settings, source=doc.path, lines=doc.lines, prefix=prefix)
+        prefix = f"controllers[{i}].settings"
+        registry.check_settings(
+            spec.registry_name, spec.settings, source=doc.path, lines=doc.lines, prefix=prefix
+        )
     return cfg
 
 
@@ -480,3 +271,17 @@ def cases(cfg: ExperimentConfig) -> list[Case]:
 def first_target(cfg: ExperimentConfig) -> tuple[float, float, float] | None:
     """The first tip target of a step experiment, None for paper-sines."""
     return cfg.reference.targets_mm[0] if cfg.reference.kind == "tip-steps" else None
+
+
+__all__ = [
+    "Case",
+    "ControllerSpec",
+    "ExperimentConfig",
+    "ReferenceSpec",
+    "TuneSpec",
+    "VideoSpec",
+    "cases",
+    "first_target",
+    "load_experiment",
+    "parse_video_case",
+]

@@ -10,22 +10,21 @@
 from __future__ import annotations
 
 import dataclasses
-import math
 import zlib
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
+from needlebot.core.checks import bounds, check_fields
 from needlebot.core.config import build, to_plain
 from needlebot.core.errors import UserError
+from needlebot.core.limits import MAX_SPREAD
 from needlebot.experiment.names import SpecError, check_name
 from needlebot.link import PRESETS, ChannelParams, LinkParams, preset
 from needlebot.plant import PlantParams
 from needlebot.plant.drive import DriveParams
 
-#: Largest relative perturbation a mismatch may ask for.
-MAX_SPREAD = 0.5
 #: Plant fields that are numerics or geometry the controller is given exactly, not physics to
 #: be uncertain about.
 NOT_PERTURBABLE = frozenset(
@@ -110,13 +109,10 @@ class MismatchSpec:
     """
 
     parameters: tuple[str, ...] = ()
-    spread: float = 0.3
+    spread: float = field(default=0.3, metadata=bounds(0.0, MAX_SPREAD, low_open=True))
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.spread) and 0.0 < self.spread <= MAX_SPREAD):
-            raise SpecError(
-                "spread", f"mismatch.spread = {self.spread!r} must be in (0, {MAX_SPREAD:g}]"
-            )
+        check_fields(self, "mismatch")
         allowed = perturbable()
         for name in self.parameters:
             if name not in allowed:

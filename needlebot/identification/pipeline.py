@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from needlebot.core.errors import RunError, UserError
+from needlebot.core.errors import RunError
 from needlebot.identification import excitation
 from needlebot.identification.arx import AXIS_NAMES, ARXModel, PlantModel
 from needlebot.identification.collect import IdentificationData, collect, plant_limits
@@ -23,116 +23,8 @@ from needlebot.identification.estimation import (
     fit_arx_least_squares,
     information_criteria,
 )
+from needlebot.identification.params import IdentificationParams
 from needlebot.identification.validation import Validation, finite_or_none, validate
-
-ORDER_METHODS: tuple[str, ...] = ("dr", "aic", "fpe", "validation")
-
-
-@dataclass(frozen=True)
-class IdentificationParams:
-    """Settings of the identification experiment and estimators (SI units).
-
-    Excitation:
-        signal: input kind, one of :data:`needlebot.identification.excitation.SIGNAL_KINDS`.
-        amplitude_fraction: signal amplitude as a fraction of each axis's travel (block
-            position = m_per_rad * motor angle); < 1 leaves room for overshoot. The default,
-            5 % of the travel, keeps a PRBS's steps within the drive's speed limit (a larger
-            one saturates it, and the model fitted to a speed-limited response is wrong).
-        duration_s: length of the recorded experiment (s); the last ``validation_fraction``
-            of it is held out for the final validation, and the last ``selection_fraction``
-            of the rest (the estimation data) serves to choose the structure (na, nb, nk).
-        simultaneous: excite all four axes at once with uncorrelated signals (True) or one
-            axis at a time, the others held at the centre (False; four runs).
-        seed: seeds the excitation (PRBS phase, multisine phases).
-        prbs_register_bits, prbs_hold_samples: M-sequence register length and how many control
-            periods each bit is held (sets the PRBS bandwidth, about 1 / (hold * Ts)).
-        multisine_f_min_hz, multisine_f_max_hz, multisine_tones: multisine band (Hz) and tones.
-        sine_freq_hz: frequency of the plain sine (Hz).
-        travel_margin: a run fails if a block comes within this fraction of its end stop.
-    Model structure:
-        ts_s: control (sample) period Ts (s).
-        max_order: largest order na tried by the tests.
-        order_method: how na is chosen: "dr" (determinant ratio, the paper), "aic", "fpe" or
-            "validation" (best held-out simulation fit); the others are always reported.
-        dr_growth_threshold: significant growth factor of DR(n) over DR(n-1).
-        na: fixed output order, or 0 to choose it by ``order_method``.
-        nb: fixed number of input terms, or 0 to choose 1..max_nb by validation.
-        nk: fixed input delay (samples), or -1 to choose 0..max_nk by validation.
-        max_nb, max_nk: search ranges for nb and nk.
-        selection_tolerance_percent: among structures whose held-out fit is within this many
-            percentage points of the best, the one with fewest parameters is chosen.
-    Kalman filter (normalised units, u and y divided by their RMS):
-        kalman_q: random-walk variance of the parameters per sample (eq. 26).
-        kalman_r: equation-error variance, or 0 to use the least-squares residual variance.
-        kalman_p0: initial parameter covariance (times identity).
-    Report:
-        compare_sine: also record a plain-sine run and report its determinant-test conditioning.
-        sine_check_duration_s: length of that run (s).
-    """
-
-    signal: str = "prbs"
-    amplitude_fraction: float = 0.05
-    duration_s: float = 40.0
-    validation_fraction: float = 0.3
-    selection_fraction: float = 0.3
-    simultaneous: bool = True
-    seed: int = 0
-    prbs_register_bits: int = 10
-    prbs_hold_samples: int = 8
-    multisine_f_min_hz: float = 0.1
-    multisine_f_max_hz: float = 10.0
-    multisine_tones: int = 20
-    sine_freq_hz: float = 0.5
-    travel_margin: float = 0.05
-    ts_s: float = 0.01
-    max_order: int = 5
-    order_method: str = "dr"
-    dr_growth_threshold: float = 10.0
-    na: int = 0
-    nb: int = 0
-    nk: int = -1
-    max_nb: int = 3
-    max_nk: int = 3
-    selection_tolerance_percent: float = 0.5
-    kalman_q: float = 1e-10
-    kalman_r: float = 0.0
-    kalman_p0: float = 1e4
-    compare_sine: bool = True
-    sine_check_duration_s: float = 10.0
-
-    def __post_init__(self) -> None:
-        if self.signal not in excitation.SIGNAL_KINDS:
-            raise UserError(f"signal must be one of {excitation.SIGNAL_KINDS}, got {self.signal!r}")
-        if self.order_method not in ORDER_METHODS:
-            raise UserError(
-                f"order_method must be one of {ORDER_METHODS}, got {self.order_method!r}"
-            )
-        if not 0 < self.amplitude_fraction < 1:
-            raise UserError(
-                f"amplitude_fraction must be in (0, 1), got {self.amplitude_fraction!r}"
-            )
-        for name in ("validation_fraction", "selection_fraction"):
-            if not 0 < getattr(self, name) < 1:
-                raise UserError(f"{name} must be in (0, 1), got {getattr(self, name)!r}")
-        for name in ("duration_s", "ts_s", "sine_check_duration_s", "sine_freq_hz"):
-            if not getattr(self, name) > 0:
-                raise UserError(f"{name} must be positive, got {getattr(self, name)!r}")
-        if self.max_order < 1 or self.max_nb < 1 or self.max_nk < 0:
-            raise UserError("need max_order >= 1, max_nb >= 1, max_nk >= 0")
-        if not (0 <= self.na <= self.max_order):
-            raise UserError(
-                f"na must be 0 (choose) or 1..max_order={self.max_order}, got {self.na}"
-            )
-        if not (0 <= self.nb <= self.max_nb):
-            raise UserError(f"nb must be 0 (choose) or 1..max_nb={self.max_nb}, got {self.nb}")
-        if not (-1 <= self.nk <= self.max_nk):
-            raise UserError(f"nk must be -1 (choose) or 0..max_nk={self.max_nk}, got {self.nk}")
-        if self.kalman_q < 0 or self.kalman_r < 0 or self.kalman_p0 <= 0:
-            raise UserError("need kalman_q >= 0, kalman_r >= 0 (0 = estimate), kalman_p0 > 0")
-
-    @property
-    def n_samples(self) -> int:
-        return int(round(self.duration_s / self.ts_s))
 
 
 @dataclass(frozen=True, eq=False)

@@ -1,8 +1,9 @@
 """The one process pool: worker processes that die with their parent.
 
-Each worker ignores Ctrl-C (the parent reacts and stops the pool), removes its temporary files
-on SIGTERM, sets ``PR_SET_PDEATHSIG`` (Linux) and watches the parent's pid, so a killed parent
-leaves no worker running or writing.
+Each worker imports the parent's plug-ins (:mod:`needlebot.core.plugins`), ignores Ctrl-C (the
+parent reacts and stops the pool), removes its temporary files on SIGTERM, sets
+``PR_SET_PDEATHSIG`` (Linux) and watches the parent's pid, so a killed parent leaves no worker
+running or writing.
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ from collections.abc import Callable, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor
 from typing import Any
 
-from needlebot.core import atomic
+from needlebot.core import atomic, plugins
 
 #: Seconds to wait for terminated worker processes after an interrupt.
 _TERMINATE_WAIT_S = 5.0
@@ -58,7 +59,7 @@ def _set_parent_death_signal() -> None:
         pass
 
 
-def _init_child(parent_pid: int) -> None:
+def _init_child(parent_pid: int, plugin_names: Sequence[str] = ()) -> None:
     # Ctrl-C reaches the whole process group: only the parent reacts (it terminates us), so
     # that no half-run job is reported as failed. On SIGTERM, remove our temporary files.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -67,6 +68,8 @@ def _init_child(parent_pid: int) -> None:
     # the watch thread covers the main process itself.
     _set_parent_death_signal()
     threading.Thread(target=_watch_parent, args=(parent_pid,), daemon=True).start()
+    # the parent's plug-ins register controllers the jobs may name
+    plugins.load_plugins(plugin_names)
 
 
 def _mp_context() -> multiprocessing.context.BaseContext:
@@ -89,7 +92,7 @@ class WorkerPool:
             max_workers=n_workers,
             mp_context=_mp_context(),
             initializer=_init_child,
-            initargs=(os.getpid(),),
+            initargs=(os.getpid(), plugins.loaded()),
         )
 
     def submit(self, fn: Callable[..., Any], *args: Any) -> Future:

@@ -27,16 +27,15 @@ from __future__ import annotations
 
 import heapq
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Literal
 
 import numpy as np
 
-from needlebot.core.checks import check_range
+from needlebot.core.checks import bounds, check_fields
 from needlebot.core.errors import UserError
+from needlebot.core.limits import MAX_DELAY_MS
 
-#: Longest delay accepted for any delay parameter (ms).
-MAX_DELAY_MS = 1000.0
 _BLOCK = 512
 Jitter = Literal["none", "uniform", "normal", "gamma"]
 _JITTERS = ("none", "uniform", "normal", "gamma")
@@ -63,35 +62,24 @@ class ChannelParams:
         walk_min_ms, walk_max_ms: bounds of the random walk (ms), 0..1000.
     """
 
-    delay_ms: float = 0.0
+    delay_ms: float = field(default=0.0, metadata=bounds(0.0, MAX_DELAY_MS, "ms"))
     jitter: Jitter = "none"
-    jitter_ms: float = 0.0
-    gamma_shape: float = 2.0
-    loss: float = 0.0
-    burst_loss: float = 0.0
-    burst_length: float = 1.0
-    reorder: float = 0.0
-    reorder_delay_ms: float = 0.0
+    jitter_ms: float = field(default=0.0, metadata=bounds(0.0, MAX_DELAY_MS, "ms"))
+    gamma_shape: float = field(default=2.0, metadata=bounds(1e-3, 1e3))
+    loss: float = field(default=0.0, metadata=bounds(0.0, 1.0))
+    burst_loss: float = field(default=0.0, metadata=bounds(0.0, 0.999))
+    burst_length: float = field(default=1.0, metadata=bounds(1.0, 1e6, "packets"))
+    reorder: float = field(default=0.0, metadata=bounds(0.0, 1.0))
+    reorder_delay_ms: float = field(default=0.0, metadata=bounds(0.0, MAX_DELAY_MS, "ms"))
     fifo: bool = False
-    drift_to_ms: float | None = None
-    drift_duration_s: float = 10.0
-    walk_ms_per_sqrt_s: float = 0.0
-    walk_min_ms: float = 0.0
-    walk_max_ms: float = MAX_DELAY_MS
+    drift_to_ms: float | None = field(default=None, metadata=bounds(0.0, MAX_DELAY_MS, "ms"))
+    drift_duration_s: float = field(default=10.0, metadata=bounds(1e-6, 1e6, "s"))
+    walk_ms_per_sqrt_s: float = field(default=0.0, metadata=bounds(0.0, MAX_DELAY_MS, "ms/sqrt(s)"))
+    walk_min_ms: float = field(default=0.0, metadata=bounds(0.0, MAX_DELAY_MS, "ms"))
+    walk_max_ms: float = field(default=MAX_DELAY_MS, metadata=bounds(0.0, MAX_DELAY_MS, "ms"))
 
     def __post_init__(self) -> None:
-        ms = ("delay_ms", "jitter_ms", "reorder_delay_ms", "walk_min_ms", "walk_max_ms")
-        for name in ms:
-            _check_range(name, getattr(self, name), 0.0, MAX_DELAY_MS)
-        if self.drift_to_ms is not None:
-            _check_range("drift_to_ms", self.drift_to_ms, 0.0, MAX_DELAY_MS)
-        for name in ("loss", "reorder"):
-            _check_range(name, getattr(self, name), 0.0, 1.0)
-        _check_range("burst_loss", self.burst_loss, 0.0, 0.999)
-        _check_range("burst_length", self.burst_length, 1.0, 1e6)
-        _check_range("gamma_shape", self.gamma_shape, 1e-3, 1e3)
-        _check_range("drift_duration_s", self.drift_duration_s, 1e-6, 1e6)
-        _check_range("walk_ms_per_sqrt_s", self.walk_ms_per_sqrt_s, 0.0, MAX_DELAY_MS)
+        check_fields(self, "link")
         if self.jitter not in _JITTERS:
             raise UserError(
                 f"link jitter = {self.jitter!r} is unknown; choose one of {', '.join(_JITTERS)}"
@@ -122,10 +110,6 @@ class ChannelParams:
             return self.delay_ms
         frac = min(max(t_s / self.drift_duration_s, 0.0), 1.0)
         return self.delay_ms + (self.drift_to_ms - self.delay_ms) * frac
-
-
-def _check_range(name: str, value: Any, low: float, high: float) -> None:
-    check_range(f"link {name}", value, low, high)
 
 
 class _Stream:

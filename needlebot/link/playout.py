@@ -19,14 +19,14 @@ controller in the measurement packets.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Literal, NamedTuple
 
 import numpy as np
 
-from needlebot.core.checks import check_range
+from needlebot.core.checks import bounds, check_fields
 from needlebot.core.errors import UserError
-from needlebot.link.channel import MAX_DELAY_MS
+from needlebot.core.limits import MAX_DELAY_MS
 from needlebot.link.packets import CommandPacket, MeasurementPacket
 
 _EPS = 1e-9
@@ -44,14 +44,14 @@ class PlayoutParams:
     """
 
     mode: PlayoutMode = "arrival"
-    playout_delay_ms: float = 0.0
+    playout_delay_ms: float = field(default=0.0, metadata=bounds(0.0, MAX_DELAY_MS, "ms"))
 
     def __post_init__(self) -> None:
         if self.mode not in ("arrival", "playout"):
             raise UserError(
                 f"playout mode = {self.mode!r} is unknown; choose 'arrival' or 'playout'"
             )
-        check_range("playout_delay_ms", self.playout_delay_ms, 0.0, MAX_DELAY_MS)
+        check_fields(self, "playout")
 
 
 class Received(NamedTuple):

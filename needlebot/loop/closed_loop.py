@@ -24,6 +24,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from needlebot.controllers.base import Controller, Measurement, PlanningController
+from needlebot.core.checks import whole_steps as _whole_steps
 from needlebot.core.errors import UserError
 from needlebot.link import ChannelParams, LinkEcho, LinkParams, PlayoutParams
 from needlebot.link.session import LinkSession
@@ -385,16 +386,3 @@ def _bad_command(controller: str, t_s: float, u: np.ndarray, limit_rad: float) -
         f"beyond {ABSURD_COMMAND_FACTOR:g} x the travel's largest command ({limit_rad:.6g} rad "
         "in all)"
     )
-
-
-def _whole_steps(duration_s: float, dt: float, what: str, allow_zero: bool = False) -> int:
-    steps = duration_s / dt
-    n = int(round(steps))
-    if abs(steps - n) > 1e-6:
-        raise UserError(
-            f"{what} = {duration_s * 1e3:g} ms is not a whole number of physics steps "
-            f"({dt * 1e3:g} ms)"
-        )
-    if n == 0 and not allow_zero:
-        raise UserError(f"{what} must be at least one physics step ({dt * 1e3:g} ms)")
-    return n

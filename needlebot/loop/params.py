@@ -4,13 +4,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-import numpy as np
-
+from needlebot.core.checks import bounds, check_fields
 from needlebot.core.errors import UserError
+from needlebot.core.limits import MAX_DELAY_MS, MAX_DURATION_S, MAX_SENSOR_NOISE_M
 from needlebot.link import LinkParams, PlayoutParams
-
-#: Longest transport delay accepted (ms).
-MAX_DELAY_MS = 1000
 
 
 @dataclass(frozen=True)
@@ -19,15 +16,18 @@ class ImagingParams:
 
     Attributes:
         enabled: deliver tip images to the controller at all.
-        period_s: time between images (s); rounded to whole control periods.
-        noise_m: std of the Gaussian noise per coordinate (m).
-        delay_s: latency from capture to delivery (s); rounded to whole control periods.
+        period_s: time between images (s), 0 (excluded)..60; rounded to whole control periods.
+        noise_m: std of the Gaussian noise per coordinate (m), 0..1e-3.
+        delay_s: latency from capture to delivery (s), 0..1; rounded to whole control periods.
     """
 
     enabled: bool = False
-    period_s: float = 0.5
-    noise_m: float = 0.2e-3
-    delay_s: float = 0.3
+    period_s: float = field(default=0.5, metadata=bounds(0.0, 60.0, "s", low_open=True))
+    noise_m: float = field(default=0.2e-3, metadata=bounds(0.0, MAX_SENSOR_NOISE_M, "m"))
+    delay_s: float = field(default=0.3, metadata=bounds(0.0, MAX_DELAY_MS * 1e-3, "s"))
+
+    def __post_init__(self) -> None:
+        check_fields(self, "imaging")
 
 
 @dataclass(frozen=True)
@@ -35,15 +35,17 @@ class LoopParams:
     """Timing and latency of one closed-loop run.
 
     Attributes:
-        ts_s: control period (s); a whole number of physics steps.
-        duration_s: run length (s); samples at 0, Ts, ..., duration.
+        ts_s: control period (s), 0 (excluded)..1; a whole number of physics steps.
+        duration_s: run length (s), 0 (excluded)..3600; samples at 0, Ts, ..., duration.
         command_delay_ms: transport delay of the command, controller -> motor driver (ms, 0-1000).
-        measurement_delay_ms: delay of the encoder reading reaching the controller (ms).
-        measurement_jitter_ms: extra measurement delay drawn uniformly from 0..jitter (ms).
+        measurement_delay_ms: delay of the encoder reading reaching the controller (ms, 0-1000).
+        measurement_jitter_ms: extra measurement delay drawn uniformly from 0..jitter (ms,
+            0-1000).
         imaging: the optional CT tip measurement.
-        lead_in_s: time (s) the loop runs before t = 0 with the plant at rest and the reference
-            held at its first row, so a controller with preview can send, through the delay,
-            the commands the start of the motion needs; not logged (the log starts at t = 0).
+        lead_in_s: time (s, 0..3600) the loop runs before t = 0 with the plant at rest and the
+            reference held at its first row, so a controller with preview can send, through the
+            delay, the commands the start of the motion needs; not logged (the log starts at
+            t = 0).
         seed: seed of the loop's own random sources (jitter, imaging noise, the link).
         link: the remote link (:class:`~needlebot.link.LinkParams`), or None for the constant
             preset of ``command_delay_ms`` (which must then be 0 when a link is given, as must
@@ -57,19 +59,22 @@ class LoopParams:
             controller gets is the current reference row (no future knowledge).
     """
 
-    ts_s: float = 0.01
-    duration_s: float = 10.0
-    command_delay_ms: float = 0
-    measurement_delay_ms: float = 0
-    measurement_jitter_ms: float = 0
+    ts_s: float = field(default=0.01, metadata=bounds(0.0, 1.0, "s", low_open=True))
+    duration_s: float = field(
+        default=10.0, metadata=bounds(0.0, MAX_DURATION_S, "s", low_open=True)
+    )
+    command_delay_ms: float = field(default=0, metadata=bounds(0.0, MAX_DELAY_MS, "ms"))
+    measurement_delay_ms: float = field(default=0, metadata=bounds(0.0, MAX_DELAY_MS, "ms"))
+    measurement_jitter_ms: float = field(default=0, metadata=bounds(0.0, MAX_DELAY_MS, "ms"))
     imaging: ImagingParams = field(default_factory=ImagingParams)
-    lead_in_s: float = 0.0
-    seed: int = 0
+    lead_in_s: float = field(default=0.0, metadata=bounds(0.0, MAX_DURATION_S, "s"))
+    seed: int = field(default=0, metadata=bounds(0, 2**63 - 1, integer=True))
     link: LinkParams | None = None
     playout: PlayoutParams = field(default_factory=lambda: PlayoutParams(mode="playout"))
     live_reference: bool = False
 
     def __post_init__(self) -> None:
+        check_fields(self, "loop")
         if self.link is None and self.playout.playout_delay_ms != 0:
             raise UserError(
                 f"playout.playout_delay_ms = {self.playout.playout_delay_ms} needs a link "
@@ -82,13 +87,3 @@ class LoopParams:
                         f"{name} = {getattr(self, name)} cannot be combined with a link "
                         "(LoopParams.link): give the delay in the link's channels instead"
                     )
-        for name in ("command_delay_ms", "measurement_delay_ms", "measurement_jitter_ms"):
-            value = getattr(self, name)
-            if not np.isfinite(value) or value < 0:
-                raise UserError(f"{name} must be a non-negative number of ms, got {value!r}")
-            if value > MAX_DELAY_MS:
-                raise UserError(f"{name} = {value} ms is beyond the {MAX_DELAY_MS} ms limit")
-        if self.ts_s <= 0 or self.duration_s <= 0:
-            raise UserError("ts_s and duration_s must be positive")
-        if not (np.isfinite(self.lead_in_s) and self.lead_in_s >= 0):
-            raise UserError(f"lead_in_s must be >= 0 s, got {self.lead_in_s!r}")

@@ -20,12 +20,12 @@ efficiency (self-locking). Used by :mod:`needlebot.plant` when ``PlantParams.dri
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
 
-from needlebot.core.checks import check_range
+from needlebot.core.checks import bounds, check_fields
 from needlebot.core.errors import UserError
 from needlebot.kinematics import AXIS_NAMES
 
@@ -52,26 +52,15 @@ class DriveParams:
             to accelerate and to overcome friction, 0.05..1.
     """
 
-    motor_no_load_speed_rpm: float = 3000.0
-    backlash_m: float = 5e-6
-    screw_efficiency: float = 0.9
-    screw_design_load_n: float = 5.0
-    nut_mass_kg: float = 0.005
-    usable_speed_fraction: float = 0.8
+    motor_no_load_speed_rpm: float = field(default=3000.0, metadata=bounds(10.0, 1e5, "rpm"))
+    backlash_m: float = field(default=5e-6, metadata=bounds(0.0, 1e-3, "m"))
+    screw_efficiency: float = field(default=0.9, metadata=bounds(0.01, 1.0))
+    screw_design_load_n: float = field(default=5.0, metadata=bounds(0.0, 1e4, "N"))
+    nut_mass_kg: float = field(default=0.005, metadata=bounds(1e-6, 10.0, "kg"))
+    usable_speed_fraction: float = field(default=0.8, metadata=bounds(0.05, 1.0))
 
     def __post_init__(self) -> None:
-        limits = {
-            "motor_no_load_speed_rpm": (10.0, 1e5),
-            "backlash_m": (0.0, 1e-3),
-            "screw_design_load_n": (0.0, 1e4),
-            "nut_mass_kg": (1e-6, 10.0),
-        }
-        for name, (low, high) in limits.items():
-            check_range(f"drive.{name}", getattr(self, name), low, high)
-        check_range("drive.screw_efficiency", self.screw_efficiency, 0.01, 1.0)
-        check_range("drive.usable_speed_fraction", self.usable_speed_fraction, 0.05, 1.0)
-        if not 0.0 < self.screw_efficiency <= 1.0:
-            raise UserError(f"drive.screw_efficiency = {self.screw_efficiency!r} must be in (0, 1]")
+        check_fields(self, "drive")
 
     @property
     def no_load_speed_rad_s(self) -> float:

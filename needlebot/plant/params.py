@@ -5,11 +5,13 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 
 import mujoco
 
+from needlebot.core.checks import bounds, check_fields
 from needlebot.core.errors import UserError
+from needlebot.core.limits import MAX_SENSOR_NOISE_M
 from needlebot.plant.drive import DriveParams
 from needlebot.plant.tissue import TissueParams
 
@@ -27,7 +29,7 @@ class PlantParams:
     """Physical and numerical parameters of the plant (SI). Defaults are those of the XML.
 
     The same value applies to all four axes. See ``docs/plant.md`` for the MuJoCo attribute each
-    field sets.
+    field sets; each field's range is declared in its metadata (``bounds``).
 
     Attributes:
         lead_m: lead-screw lead, carriage travel per motor revolution (m/rev).
@@ -61,28 +63,38 @@ class PlantParams:
         tissue: the needle-tissue force (:class:`needlebot.plant.tissue.TissueParams`).
     """
 
-    lead_m: float = 0.002
-    rotor_inertia_kg_m2: float = 1.0e-6
-    rotor_mass_kg: float = 0.02
-    rotor_damping_n_m_s_per_rad: float = 2.0e-6
-    carriage_mass_kg: float = 0.15
-    block_a_mass_kg: float = 0.05
-    block_b_mass_kg: float = 0.06
-    needle_mass_kg: float = 0.004
-    gimbal_mass_kg: float = 0.001
-    sleeve_mass_kg: float = 0.002
-    slide_damping_n_s_per_m: float = 2.0
-    screw_friction_n: float = 3.0
-    servo_kp_n_m_per_rad: float = 0.016
-    servo_kv_n_m_s_per_rad: float = 1.8e-4
-    servo_torque_limit_n_m: float = 0.2
-    servo_timeconst_s: float = 0.005
-    needle_joint_damping: float = 1.0e-5
-    gravity_m_s2: float = 9.81
-    timestep_s: float = 0.001
+    lead_m: float = field(default=0.002, metadata=bounds(0.0, 0.1, "m/rev", low_open=True))
+    rotor_inertia_kg_m2: float = field(
+        default=1.0e-6, metadata=bounds(0.0, 1.0, "kg m^2", low_open=True)
+    )
+    rotor_mass_kg: float = field(default=0.02, metadata=bounds(0.0, 100.0, "kg", low_open=True))
+    rotor_damping_n_m_s_per_rad: float = field(
+        default=2.0e-6, metadata=bounds(0.0, 1.0, "N m s/rad")
+    )
+    carriage_mass_kg: float = field(default=0.15, metadata=bounds(0.0, 100.0, "kg", low_open=True))
+    block_a_mass_kg: float = field(default=0.05, metadata=bounds(0.0, 100.0, "kg", low_open=True))
+    block_b_mass_kg: float = field(default=0.06, metadata=bounds(0.0, 100.0, "kg", low_open=True))
+    needle_mass_kg: float = field(default=0.004, metadata=bounds(0.0, 100.0, "kg", low_open=True))
+    gimbal_mass_kg: float = field(default=0.001, metadata=bounds(0.0, 100.0, "kg", low_open=True))
+    sleeve_mass_kg: float = field(default=0.002, metadata=bounds(0.0, 100.0, "kg", low_open=True))
+    slide_damping_n_s_per_m: float = field(default=2.0, metadata=bounds(0.0, 1e4, "N s/m"))
+    screw_friction_n: float = field(default=3.0, metadata=bounds(0.0, 1e3, "N"))
+    servo_kp_n_m_per_rad: float = field(
+        default=0.016, metadata=bounds(0.0, 1e10, "N m/rad", low_open=True)
+    )
+    servo_kv_n_m_s_per_rad: float = field(default=1.8e-4, metadata=bounds(0.0, 10.0, "N m s/rad"))
+    servo_torque_limit_n_m: float = field(
+        default=0.2, metadata=bounds(0.0, 1e10, "N m", low_open=True)
+    )
+    servo_timeconst_s: float = field(default=0.005, metadata=bounds(0.0, 10.0, "s", low_open=True))
+    needle_joint_damping: float = field(default=1.0e-5, metadata=bounds(0.0, 10.0))
+    gravity_m_s2: float = field(default=9.81, metadata=bounds(0.0, 100.0, "m/s^2"))
+    timestep_s: float = field(default=0.001, metadata=bounds(0.0, 0.1, "s", low_open=True))
     integrator: str = "Euler"
-    solver_iterations: int = 30
-    constraint_timeconst_s: float = 0.002
+    solver_iterations: int = field(default=30, metadata=bounds(1, 10_000, integer=True))
+    constraint_timeconst_s: float = field(
+        default=0.002, metadata=bounds(0.0, 10.0, "s", low_open=True)
+    )
     screw_solimp: tuple[float, float, float] = (0.9999, 0.9999, 0.001)
     stop_solimp: tuple[float, float, float] = (0.99, 0.9999, 0.0001)
     friction_solimp: tuple[float, float, float] = (0.9999, 0.9999, 0.001)
@@ -91,45 +103,11 @@ class PlantParams:
     tissue: TissueParams = field(default_factory=TissueParams)
 
     def __post_init__(self) -> None:
-        positive = (
-            "lead_m",
-            "rotor_inertia_kg_m2",
-            "rotor_mass_kg",
-            "carriage_mass_kg",
-            "block_a_mass_kg",
-            "block_b_mass_kg",
-            "needle_mass_kg",
-            "gimbal_mass_kg",
-            "sleeve_mass_kg",
-            "servo_kp_n_m_per_rad",
-            "servo_torque_limit_n_m",
-            "servo_timeconst_s",
-            "timestep_s",
-            "constraint_timeconst_s",
-        )
-        non_negative = (
-            "rotor_damping_n_m_s_per_rad",
-            "slide_damping_n_s_per_m",
-            "screw_friction_n",
-            "servo_kv_n_m_s_per_rad",
-            "needle_joint_damping",
-            "gravity_m_s2",
-        )
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if f.name in positive and not (math.isfinite(value) and value > 0):
-                raise UserError(f"PlantParams.{f.name} must be positive and finite, got {value!r}")
-            if f.name in non_negative and not (math.isfinite(value) and value >= 0):
-                raise UserError(f"PlantParams.{f.name} must be >= 0 and finite, got {value!r}")
+        check_fields(self)
         if self.integrator not in INTEGRATORS:
             raise UserError(
                 f"PlantParams.integrator {self.integrator!r} unknown; choose one of "
                 f"{', '.join(INTEGRATORS)}"
-            )
-        if int(self.solver_iterations) != self.solver_iterations or self.solver_iterations < 1:
-            raise UserError(
-                f"PlantParams.solver_iterations must be a positive integer, got "
-                f"{self.solver_iterations!r}"
             )
         if self.constraint_timeconst_s < 2 * self.timestep_s:
             raise UserError(
@@ -138,10 +116,10 @@ class PlantParams:
             )
         for name in ("screw_solimp", "stop_solimp", "friction_solimp"):
             imp = tuple(getattr(self, name))
-            if len(imp) != 3 or not (0 < imp[0] < 1 and 0 < imp[1] < 1 and imp[2] > 0):
+            if len(imp) != 3 or not (0 < imp[0] < 1 and 0 < imp[1] < 1 and 0 < imp[2] <= 1):
                 raise UserError(
-                    f"PlantParams.{name} must be (dmin, dmax, width) with 0 < d < 1 and width > 0, "
-                    f"got {imp!r}"
+                    f"PlantParams.{name} must be (dmin, dmax, width) with 0 < d < 1 and "
+                    f"0 < width <= 1, got {imp!r}"
                 )
         if self.integrator == "Euler":
             # Euler treats the servo's velocity gain explicitly: kv * dt / J must stay well below 2.
@@ -174,15 +152,16 @@ class SensorParams:
     """Encoder model.
 
     Attributes:
-        encoder_resolution_m: quantisation step of the block encoders (m); 0 disables it.
-        encoder_noise_m: standard deviation of Gaussian noise added before quantisation (m).
+        encoder_resolution_m: quantisation step of the block encoders (m), 0..1e-3; 0 disables
+            it.
+        encoder_noise_m: standard deviation of Gaussian noise added before quantisation (m),
+            0..1e-3.
     """
 
-    encoder_resolution_m: float = 1.0e-6
-    encoder_noise_m: float = 0.0
+    encoder_resolution_m: float = field(
+        default=1.0e-6, metadata=bounds(0.0, MAX_SENSOR_NOISE_M, "m")
+    )
+    encoder_noise_m: float = field(default=0.0, metadata=bounds(0.0, MAX_SENSOR_NOISE_M, "m"))
 
     def __post_init__(self) -> None:
-        for name in ("encoder_resolution_m", "encoder_noise_m"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0):
-                raise UserError(f"SensorParams.{name} must be >= 0 and finite, got {value!r}")
+        check_fields(self)

@@ -18,12 +18,13 @@ steps, not every step, to keep Python out of the inner loop).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
 
-from needlebot.core.checks import check_range
+from needlebot.core.checks import bounds, check_fields
+from needlebot.core.limits import MAX_DURATION_S, MAX_FORCE_N
 
 
 @dataclass(frozen=True)
@@ -31,8 +32,8 @@ class TissueParams:
     """Needle-tissue force profile (see ``docs/plant.md`` for the sources).
 
     Attributes:
-        start_s: plant time at which the tip meets the tissue (s), >= 0.
-        rise_s: time from contact to puncture (s), > 0.
+        start_s: plant time at which the tip meets the tissue (s), 0..3600.
+        rise_s: time from contact to puncture (s), 1e-6..1000.
         axial_peak_n: axial force just before puncture (N), 0..50.
         axial_plateau_n: axial force after puncture (N), 0..50.
         lateral_stiffness_n_per_m: lateral tissue stiffness at the tip (N/m), 0..1e5.
@@ -41,26 +42,16 @@ class TissueParams:
             least one physics step.
     """
 
-    start_s: float = 1.0
-    rise_s: float = 0.5
-    axial_peak_n: float = 2.0
-    axial_plateau_n: float = 0.8
-    lateral_stiffness_n_per_m: float = 300.0
-    lateral_max_n: float = 0.3
-    update_period_s: float = 0.005
+    start_s: float = field(default=1.0, metadata=bounds(0.0, MAX_DURATION_S, "s"))
+    rise_s: float = field(default=0.5, metadata=bounds(1e-6, 1e3, "s"))
+    axial_peak_n: float = field(default=2.0, metadata=bounds(0.0, MAX_FORCE_N, "N"))
+    axial_plateau_n: float = field(default=0.8, metadata=bounds(0.0, MAX_FORCE_N, "N"))
+    lateral_stiffness_n_per_m: float = field(default=300.0, metadata=bounds(0.0, 1e5, "N/m"))
+    lateral_max_n: float = field(default=0.3, metadata=bounds(0.0, MAX_FORCE_N, "N"))
+    update_period_s: float = field(default=0.005, metadata=bounds(1e-4, 0.1, "s"))
 
     def __post_init__(self) -> None:
-        limits = {
-            "start_s": (0.0, 1e6),
-            "rise_s": (1e-6, 1e3),
-            "axial_peak_n": (0.0, 50.0),
-            "axial_plateau_n": (0.0, 50.0),
-            "lateral_stiffness_n_per_m": (0.0, 1e5),
-            "lateral_max_n": (0.0, 50.0),
-            "update_period_s": (1e-4, 0.1),
-        }
-        for name, (low, high) in limits.items():
-            check_range(f"tissue.{name}", getattr(self, name), low, high)
+        check_fields(self, "tissue")
 
     def axial_n(self, t_s: float) -> float:
         """Axial force magnitude (N) at plant time ``t_s`` (s)."""

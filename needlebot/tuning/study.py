@@ -26,6 +26,7 @@ import optuna
 
 from needlebot.controllers import registry
 from needlebot.controllers.registry import SearchParam
+from needlebot.core import plugins
 from needlebot.core.config import stable_hash
 from needlebot.core.errors import RunError, UserError
 from needlebot.identification.arx import PlantModel
@@ -261,9 +262,10 @@ class _SharedBudget:
 
 
 def _process_main(
-    prepared: Prepared, index: int, budget: Any, events: Any
+    prepared: Prepared, index: int, budget: Any, events: Any, plugin_names: tuple[str, ...] = ()
 ) -> None:  # pragma: no cover - runs in a spawned process; covered by the multi-worker tests
     try:
+        plugins.load_plugins(plugin_names)  # the parent's plug-ins: its controllers
         run_worker(prepared, index, _SharedBudget(budget).claim, events.put)
     except KeyboardInterrupt:  # the parent was interrupted too and reports it
         return
@@ -295,7 +297,11 @@ def run_trials(
     budget = ctx.Value("i", trials - workers)  # each worker's first trial is its own
     events = ctx.Queue()
     procs = [
-        ctx.Process(target=_process_main, args=(prepared, i, budget, events), daemon=True)
+        ctx.Process(
+            target=_process_main,
+            args=(prepared, i, budget, events, plugins.loaded()),
+            daemon=True,
+        )
         for i in range(1, workers)
     ]
     crash: list[str] = []

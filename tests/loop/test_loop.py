@@ -162,9 +162,9 @@ def test_an_unstable_plant_ends_the_case_without_a_log_file(tmp_path, monkeypatc
 @pytest.mark.parametrize(
     ("kwargs", "words"),
     [
-        ({"command_delay_ms": -1}, "non-negative"),
-        ({"command_delay_ms": 1001}, "limit"),
-        ({"command_delay_ms": float("nan")}, "non-negative"),
+        ({"command_delay_ms": -1}, r"command_delay_ms = -1 is outside 0\.\.1000 ms"),
+        ({"command_delay_ms": 1001}, r"command_delay_ms = 1001 is outside 0\.\.1000 ms"),
+        ({"command_delay_ms": float("nan")}, "command_delay_ms = nan is not finite"),
     ],
 )
 def test_bad_loop_params(kwargs, words):

@@ -3,20 +3,18 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Literal
 
+from needlebot.core.checks import bounds, check_fields
 from needlebot.core.errors import UserError
+from needlebot.core.limits import MAX_DELAY_MS, MAX_HORIZON_STEPS
 
 if TYPE_CHECKING:  # pragma: no cover
     from needlebot.controllers.base import ControlContext
 
 #: Motor speed bound (rad/s, 3000 rpm) when neither the settings nor the context give one.
 DEFAULT_MOTOR_SPEED_RAD_S = 100.0 * math.pi
-#: Longest command delay the learned-delay MPC accepts as a setting (ms).
-MAX_DELAY_MS = 1000.0
-#: Longest prediction horizon accepted (control periods): the condensed matrices grow as Np².
-MAX_HORIZON_STEPS = 2000
 
 
 class MPCConfigError(UserError):
@@ -65,62 +63,44 @@ class MPCSettings:
         naive_solver: the qpsolvers solver of the naive path.
     """
 
-    np_steps: int = 60
-    nc_steps: int = 30
+    np_steps: int = field(
+        default=60, metadata=bounds(1, MAX_HORIZON_STEPS, "periods", integer=True)
+    )
+    nc_steps: int = field(default=30, metadata=bounds(1, MAX_HORIZON_STEPS, "moves", integer=True))
     input_tail: Literal["reference", "hold"] = "reference"
     track: Literal["blocks", "tip"] = "blocks"
-    output_weight: float = 1.0
-    du_weight: float = 0.02
-    tip_block_weight: float = 1e-3
-    max_motor_speed_rad_s: float | None = None
+    output_weight: float = field(default=1.0, metadata=bounds(0.0, 1e12, low_open=True))
+    du_weight: float = field(default=0.02, metadata=bounds(0.0, 1e12, low_open=True))
+    tip_block_weight: float = field(default=1e-3, metadata=bounds(0.0, 1e12))
+    max_motor_speed_rad_s: float | None = field(
+        default=None, metadata=bounds(0.0, math.inf, "rad/s", low_open=True)
+    )
     travel_bounds: bool = True
     delay_compensation: Literal["learned", "known", "off"] = "learned"
-    initial_delay_ms: float = 300.0
-    max_delay_ms: float = 500.0
-    delay_quantile: float = 0.99
+    initial_delay_ms: float = field(default=300.0, metadata=bounds(0.0, MAX_DELAY_MS, "ms"))
+    max_delay_ms: float = field(default=500.0, metadata=bounds(0.0, MAX_DELAY_MS, "ms"))
+    delay_quantile: float = field(default=0.99, metadata=bounds(0.5, 1.0))
     offset_free: bool = True
-    disturbance_gain: float = 0.5
+    disturbance_gain: float = field(default=0.5, metadata=bounds(0.0, 1.0, low_open=True))
     backend: str = "daqp"
-    eps_abs: float = 1e-9
-    max_iter: int = 4000
+    eps_abs: float = field(default=1e-9, metadata=bounds(0.0, 1.0, low_open=True))
+    max_iter: int = field(default=4000, metadata=bounds(1, 10_000_000, integer=True))
     fast_path: bool = True
     naive: bool = False
     naive_solver: str = "osqp"
 
     def __post_init__(self) -> None:
-        if self.np_steps < 1 or self.nc_steps < 1 or self.nc_steps > self.np_steps:
+        check_fields(self, "mpc")
+        if self.nc_steps > self.np_steps:
             raise MPCConfigError(
                 f"need 1 <= nc_steps <= np_steps, got nc_steps={self.nc_steps}, "
                 f"np_steps={self.np_steps}"
             )
-        if self.np_steps > MAX_HORIZON_STEPS:
-            raise MPCConfigError(
-                f"np_steps = {self.np_steps} is beyond the limit of {MAX_HORIZON_STEPS}"
-            )
-        for name in ("output_weight", "du_weight"):
-            value = getattr(self, name)
-            if not (value > 0 and math.isfinite(value)):
-                raise MPCConfigError(f"{name} must be finite and > 0, got {value}")
-        if not self.tip_block_weight >= 0:
-            raise MPCConfigError(f"tip_block_weight must be >= 0, got {self.tip_block_weight}")
-        if not 0 <= self.initial_delay_ms <= self.max_delay_ms <= MAX_DELAY_MS:
+        if self.initial_delay_ms > self.max_delay_ms:
             raise MPCConfigError(
                 f"need 0 <= initial_delay_ms <= max_delay_ms <= {MAX_DELAY_MS:g} ms, got "
                 f"initial_delay_ms={self.initial_delay_ms}, max_delay_ms={self.max_delay_ms}"
             )
-        if not 0.5 <= self.delay_quantile <= 1.0:
-            raise MPCConfigError(f"delay_quantile must be in 0.5..1, got {self.delay_quantile}")
-        if self.max_motor_speed_rad_s is not None and not self.max_motor_speed_rad_s > 0:
-            raise MPCConfigError(
-                f"max_motor_speed_rad_s must be > 0 (inf for no limit), "
-                f"got {self.max_motor_speed_rad_s}"
-            )
-        if not 0 < self.disturbance_gain <= 1:
-            raise MPCConfigError(f"disturbance_gain must be in (0, 1], got {self.disturbance_gain}")
-        if not (self.eps_abs > 0 and math.isfinite(self.eps_abs)):
-            raise MPCConfigError(f"eps_abs must be finite and > 0, got {self.eps_abs}")
-        if self.max_iter < 1:
-            raise MPCConfigError(f"max_iter must be >= 1, got {self.max_iter}")
 
 
 def resolved_delay_s(context: ControlContext, settings: MPCSettings) -> float:
