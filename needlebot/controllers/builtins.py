@@ -18,6 +18,18 @@ PID_SEARCH_SPACE: dict[str, SearchParam] = {
 }
 
 
+#: The names :func:`register_builtins` registers (``registry.available()`` adds the plug-ins).
+BUILTIN_NAMES = (
+    "mpc",
+    "mpc-delay-aware",
+    "mpc-paper",
+    "pid",
+    "pid-tuned",
+    "pid-paper",
+    "open-loop",
+)
+
+
 def _preset(make: Callable[..., Controller], name: str, preset: dict[str, object]) -> Any:
     """A factory building ``make(context, name=name, **preset, **settings)``."""
 

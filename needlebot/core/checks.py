@@ -50,6 +50,12 @@ class Bound:
         below = value < self.high if self.high_open else value <= self.high
         return above and below
 
+    @property
+    def closed(self) -> bool:
+        """Both ends finite and included: the range reads ``low..high``."""
+        finite = math.isfinite(self.low) and math.isfinite(self.high)
+        return finite and not (self.low_open or self.high_open)
+
     def describe(self) -> str:
         """The range as text, e.g. ``0..1000 ms``, ``> 0 and <= 1``, ``>= 0 s``."""
         unit = f" {self.unit}" if self.unit else ""
@@ -92,38 +98,46 @@ class BoundError(UserError):
         bound: its range.
     """
 
-    def __init__(self, where: str, key: str, value: Any, bound: Bound | None) -> None:
+    def __init__(
+        self, where: str, key: str, value: Any, bound: Bound | None, index: str = ""
+    ) -> None:
         self.key = key
         self.value = value
         self.bound = bound
+        self.index = index
         super().__init__(self.message_at(f"{where}.{key}" if where else key))
 
     def message_at(self, path: str) -> str:
-        """The message naming the setting by ``path`` (e.g. the dotted key in a file)."""
+        """The message naming the setting by ``path`` (e.g. the dotted key in a file); an item
+        of an array setting is named with its index (``delays_ms[1]``)."""
+        path += self.index
         if self.bound is None:
             return f"{path} must be a finite number, got {self.value!r}"
+        need = self.bound.describe()
         if _is_number(self.value) and not math.isfinite(self.value):
-            return f"{path} = {self.value!r} is not finite; need {self.bound.describe()}"
+            return f"{path} = {self.value!r} is not finite; need {need}"
         if self.bound.integer and _is_number(self.value) and self.value != int(self.value):
-            return f"{path} = {self.value!r} must be a whole number in {self.bound.describe()}"
-        return f"{path} = {self.value!r} is outside {self.bound.describe()}"
+            return f"{path} = {self.value!r} must be a whole number in {need}"
+        if self.bound.closed:
+            return f"{path} = {self.value!r} is outside {need}"
+        return f"{path} = {self.value!r} must be {need}"
 
 
 def _is_number(value: Any) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
-def _check_value(where: str, key: str, value: Any, bound: Bound) -> None:
+def _check_value(where: str, key: str, value: Any, bound: Bound, index: str = "") -> None:
     if value is None:
         return
     if isinstance(value, (tuple, list)):
-        for item in value:
-            _check_value(where, key, item, bound)
+        for i, item in enumerate(value):
+            _check_value(where, key, item, bound, f"{index}[{i}]")
         return
     if not _is_number(value):
-        raise BoundError(where, key, value, None)
+        raise BoundError(where, key, value, None, index)
     if not bound.accepts(float(value)) or (bound.integer and value != int(value)):
-        raise BoundError(where, key, value, bound)
+        raise BoundError(where, key, value, bound, index)
 
 
 def check_fields(obj: Any, where: str | None = None) -> None:

@@ -10,6 +10,7 @@ refuses ``command_delay_ms`` and ``seed``.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -68,8 +69,8 @@ class ExperimentConfig:
     name: str
     controllers: tuple[ControllerSpec, ...]
     description: str = ""
-    seed: int = field(default=0, metadata=bounds(0, 2**63 - 1, integer=True))
-    seeds: tuple[int, ...] = field(default=(), metadata=bounds(0, 2**63 - 1, integer=True))
+    seed: int = field(default=0, metadata=bounds(0, math.inf, integer=True))
+    seeds: tuple[int, ...] = field(default=(), metadata=bounds(0, math.inf, integer=True))
     delays_ms: tuple[float, ...] = field(default=(0.0,), metadata=bounds(0.0, MAX_DELAY_MS, "ms"))
     scenarios: tuple[ScenarioSpec, ...] = ()
     mismatch: MismatchSpec = field(default_factory=MismatchSpec)

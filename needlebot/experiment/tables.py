@@ -37,7 +37,7 @@ class TuneSpec:
     delays_ms: tuple[float, ...] = field(default=(0.0,), metadata=bounds(0.0, MAX_DELAY_MS, "ms"))
     metric: str = "ya_error_std_cm"
     aggregate: Literal["mean", "median", "p95", "max"] = "mean"
-    seed: int = field(default=0, metadata=bounds(0, 2**63 - 1, integer=True))
+    seed: int = field(default=0, metadata=bounds(0, math.inf, integer=True))
 
     def __post_init__(self) -> None:
         check_fields(self, "tuning")

@@ -3,6 +3,7 @@ each with its range declared next to it."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 from needlebot.core.checks import bounds, check_fields
@@ -70,7 +71,7 @@ class IdentificationParams:
         default=0.3, metadata=bounds(0.0, 1.0, low_open=True, high_open=True)
     )
     simultaneous: bool = True
-    seed: int = field(default=0, metadata=bounds(0, 2**63 - 1, integer=True))
+    seed: int = field(default=0, metadata=bounds(0, math.inf, integer=True))
     prbs_register_bits: int = field(
         default=10, metadata=bounds(min(LFSR_TAPS), max(LFSR_TAPS), "bits", integer=True)
     )

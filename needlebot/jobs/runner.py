@@ -278,35 +278,17 @@ def run_jobs(
             files stay.
     """
     jobs = list(jobs)
-    for job in jobs:
-        if not isinstance(job, Job):
-            raise ValueError(f"jobs must be Job instances, got {type(job).__name__}")
-    seen: set[str] = set()
-    duplicates = sorted({j.key for j in jobs if j.key in seen or seen.add(j.key)})  # type: ignore[func-returns-value]
-    if duplicates:
-        raise ValueError(f"duplicate job keys: {', '.join(duplicates)}")
-    if isinstance(n_jobs, bool) or not isinstance(n_jobs, int) or n_jobs < 0:
-        raise ValueError(f"n_jobs must be an integer >= 0 (0 = all CPUs), got {n_jobs!r}")
-    if n_jobs == 0:
-        n_jobs = os.cpu_count() or 1
-
+    n_jobs = _check_jobs(jobs, n_jobs)
     runs_dir = Path(out_dir) / RUNS_DIR
     runs_dir.mkdir(parents=True, exist_ok=True)
     atomic.remove_stale_temps(runs_dir)
-    hashes = {}
-    for job in jobs:
-        try:
-            hashes[job.key] = stable_hash(job.plain_key_data())
-        except TypeError as exc:
-            raise ValueError(f"job {job.key!r}: key data must be plain config data: {exc}") from exc
-
+    hashes = _key_hashes(jobs)
     todo = [
         j for j in jobs if not (resume and load_result(runs_dir, j.key, hashes[j.key], warn=True))
     ]
     n_resumed = len(jobs) - len(todo)
     failures: dict[str, str] = {}
     start = time.perf_counter()
-
     from tqdm import tqdm
 
     bar = tqdm(
@@ -329,17 +311,7 @@ def run_jobs(
             _run_pool(todo, worker, runs_dir, hashes, min(n_jobs, len(todo)), failures, bar)
     finally:
         bar.close()
-
-    results: list[dict | None] = []
-    for job in jobs:
-        if job.key in failures:
-            results.append(None)
-            continue
-        loaded = load_result(runs_dir, job.key, hashes[job.key], warn=True)
-        if loaded is None:  # written moments ago: only an outside deletion gets here
-            failures[job.key] = "result file missing after the job completed"
-        results.append(loaded)
-
+    results = _read_results(jobs, runs_dir, hashes, failures)
     elapsed = time.perf_counter() - start
     n_failed = len(failures)
     label = f"{desc}: " if desc else ""
@@ -352,6 +324,49 @@ def run_jobs(
         ordered = {j.key: failures[j.key] for j in jobs if j.key in failures}
         raise JobsFailed(ordered, results, runs_dir)
     return results  # type: ignore[return-value]
+
+
+def _check_jobs(jobs: list[Job], n_jobs: int) -> int:
+    """Refuse non-Jobs, shared keys and a bad ``n_jobs``; the workers to use (0: every CPU)."""
+    for job in jobs:
+        if not isinstance(job, Job):
+            raise ValueError(f"jobs must be Job instances, got {type(job).__name__}")
+    seen: set[str] = set()
+    duplicates = sorted({j.key for j in jobs if j.key in seen or seen.add(j.key)})  # type: ignore[func-returns-value]
+    if duplicates:
+        raise ValueError(f"duplicate job keys: {', '.join(duplicates)}")
+    if isinstance(n_jobs, bool) or not isinstance(n_jobs, int) or n_jobs < 0:
+        raise ValueError(f"n_jobs must be an integer >= 0 (0 = all CPUs), got {n_jobs!r}")
+    if n_jobs == 0:
+        n_jobs = os.cpu_count() or 1
+    return n_jobs
+
+
+def _key_hashes(jobs: list[Job]) -> dict[str, str]:
+    """Job key -> hash of its key data (what a stored result must match to be resumed)."""
+    hashes: dict[str, str] = {}
+    for job in jobs:
+        try:
+            hashes[job.key] = stable_hash(job.plain_key_data())
+        except TypeError as exc:
+            raise ValueError(f"job {job.key!r}: key data must be plain config data: {exc}") from exc
+    return hashes
+
+
+def _read_results(
+    jobs: list[Job], runs_dir: Path, hashes: dict[str, str], failures: dict[str, str]
+) -> list[dict | None]:
+    """Every job's stored result in job order (None: failed; a missing file joins ``failures``)."""
+    results: list[dict | None] = []
+    for job in jobs:
+        if job.key in failures:
+            results.append(None)
+            continue
+        loaded = load_result(runs_dir, job.key, hashes[job.key], warn=True)
+        if loaded is None:  # written moments ago: only an outside deletion gets here
+            failures[job.key] = "result file missing after the job completed"
+        results.append(loaded)
+    return results
 
 
 def _run_pool(

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 from needlebot.core.checks import bounds, check_fields
@@ -68,7 +69,7 @@ class LoopParams:
     measurement_jitter_ms: float = field(default=0, metadata=bounds(0.0, MAX_DELAY_MS, "ms"))
     imaging: ImagingParams = field(default_factory=ImagingParams)
     lead_in_s: float = field(default=0.0, metadata=bounds(0.0, MAX_DURATION_S, "s"))
-    seed: int = field(default=0, metadata=bounds(0, 2**63 - 1, integer=True))
+    seed: int = field(default=0, metadata=bounds(0, math.inf, integer=True))
     link: LinkParams | None = None
     playout: PlayoutParams = field(default_factory=lambda: PlayoutParams(mode="playout"))
     live_reference: bool = False

@@ -28,6 +28,7 @@ from needlebot.controllers import (
     register,
     unregister,
 )
+from needlebot.controllers.builtins import BUILTIN_NAMES
 from needlebot.controllers.mpc import MPCSettings
 
 
@@ -48,7 +49,9 @@ def test_builtins_declare_their_capabilities():
         assert info(name).needs_model and info(name).settings_type is MPCSettings
     for name in ("pid", "pid-tuned", "pid-paper", "open-loop"):
         assert not info(name).needs_model
-    rows = {name: info(name).paper_row for name in available()}
+    # the built-ins only: an installed plug-in (an entry point) is in available() too
+    assert set(BUILTIN_NAMES) <= set(available())
+    rows = {name: info(name).paper_row for name in BUILTIN_NAMES}
     assert rows == {
         "mpc": None,
         "mpc-delay-aware": None,

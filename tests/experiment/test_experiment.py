@@ -264,14 +264,23 @@ def tiny_with(tmp_path, old: str, new: str):
 @pytest.mark.parametrize(
     "old,new,words",
     [
-        ("seed = 3", "seed = -1", ["seed = -1", "non-negative"]),
+        ("seed = 3", "seed = -1", ["seed = -1 must be >= 0"]),
         ("delays_ms = [0, 50]", "delays_ms = []", ["delays_ms = []"]),
         ("lead_in_s = 0.1", "lead_in_s = 0.1\ncommand_delay_ms = 250", ["command_delay_ms"]),
         ("lead_in_s = 0.1", "lead_in_s = 0.1\nseed = 4", ["'loop.seed' is not an experiment"]),
         ('name = "tiny"', 'name = "../../x"', ["plain name"]),
         ('name = "tiny"', 'name = "/tmp/x"', ["plain name"]),
         ("duration_s = 1.0", "duration_s = nan", ["duration_s"]),
-        ("duration_s = 1.0", "duration_s = 1e12", ["duration_s", "limit"]),
+        (
+            "duration_s = 1.0",
+            "duration_s = 1e12",
+            ["loop.duration_s = 1000000000000.0 must be > 0 and <= 3600 s"],
+        ),
+        (
+            "delays_ms = [0, 50]",
+            "delays_ms = [0, 5000]",
+            ["delays_ms[1] = 5000.0 is outside 0..1000 ms"],
+        ),
         ("enabled = false", "enabled = false\nwidth = 641", ["video.width", "even"]),
     ],
 )
@@ -286,7 +295,6 @@ def test_bad_keys_are_refused_at_load_naming_the_key(tmp_path, old, new, words):
 @pytest.mark.parametrize(
     "old,new,words",
     [
-        ("delays_ms = [0, 50]", "delays_ms = [0, 5000]", ["5000", "1000 ms limit"]),
         ("delays_ms = [0, 50]", "delays_ms = [0, 0.5]", ["0.5", "whole number of physics"]),
         ("[loop]", "[loop]\nts_s = 0.0105", ["loop.ts_s", "whole number"]),
         ("delays_ms = [0]", "delays_ms = [2.5]", ["2.5", "whole number"]),

@@ -110,10 +110,10 @@ def test_bad_tuning_tables_are_refused(tmp_path):
     )
     fixed = text.replace('name = "pid"\n', 'name = "pid"\nsettings = { kp = 0.1 }\n')
     assert "settings.kp is tuned" in _refused(tmp_path, fixed)
-    assert "tuning.trials = 0 must be in 1..10000" in _refused(
+    assert "controllers[0].tuning.trials = 0 is outside 1..10000" in _refused(
         tmp_path, EXPERIMENT.format(trials=0)
     )
-    assert "tuning.delays_ms = [-5.0]" in _refused(
+    assert "controllers[0].tuning.delays_ms[0] = -5.0 is outside 0..1000 ms" in _refused(
         tmp_path, text.replace("delays_ms = [0, 50], seed", "delays_ms = [-5], seed")
     )
 

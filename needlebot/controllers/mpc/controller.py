@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import logging
 import time
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import scipy.linalg as sla
@@ -15,14 +15,18 @@ from needlebot.controllers.base import ControlContext, Measurement
 from needlebot.controllers.mpc.fastpath import FastPath
 from needlebot.controllers.mpc.naive import naive_moves
 from needlebot.controllers.mpc.prediction import build_axis, error_matrix
+from needlebot.controllers.mpc.qpgroup import QPGroup, build_block_groups, build_tip_group
 from needlebot.controllers.mpc.settings import (
     MPCConfigError,
     MPCSettings,
     motor_speed_bound_rad_s,
     resolved_delay_s,
 )
-from needlebot.controllers.qp import QPProblem, QPSettings, QPSolveError, QPSolver, make_solver
+from needlebot.controllers.qp import QPSettings
 from needlebot.core.errors import RunError
+
+if TYPE_CHECKING:  # pragma: no cover
+    from needlebot.identification.arx import PlantModel
 
 log = logging.getLogger(__name__)
 
@@ -40,23 +44,17 @@ class MPC:
     Build with :func:`make_mpc` or directly: ``MPC(context, MPCSettings(...), name="mpc")``.
     """
 
+    #: the unconstrained gain, dU = K z (block tracking; set by ``build_block_groups``)
+    _K: np.ndarray
+    #: Theta_a^T Theta_b blocks of the tip-mode Hessian (set by ``build_tip_group``)
+    _T: np.ndarray
+
     def __init__(
         self, context: ControlContext, settings: MPCSettings | None = None, name: str = "mpc"
     ):
         self.name = name
         self.settings = s = settings or MPCSettings()
-        if context.model is None:
-            raise MPCConfigError(
-                "the MPC needs an identified plant model (ControlContext.model); "
-                "run identification first"
-            )
-        model = context.model
-        if abs(model.ts_s - context.ts_s) > 1e-12:
-            raise MPCConfigError(
-                f"model Ts = {model.ts_s} s differs from the control period {context.ts_s} s"
-            )
-        if not context.m_per_rad > 0:
-            raise MPCConfigError(f"m_per_rad must be > 0, got {context.m_per_rad}")
+        model = _check_context(context)
         self.context = context
         self.rho = float(context.m_per_rad)
         nc, npred = s.nc_steps, s.np_steps
@@ -99,11 +97,32 @@ class MPC:
         self._r_diag = s.du_weight * np.eye(nc)  # (rho du)^2 / rho^2 = du^2 in rad units
         self._L = np.tril(np.ones((nc, nc)))
 
-        # Bounds.
-        self._du_max = motor_speed_bound_rad_s(context, s) * context.ts_s
-        if s.travel_bounds:
-            self._u_min = np.asarray(context.u_min_rad, dtype=float).copy()
-            self._u_max = np.asarray(context.u_max_rad, dtype=float).copy()
+        self._set_bounds()
+        self._qp_settings = QPSettings(eps_abs=s.eps_abs, eps_rel=s.eps_abs, max_iter=s.max_iter)
+        self._groups: list[QPGroup] = []
+        self._jw: np.ndarray | None = None
+        if s.naive:
+            pass
+        elif s.track == "blocks":
+            build_block_groups(self)
+        else:
+            build_tip_group(self)
+        self._set_buffers()
+        self._fast = FastPath.build(self)  # the unconstrained step as one product per axis
+        self._fallbacks = 0
+        self._qp_calls = 0
+        self._times: list[float] = []
+        self._last_time = 0.0
+        self._active_steps = 0
+        self._initialised = False
+
+    # ------------------------------------------------------------------ set-up
+    def _set_bounds(self) -> None:
+        """The Δu bound (rad per period) and the travel (rad), or none."""
+        self._du_max = motor_speed_bound_rad_s(self.context, self.settings) * self.context.ts_s
+        if self.settings.travel_bounds:
+            self._u_min = np.asarray(self.context.u_min_rad, dtype=float).copy()
+            self._u_max = np.asarray(self.context.u_max_rad, dtype=float).copy()
         else:
             self._u_min = np.full(4, -np.inf)
             self._u_max = np.full(4, np.inf)
@@ -113,18 +132,12 @@ class MPC:
             or np.any(self._u_min > self._u_max)
         ):
             raise MPCConfigError("u_min_rad/u_max_rad must be (4,) with u_min <= u_max")
-        self._qp_settings = QPSettings(eps_abs=s.eps_abs, eps_rel=s.eps_abs, max_iter=s.max_iter)
-        self._groups: list[_Group] = []
-        self._jw: np.ndarray | None = None
-        if s.naive:
-            pass
-        elif s.track == "blocks":
-            self._build_block_groups()
-        else:
-            self._build_tip_group()
+
+    def _set_buffers(self) -> None:
         # One buffer z = [s (ns), u_prev (4), d (4), r_g (4 Np)]: the gain K multiplies it as a
         # whole; xi = [s, u_prev] is its head. The views are written in place, never rebound.
         # z is the head of w = [z, y (4), 1], the fast path's input, so that it is never copied.
+        ns, npred = self._ns, self.settings.np_steps
         nz = ns + 8 + 4 * npred
         self._w = np.zeros(nz + 5)
         self._w[-1] = 1.0
@@ -135,40 +148,6 @@ class MPC:
         self._d = self._z[ns + 4 : ns + 8]
         self._r_g = self._z[ns + 8 :]
         self._travel_room = (self._u_min - self._u_prev, self._u_max - self._u_prev)
-        self._fast = FastPath.build(self)  # the unconstrained step as one product per axis
-        self._fallbacks = 0
-        self._qp_calls = 0
-        self._times: list[float] = []
-        self._last_time = 0.0
-        self._active_steps = 0
-        self._initialised = False
-
-    # ------------------------------------------------------------------ set-up
-    def _build_block_groups(self) -> None:
-        s, nc, npred = self.settings, self.settings.nc_steps, self.settings.np_steps
-        ns = self._ns
-        self._K_xi = np.zeros((4 * nc, ns + 4))
-        self._K_e = np.zeros((4 * nc, 4 * npred))
-        for i in range(4):
-            th = self._theta[i]
-            H = s.output_weight * th.T @ th + self._r_diag
-            M_e = s.output_weight * th.T  # g = M_e (Psi xi + d - r)
-            cho = sla.cho_factor(H)
-            K = -sla.cho_solve(cho, M_e)  # (Nc, Np)
-            rows = slice(i * nc, (i + 1) * nc)
-            cols = slice(i * npred, (i + 1) * npred)
-            self._K_e[rows, cols] = K
-            self._K_xi[rows] = K @ self._psi_all[cols]
-            self._groups.append(_Group(self, axes=(i,), H=H))
-        # dU = K [xi; d; r_g]: one matrix-vector product per step.
-        self._K = np.hstack([self._K_xi, self._K_e @ self._D, self._K_e @ self._E])
-
-    def _build_tip_group(self) -> None:
-        nc = self.settings.nc_steps
-        # T[a, b] = Theta_a^T Theta_b (Nc, Nc): the Hessian's blocks before the Jacobian weights.
-        self._T = np.einsum("anc,bnd->abcd", self._theta, self._theta)
-        H = np.kron(np.eye(4), np.eye(nc))  # replaced at the first step
-        self._groups.append(_Group(self, axes=(0, 1, 2, 3), H=H))
 
     def _tip_weights(self, q_ref: np.ndarray) -> np.ndarray:
         s = self.settings
@@ -397,74 +376,21 @@ class MPC:
             )
 
 
-class _Group:
-    """One QP: the axes it covers, its Hessian and its back end (built lazily, warm-started)."""
-
-    def __init__(self, mpc: MPC, axes: tuple[int, ...], H: np.ndarray) -> None:
-        self.mpc = mpc
-        self.axes = axes
-        self.idx = np.asarray(axes, dtype=int)  # index array, built once (used every step)
-        nc = mpc.settings.nc_steps
-        k = len(axes)
-        self._u_min = mpc._u_min[self.idx]
-        self._u_max = mpc._u_max[self.idx]
-        self.H = H
-        self.cho = sla.cho_factor(H)
-        self._G = np.kron(np.eye(k), mpc._L)
-        du = mpc._du_max
-        self._lb = np.full(k * nc, -du)
-        self._ub = np.full(k * nc, du)
-        self._lg = np.empty(k * nc)
-        self._ug = np.empty(k * nc)
-        self._solver: QPSolver | None = None
-        self._new_hessian = False
-        self._make_solver(np.zeros(k * nc), np.zeros(k))  # set-up cost outside the steps
-
-    def _make_solver(self, g: np.ndarray, u_prev: np.ndarray) -> None:
-        mpc = self.mpc
-        nc = mpc.settings.nc_steps
-        ax = list(self.axes)
-        self._lg[:] = np.repeat(mpc._u_min[ax] - u_prev, nc)
-        self._ug[:] = np.repeat(mpc._u_max[ax] - u_prev, nc)
-        problem = QPProblem(
-            self.H, g, lb=self._lb, ub=self._ub, G=self._G, lg=self._lg, ug=self._ug
+def _check_context(context: ControlContext) -> PlantModel:
+    """The context's identified model, checked against the control period."""
+    if context.model is None:
+        raise MPCConfigError(
+            "the MPC needs an identified plant model (ControlContext.model); "
+            "run identification first"
         )
-        self._solver = make_solver(mpc.settings.backend, problem, mpc._qp_settings)
-        self._new_hessian = False
-
-    def reset(self) -> None:
-        """Nothing to clear: the solver's warm start from a previous run is harmless."""
-
-    def set_hessian(self, H: np.ndarray) -> None:
-        self.H = H
-        self.cho = sla.cho_factor(H)
-        self._new_hessian = True
-
-    def solve(self, g: np.ndarray, u_prev: np.ndarray) -> np.ndarray | None:
-        """Solve for ΔU (k Nc,) given the linear term and the previous commands; None on failure."""
-        mpc = self.mpc
-        nc = mpc.settings.nc_steps
-        k = len(self.axes)
-        self._lg.reshape(k, nc)[:] = (self._u_min - u_prev)[:, None]
-        self._ug.reshape(k, nc)[:] = (self._u_max - u_prev)[:, None]
-        mpc._qp_calls += 1
-        try:
-            if self._solver is None:
-                self._make_solver(g, u_prev)
-            assert self._solver is not None
-            P = None
-            if self._new_hessian:
-                P, self._new_hessian = self.H, False
-            sol = self._solver.solve(g, self._lb, self._ub, self._lg, self._ug, P=P)
-            x = None if sol.x is None else np.asarray(sol.x, dtype=float).reshape(-1)
-            if x is None or x.shape != (k * nc,) or not np.isfinite(x).all():
-                got = "no vector" if x is None else f"{x.shape[0]} values"
-                raise QPSolveError(f"back end returned {got}, need {k * nc} finite values")
-            return x
-        except Exception as exc:  # noqa: BLE001 - any back-end failure must not crash the run
-            mpc._fallback(exc)
-            self._solver = None  # rebuild next time (the workspace may be corrupt)
-            return None
+    model = context.model
+    if abs(model.ts_s - context.ts_s) > 1e-12:
+        raise MPCConfigError(
+            f"model Ts = {model.ts_s} s differs from the control period {context.ts_s} s"
+        )
+    if not context.m_per_rad > 0:
+        raise MPCConfigError(f"m_per_rad must be > 0, got {context.m_per_rad}")
+    return model
 
 
 def _vec4(x: Any, what: str) -> np.ndarray:

@@ -34,39 +34,7 @@ class FastPath:
         y0, one = nz, nz + 4
         u_col = ns + np.arange(4)
         d_col = ns + 4 + np.arange(4)
-        # P: w -> [z after the disturbance update (or output write), y, 1]
-        P = np.eye(ncol)
-        for i in range(4):
-            ys = int(mpc._y_slot[i])
-            if st.offset_free:
-                g = st.disturbance_gain
-                row = np.zeros(ncol)
-                row[d_col[i]], row[y0 + i], row[ys] = 1.0 - g, g, -g
-                P[d_col[i]] = row
-            else:
-                P[ys] = 0.0
-                P[ys, y0 + i] = 1.0
-        Kp = np.hstack([mpc._K, np.zeros((mpc._K.shape[0], 5))]) @ P  # dU (4 Nc) from w
-        sel_u = np.eye(ncol)[u_col]
-        u_new = sel_u + Kp[np.arange(4) * nc]
-        A_ext = np.hstack([mpc._A_all, np.zeros((ns, ncol - ns))])
-        s_new = A_ext @ P + mpc._B_all @ u_new
-        d_new = P[d_col]
-        du_max = mpc._du_max
-        lo, hi = mpc._u_min, mpc._u_max
-        chk_du = Kp / du_max if np.isfinite(du_max) else np.zeros_like(Kp)
-        plan = np.repeat(sel_u, nc, axis=0) + np.vstack(
-            [np.cumsum(Kp[i * nc : (i + 1) * nc], axis=0) for i in range(4)]
-        )
-        chk_u = np.zeros_like(plan)
-        for i in range(4):
-            if np.isfinite(lo[i]) and np.isfinite(hi[i]) and hi[i] > lo[i]:
-                c, h = 0.5 * (lo[i] + hi[i]), 0.5 * (hi[i] - lo[i])
-                axis_rows = slice(i * nc, (i + 1) * nc)
-                chk_u[axis_rows] = plan[axis_rows] / h
-                chk_u[axis_rows, one] -= c / h
-            elif np.isfinite(lo[i]) or np.isfinite(hi[i]):
-                raise _NotBlockwise  # a one-sided travel bound: the controller's own test
+        chk_du, chk_u, s_new, u_new, d_new = _affine_rows(mpc)
         # per axis: its columns of w and its rows of each part (padded to equal sizes)
         sizes = np.diff(mpc._s_off)
         n_s = int(sizes.max())
@@ -164,6 +132,52 @@ class FastPath:
             return False
         self._z[self._dst] = self._out_flat.take(self._src)
         return True
+
+
+def _affine_rows(mpc: Any) -> tuple[np.ndarray, ...]:
+    """The step's rows as affine maps of ``w = [z, y, 1]``: the Δu bound rows and the travel
+    rows (scaled to [-1, 1]), the new state, first command and disturbance."""
+    st = mpc.settings
+    nc, ns = st.nc_steps, mpc._ns
+    nz = len(mpc._z)
+    ncol = nz + 5  # w = [z, y (4), 1]
+    y0, one = nz, nz + 4
+    u_col = ns + np.arange(4)
+    d_col = ns + 4 + np.arange(4)
+    # P: w -> [z after the disturbance update (or output write), y, 1]
+    P = np.eye(ncol)
+    for i in range(4):
+        ys = int(mpc._y_slot[i])
+        if st.offset_free:
+            g = st.disturbance_gain
+            row = np.zeros(ncol)
+            row[d_col[i]], row[y0 + i], row[ys] = 1.0 - g, g, -g
+            P[d_col[i]] = row
+        else:
+            P[ys] = 0.0
+            P[ys, y0 + i] = 1.0
+    Kp = np.hstack([mpc._K, np.zeros((mpc._K.shape[0], 5))]) @ P  # dU (4 Nc) from w
+    sel_u = np.eye(ncol)[u_col]
+    u_new = sel_u + Kp[np.arange(4) * nc]
+    A_ext = np.hstack([mpc._A_all, np.zeros((ns, ncol - ns))])
+    s_new = A_ext @ P + mpc._B_all @ u_new
+    d_new = P[d_col]
+    du_max = mpc._du_max
+    lo, hi = mpc._u_min, mpc._u_max
+    chk_du = Kp / du_max if np.isfinite(du_max) else np.zeros_like(Kp)
+    plan = np.repeat(sel_u, nc, axis=0) + np.vstack(
+        [np.cumsum(Kp[i * nc : (i + 1) * nc], axis=0) for i in range(4)]
+    )
+    chk_u = np.zeros_like(plan)
+    for i in range(4):
+        if np.isfinite(lo[i]) and np.isfinite(hi[i]) and hi[i] > lo[i]:
+            c, h = 0.5 * (lo[i] + hi[i]), 0.5 * (hi[i] - lo[i])
+            axis_rows = slice(i * nc, (i + 1) * nc)
+            chk_u[axis_rows] = plan[axis_rows] / h
+            chk_u[axis_rows, one] -= c / h
+        elif np.isfinite(lo[i]) or np.isfinite(hi[i]):
+            raise _NotBlockwise  # a one-sided travel bound: the controller's own test
+    return chk_du, chk_u, s_new, u_new, d_new
 
 
 class _NotBlockwise(Exception):

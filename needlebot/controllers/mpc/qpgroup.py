@@ -1,0 +1,111 @@
+"""The MPC's QPs: one group per axis (block tracking, decoupled) or one coupled group of the four
+axes (tip tracking), each with its Hessian and a warm-started back end built lazily."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import scipy.linalg as sla
+
+from needlebot.controllers.qp import QPProblem, QPSolveError, QPSolver, make_solver
+
+
+def build_block_groups(mpc: Any) -> None:
+    """One QP group per axis (decoupled), and the unconstrained gain ``mpc._K``."""
+    s, nc, npred = mpc.settings, mpc.settings.nc_steps, mpc.settings.np_steps
+    ns = mpc._ns
+    mpc._K_xi = np.zeros((4 * nc, ns + 4))
+    mpc._K_e = np.zeros((4 * nc, 4 * npred))
+    for i in range(4):
+        th = mpc._theta[i]
+        H = s.output_weight * th.T @ th + mpc._r_diag
+        M_e = s.output_weight * th.T  # g = M_e (Psi xi + d - r)
+        cho = sla.cho_factor(H)
+        K = -sla.cho_solve(cho, M_e)  # (Nc, Np)
+        rows = slice(i * nc, (i + 1) * nc)
+        cols = slice(i * npred, (i + 1) * npred)
+        mpc._K_e[rows, cols] = K
+        mpc._K_xi[rows] = K @ mpc._psi_all[cols]
+        mpc._groups.append(QPGroup(mpc, axes=(i,), H=H))
+    # dU = K [xi; d; r_g]: one matrix-vector product per step.
+    mpc._K = np.hstack([mpc._K_xi, mpc._K_e @ mpc._D, mpc._K_e @ mpc._E])
+
+
+def build_tip_group(mpc: Any) -> None:
+    """One coupled QP group of the four axes (tip tracking); its Hessian is set each step."""
+    nc = mpc.settings.nc_steps
+    # T[a, b] = Theta_a^T Theta_b (Nc, Nc): the Hessian's blocks before the Jacobian weights.
+    mpc._T = np.einsum("anc,bnd->abcd", mpc._theta, mpc._theta)
+    H = np.kron(np.eye(4), np.eye(nc))  # replaced at the first step
+    mpc._groups.append(QPGroup(mpc, axes=(0, 1, 2, 3), H=H))
+
+
+class QPGroup:
+    """One QP: the axes it covers, its Hessian and its back end (built lazily, warm-started)."""
+
+    def __init__(self, mpc: Any, axes: tuple[int, ...], H: np.ndarray) -> None:
+        self.mpc = mpc
+        self.axes = axes
+        self.idx = np.asarray(axes, dtype=int)  # index array, built once (used every step)
+        nc = mpc.settings.nc_steps
+        k = len(axes)
+        self._u_min = mpc._u_min[self.idx]
+        self._u_max = mpc._u_max[self.idx]
+        self.H = H
+        self.cho = sla.cho_factor(H)
+        self._G = np.kron(np.eye(k), mpc._L)
+        du = mpc._du_max
+        self._lb = np.full(k * nc, -du)
+        self._ub = np.full(k * nc, du)
+        self._lg = np.empty(k * nc)
+        self._ug = np.empty(k * nc)
+        self._solver: QPSolver | None = None
+        self._new_hessian = False
+        self._make_solver(np.zeros(k * nc), np.zeros(k))  # set-up cost outside the steps
+
+    def _make_solver(self, g: np.ndarray, u_prev: np.ndarray) -> None:
+        mpc = self.mpc
+        nc = mpc.settings.nc_steps
+        ax = list(self.axes)
+        self._lg[:] = np.repeat(mpc._u_min[ax] - u_prev, nc)
+        self._ug[:] = np.repeat(mpc._u_max[ax] - u_prev, nc)
+        problem = QPProblem(
+            self.H, g, lb=self._lb, ub=self._ub, G=self._G, lg=self._lg, ug=self._ug
+        )
+        self._solver = make_solver(mpc.settings.backend, problem, mpc._qp_settings)
+        self._new_hessian = False
+
+    def reset(self) -> None:
+        """Nothing to clear: the solver's warm start from a previous run is harmless."""
+
+    def set_hessian(self, H: np.ndarray) -> None:
+        self.H = H
+        self.cho = sla.cho_factor(H)
+        self._new_hessian = True
+
+    def solve(self, g: np.ndarray, u_prev: np.ndarray) -> np.ndarray | None:
+        """Solve for ΔU (k Nc,) given the linear term and the previous commands; None on failure."""
+        mpc = self.mpc
+        nc = mpc.settings.nc_steps
+        k = len(self.axes)
+        self._lg.reshape(k, nc)[:] = (self._u_min - u_prev)[:, None]
+        self._ug.reshape(k, nc)[:] = (self._u_max - u_prev)[:, None]
+        mpc._qp_calls += 1
+        try:
+            if self._solver is None:
+                self._make_solver(g, u_prev)
+            assert self._solver is not None
+            P = None
+            if self._new_hessian:
+                P, self._new_hessian = self.H, False
+            sol = self._solver.solve(g, self._lb, self._ub, self._lg, self._ug, P=P)
+            x = None if sol.x is None else np.asarray(sol.x, dtype=float).reshape(-1)
+            if x is None or x.shape != (k * nc,) or not np.isfinite(x).all():
+                got = "no vector" if x is None else f"{x.shape[0]} values"
+                raise QPSolveError(f"back end returned {got}, need {k * nc} finite values")
+            return x
+        except Exception as exc:  # noqa: BLE001 - any back-end failure must not crash the run
+            mpc._fallback(exc)
+            self._solver = None  # rebuild next time (the workspace may be corrupt)
+            return None
