@@ -10,11 +10,12 @@ block a:
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike
 
+from needlebot.core.checks import bounds, check_fields
 from needlebot.core.errors import UserError
 
 #: Angular samples used when the preferred inverse solution is out of travel (see ``inverse``).
@@ -35,7 +36,7 @@ class UnreachableError(UserError):
 
 @dataclass(frozen=True)
 class Geometry:
-    """The robot's fixed dimensions (m).
+    """The robot's fixed dimensions (m), each > 0 and <= 1 m.
 
     Attributes:
         d: vertical distance from block b's pivot up to block a's pivot (m).
@@ -44,18 +45,13 @@ class Geometry:
         travel_b: travel of block b along x and along y, +- from centre (m).
     """
 
-    d: float = 0.03
-    h: float = 0.05
-    travel_a: float = 0.02
-    travel_b: float = 0.02
+    d: float = field(default=0.03, metadata=bounds(0.0, 1.0, "m", low_open=True))
+    h: float = field(default=0.05, metadata=bounds(0.0, 1.0, "m", low_open=True))
+    travel_a: float = field(default=0.02, metadata=bounds(0.0, 1.0, "m", low_open=True))
+    travel_b: float = field(default=0.02, metadata=bounds(0.0, 1.0, "m", low_open=True))
 
     def __post_init__(self) -> None:
-        for name in ("d", "h", "travel_a", "travel_b"):
-            value = getattr(self, name)
-            if not np.isfinite(value) or value <= 0:
-                raise ValueError(
-                    f"Geometry.{name} must be a positive finite length in m, got {value!r}"
-                )
+        check_fields(self, "geometry")
 
     # ------------------------------------------------------------------ limits
     @property

@@ -175,8 +175,8 @@ def whole_steps(value_s: float, step_s: float, what: str, allow_zero: bool = Fal
         UserError: naming ``what``, the value and the step, in ms.
     """
     steps = value_s / step_s
-    n = int(round(steps))
-    if not math.isfinite(steps) or abs(steps - n) > 1e-6 or n < 0 or (n == 0 and not allow_zero):
+    n = int(round(steps)) if math.isfinite(steps) else -1
+    if n < 0 or abs(steps - n) > 1e-6 or (n == 0 and not allow_zero):
         need = "a whole number" if allow_zero else "a positive whole number"
         raise UserError(
             f"{what} = {value_s * 1e3:g} ms must be {need} of physics steps "

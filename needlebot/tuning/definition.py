@@ -23,8 +23,10 @@ from pathlib import Path
 from typing import Any, Literal
 
 from needlebot.controllers.registry import SearchParam
+from needlebot.core.checks import bounds, check_fields
 from needlebot.core.config import ConfigError, TomlDocument, build, load_toml
 from needlebot.core.errors import UserError
+from needlebot.core.limits import MAX_TRIALS
 from needlebot.tuning.protocol import Protocol, load_protocol
 
 Aggregate = Literal["mean", "median", "p95", "max"]
@@ -90,18 +92,15 @@ class Search:
 
     sampler: SamplerName = "tpe"
     pruner: PrunerName = "wilcoxon"
-    p_threshold: float = 0.1
-    startup_trials: int = 10
-    seed: int = 0
-    heartbeat_s: int = 10
+    p_threshold: float = field(
+        default=0.1, metadata=bounds(0.0, 1.0, low_open=True, high_open=True)
+    )
+    startup_trials: int = field(default=10, metadata=bounds(0, MAX_TRIALS, integer=True))
+    seed: int = field(default=0, metadata=bounds(0, math.inf, integer=True))
+    heartbeat_s: int = field(default=10, metadata=bounds(1, 3600, "s", integer=True))
 
     def __post_init__(self) -> None:
-        if not 0.0 < self.p_threshold < 1.0:
-            raise ValueError(f"p_threshold must be in (0, 1), got {self.p_threshold}")
-        if self.startup_trials < 0:
-            raise ValueError(f"startup_trials must be >= 0, got {self.startup_trials}")
-        if self.heartbeat_s < 1:
-            raise ValueError(f"heartbeat_s must be >= 1 s, got {self.heartbeat_s}")
+        check_fields(self, "search")
 
 
 @dataclass(frozen=True)
@@ -111,13 +110,12 @@ class _Header:
     name: str
     controller: ControllerChoice
     description: str = ""
-    trials: int = 100
+    trials: int = field(default=100, metadata=bounds(1, MAX_TRIALS, integer=True))
     objective: Objective = field(default_factory=Objective)
     search: Search = field(default_factory=Search)
 
     def __post_init__(self) -> None:
-        if self.trials < 1:
-            raise ValueError(f"trials must be >= 1, got {self.trials}")
+        check_fields(self, "")
 
 
 @dataclass(frozen=True)

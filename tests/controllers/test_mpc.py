@@ -24,7 +24,7 @@ from controllers.surrogate import (
 from needlebot.controllers import Measurement, create
 from needlebot.controllers.base import ControlContext
 from needlebot.controllers.mpc import MPC, MPCConfigError, MPCSettings, effective_arx
-from needlebot.controllers.mpc import controller as mpc_controller
+from needlebot.controllers.mpc import qpgroup as mpc_qpgroup
 from needlebot.controllers.qp import QPSolution, QPSolveError
 from needlebot.core.config import ConfigError
 from needlebot.core.errors import RunError
@@ -166,7 +166,7 @@ def test_solver_failure_falls_back(monkeypatch, caplog):
         def solve(self, *args, **kwargs):
             raise QPSolveError("simulated back-end failure")
 
-    monkeypatch.setattr(mpc_controller, "make_solver", lambda *a, **k: Broken())
+    monkeypatch.setattr(mpc_qpgroup, "make_solver", lambda *a, **k: Broken())
     ctrl = create("mpc-delay-aware", context(), max_motor_speed_rad_s=5.0)
     with caplog.at_level(logging.WARNING, logger="needlebot.controllers.mpc"):
         Y, U = run(ctrl, plant_model(), step_ref, 20)
@@ -185,7 +185,7 @@ def test_wrong_or_non_finite_qp_result_falls_back(monkeypatch, bad):
         def solve(self, *args, **kwargs):
             return QPSolution(x=bad, found=True, status="found")
 
-    monkeypatch.setattr(mpc_controller, "make_solver", lambda *a, **k: Wrong())
+    monkeypatch.setattr(mpc_qpgroup, "make_solver", lambda *a, **k: Wrong())
     ctrl = create("mpc-delay-aware", context(), max_motor_speed_rad_s=5.0)
     _, U = run(ctrl, plant_model(), step_ref, 20)
     assert ctrl.stats()["fallbacks"] > 0
