@@ -200,6 +200,28 @@ def test_a_bad_plugin_is_one_line_exit_2(in_process, capsys, args, words) -> Non
     assert words in err and len(err.splitlines()) == 1, err
 
 
+def test_the_readme_plugin_through_the_command_line(in_process, capsys, tmp_path) -> None:
+    """The README's example as a ``--plugin`` file: its factory's keywords are its settings."""
+    import re
+
+    text = (ROOT / "README.md").read_text()
+    section = text[text.index("### Writing your own controller") :]
+    code = re.findall(r"```python\n(.*?)```", section, re.S)[0]
+    (tmp_path / "my_controller.py").write_text(code)
+    plugin = ["--plugin", str(tmp_path / "my_controller.py")]
+    reach = ["reach", "--controller", "my-p", "--tip-mm", "1,1,-50"]
+    try:
+        rc, err = _main(capsys, [*plugin, *reach, "--set", "kpp=0.8"])
+        assert rc == 2 and err.strip().endswith("unknown key 'kpp' (did you mean 'kp'?)"), err
+        rc, err = _main(capsys, [*plugin, *reach, "--set", "kp=20", "--duration-s", "0.05"])
+        assert rc == 2 and "refused its settings: kp = 20 is outside 0..10" in err, err
+        assert len(err.splitlines()) == 1
+    finally:
+        from needlebot.controllers import registry
+
+        registry.unregister("my-p")
+
+
 @pytest.mark.slow
 def test_a_worker_process_sees_the_plugin(plugin_dir: Path, tmp_path: Path) -> None:
     script = tmp_path / "pool_script.py"
