@@ -75,8 +75,10 @@ def load_plugin(name: str) -> ModuleType:
         ) from exc
     except Exception as exc:  # noqa: BLE001 - a broken plug-in is the user's to fix: one line
         raise UserError(f"plug-in {name!r} failed to import: {type(exc).__name__}: {exc}") from exc
-    if name not in _LOADED:
-        _LOADED.append(name)
+    # a file by its absolute path: a worker process may start in another directory
+    recorded = str(Path(name).expanduser().resolve()) if _is_path(name) else name
+    if recorded not in _LOADED:
+        _LOADED.append(recorded)
     return module
 
 

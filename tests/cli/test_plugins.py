@@ -145,6 +145,8 @@ def in_process(plugin_dir: Path, monkeypatch: pytest.MonkeyPatch):
     registry.unregister("cli-p")
     for name in ("nb_cli_plugin", "nb_other_plugin", "nb_broken_plugin"):
         sys.modules.pop(name, None)
+        sys.modules.pop(f"needlebot_plugin_{name}", None)
+    sys.modules.pop("needlebot_plugin_my_controller", None)
     plugins._LOADED.clear()
 
 
@@ -276,3 +278,15 @@ def test_plugin_names_from_the_environment_and_the_line() -> None:
     )
     assert names == ["x", "y.z"]
     assert rest == ["reach", "--tip-mm", "1,2,3", "--", "--plugin"]
+
+
+def test_loaded_plugins_are_recorded_for_the_workers(in_process, plugin_dir, monkeypatch) -> None:
+    monkeypatch.chdir(plugin_dir)
+    assert plugins.load_plugins(["nb_other_plugin", "./nb_cli_plugin.py", "nb_other_plugin"]) == [
+        "nb_other_plugin",
+        "./nb_cli_plugin.py",
+    ]
+    # a file by its absolute path: a worker process may start elsewhere
+    assert plugins.loaded() == ("nb_other_plugin", str(plugin_dir / "nb_cli_plugin.py"))
+    plugins.load_plugin(str(plugin_dir / "nb_cli_plugin.py"))  # imported once per process
+    assert plugins.loaded() == ("nb_other_plugin", str(plugin_dir / "nb_cli_plugin.py"))
