@@ -136,6 +136,39 @@ def parse_settings(items: list[str]) -> dict[str, object]:
     return settings
 
 
+def _run_numbers(args: argparse.Namespace) -> tuple[int, float, float, float]:
+    """``--seed``, ``--duration-s`` (s), ``--tolerance-mm`` and ``--noise-um``, checked."""
+    seed = int(_number(args.seed, "--seed", integer=True))
+    if seed < 0:
+        raise UserError(f"--seed must be a non-negative integer, got {args.seed}")
+    duration = _number(args.duration_s, "--duration-s")
+    if not 0 < duration <= MAX_REACH_DURATION_S:
+        raise UserError(
+            f"--duration-s must be in (0, {MAX_REACH_DURATION_S:g}] s, got {args.duration_s}"
+        )
+    tol_mm = _number(args.tolerance_mm, "--tolerance-mm")
+    if tol_mm <= 0:
+        raise UserError(f"--tolerance-mm must be > 0, got {args.tolerance_mm}")
+    noise_um = _number(args.noise_um, "--noise-um")
+    if noise_um < 0:
+        raise UserError(f"--noise-um must be >= 0, got {args.noise_um}")
+    return seed, duration, tol_mm, noise_um
+
+
+def _targets(args: argparse.Namespace) -> tuple[tuple[float, float, float], tuple[float, ...]]:
+    """The tip target (mm) and the entry point (mm, or empty) of ``--tip-mm`` or
+    ``--target-mm`` with ``--entry-mm``."""
+    if args.target_mm is not None:
+        if args.entry_mm is None:
+            raise UserError("--target-mm needs --entry-mm (the needle's entry point)")
+        return parse_tip_mm(args.target_mm, "--target-mm"), parse_tip_mm(
+            args.entry_mm, "--entry-mm"
+        )
+    if args.entry_mm is not None:
+        raise UserError("--entry-mm goes with --target-mm, not with --tip-mm")
+    return parse_tip_mm(args.tip_mm), ()
+
+
 def run(args: argparse.Namespace) -> int:
     from needlebot.controllers import registry
     from needlebot.experiment.assemble import run_case
@@ -152,31 +185,10 @@ def run(args: argparse.Namespace) -> int:
     from needlebot.loop import LoopParams
     from needlebot.plant import SensorParams
 
-    if args.target_mm is not None:
-        if args.entry_mm is None:
-            raise UserError("--target-mm needs --entry-mm (the needle's entry point)")
-        tip_mm = parse_tip_mm(args.target_mm, "--target-mm")
-        entry_mm: tuple[float, ...] = parse_tip_mm(args.entry_mm, "--entry-mm")
-    else:
-        if args.entry_mm is not None:
-            raise UserError("--entry-mm goes with --target-mm, not with --tip-mm")
-        tip_mm, entry_mm = parse_tip_mm(args.tip_mm), ()
+    tip_mm, entry_mm = _targets(args)
     link = reach_link(args.link, args.delay_ms, args.jitter_ms, args.loss)
     delay = link.uplink.delay_ms
-    seed = int(_number(args.seed, "--seed", integer=True))
-    if seed < 0:
-        raise UserError(f"--seed must be a non-negative integer, got {args.seed}")
-    duration = _number(args.duration_s, "--duration-s")
-    if not 0 < duration <= MAX_REACH_DURATION_S:
-        raise UserError(
-            f"--duration-s must be in (0, {MAX_REACH_DURATION_S:g}] s, got {args.duration_s}"
-        )
-    tol_mm = _number(args.tolerance_mm, "--tolerance-mm")
-    if tol_mm <= 0:
-        raise UserError(f"--tolerance-mm must be > 0, got {args.tolerance_mm}")
-    noise_um = _number(args.noise_um, "--noise-um")
-    if noise_um < 0:
-        raise UserError(f"--noise-um must be >= 0, got {args.noise_um}")
+    seed, duration, tol_mm, noise_um = _run_numbers(args)
     settings = parse_settings(args.set)
     # unknown names fail here, listing the known ones; then the settings, by the declared type
     registry.check_settings(args.controller, settings, source="--set", prefix="")
