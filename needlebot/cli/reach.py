@@ -249,6 +249,8 @@ def run(args: argparse.Namespace) -> int:
         "delay_ms": delay,
         "link": _link_figures(args.link, link, log.stats),
         "delay_estimate_ms": log.stats.get("delay_model_ms"),
+        # False: no echo reached the controller, which kept the delay it started from
+        "delay_learned": "delay_uplink_estimate_ms" in log.stats,
         "duration_s": duration,
         "seed": seed,
         "stopped_early": summary.error,
@@ -286,11 +288,10 @@ def _print_report(
     )
     print(f"blocks  ({', '.join(f'{v * 1e3:.3f}' for v in out['q_m'])}) mm (x_a, y_a, x_b, y_b)")
     link_out = out["link"]
-    learned = out["delay_estimate_ms"]
     print(
         f"link    {link_out.get('commands_lost', 0):g} of "
         f"{link_out.get('commands_sent', 0):g} command packets lost"
-        + (f"; the controller learned a {learned:g} ms delay" if learned is not None else "")
+        + _delay_words(out["delay_estimate_ms"], out["delay_learned"])
     )
     if out["stopped_early"]:
         print(f"note: the run stopped early: {out['stopped_early']}")
@@ -337,6 +338,15 @@ def _link_figures(name: str | None, link: LinkParams, stats: dict[str, float]) -
         "loss": up.loss,
         **{k[len("link_") :]: v for k, v in stats.items() if k.startswith("link_")},
     }
+
+
+def _delay_words(model_ms: float | None, learned: bool) -> str:
+    """What the report says of the delay the controller predicted through (ms) at the end."""
+    if model_ms is None:
+        return ""
+    if learned:
+        return f"; the controller learned a {model_ms:g} ms delay from the link's echoes"
+    return f"; no echo reached the controller: it kept the {model_ms:g} ms it started from"
 
 
 def _none_if_nan(x: float | None) -> float | None:

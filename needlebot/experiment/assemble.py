@@ -194,6 +194,23 @@ def hold_start(cfg: ExperimentConfig | CaseSetup) -> int:
     return int(round((cfg.loop.duration_s - cfg.reference.hold_s) / cfg.loop.ts_s))
 
 
+def hold_metrics(log: LoopLog, setup: CaseSetup) -> dict[str, float]:
+    """Of a run whose reference holds still for its last ``reference.hold_s``: Table 1's figure
+    over the sines only (``t <= duration - hold``, as Table 1's runs), and
+    ``tip_settling_error_mm``, the largest tip error over the hold's second half (the tip is
+    still settling then: not a static error)."""
+    sines_end_s = setup.loop.duration_s - setup.reference.hold_s
+    sines = log.t_s <= sines_end_s + 1e-9
+    err_cm = (log.reference_m[sines, 1] - log.blocks_m[sines, 1]) * 100.0
+    std = float(np.std(err_cm, ddof=1))
+    settling_from_s = setup.loop.duration_s - setup.reference.hold_s / 2
+    return {
+        "ya_error_std_cm": std,
+        "ya_error_var_cm2": std**2,
+        "tip_settling_error_mm": static_tip_error_mm(log, setup.geometry, settling_from_s),
+    }
+
+
 def build_controller(setup: CaseSetup, plant: Plant) -> Controller:
     """The case's controller, built for its context with its (tuned) settings."""
     ctx = make_context(setup, plant, setup.model, setup.known_delay_ms)
@@ -218,8 +235,7 @@ def run_setup(setup: CaseSetup, observer: Observer | None = None) -> tuple[CaseR
         if tip_target is not None:
             metrics.update(step_metrics(log, tip_target, setup.settle_tolerance_m))
         if setup.reference.hold_s > 0:
-            settled = setup.loop.duration_s - setup.reference.hold_s / 2
-            metrics["tip_static_error_mm"] = static_tip_error_mm(log, setup.geometry, settled)
+            metrics.update(hold_metrics(log, setup))
         metrics.update({f"mismatch_{k}": v for k, v in setup.mismatch.items()})
     timing_names = frozenset(getattr(ctrl, "timing_stats", DEFAULT_TIMING_STATS))
     stats, stat_times = split_stats(log.stats, timing_names)

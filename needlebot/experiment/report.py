@@ -19,7 +19,8 @@ from typing import Any
 import numpy as np
 
 from needlebot.core import atomic
-from needlebot.experiment.paper import find_authors_dir, paper_figures, table1_markdown
+from needlebot.experiment.figures import paper_figures
+from needlebot.experiment.paper import find_authors_dir, table1_markdown
 from needlebot.experiment.result import CaseResult
 from needlebot.experiment.robustness import (
     ROBUSTNESS_FIG,
@@ -116,7 +117,7 @@ def _write(
             files["robustness"] = atomic.write_text(
                 out / ROBUSTNESS_MD, robustness_markdown(cfg, summary)
             )
-            files["robustness_figure"] = distribution_figure(out, results)
+            files["robustness_figure"] = distribution_figure(cfg, out, results)
     else:
         files["step_table"] = atomic.write_text(out / STEP_TABLE, step_table(results))
     atomic.write_json(

@@ -9,9 +9,11 @@ from typing import Any
 import numpy as np
 
 from needlebot.core import atomic
+from needlebot.experiment.paper import lead_in_s
 from needlebot.experiment.result import CaseResult
 from needlebot.experiment.spec import ExperimentConfig
-from needlebot.experiment.summary import TIP_STATIC, YA_STD, groups
+from needlebot.experiment.summary import TIP_SETTLING, YA_STD, groups
+from needlebot.experiment.words import delay_model_text
 
 ROBUSTNESS_MD = "robustness.md"
 ROBUSTNESS_FIG = "robustness_ya_std.png"
@@ -31,38 +33,74 @@ def robustness_markdown(cfg: ExperimentConfig, summary: list[dict[str, Any]]) ->
         if m.parameters
         else "no plant mismatch (every run on the nominal plant)"
     )
+    hold = cfg.reference.hold_s
+    window = (
+        f"over the {cfg.loop.duration_s - hold:g} s of sines only, as Table 1 (the "
+        f"{hold:g} s hold after them left out)"
+        if hold > 0
+        else f"over the whole {cfg.loop.duration_s:g} s run, as Table 1"
+    )
+    leads = sorted({lead_in_s(cfg, r["controller"]) for r in summary})
+    lead_text = (
+        "No lead-in: the reference moves from t = 0."
+        if leads == [0.0]
+        else "Lead-in: " + " / ".join(f"{v:g} s" for v in leads) + " at rest before t = 0, the "
+        "reference held at its first value (per row below); not part of any figure."
+    )
     lines = [
         f"# Robustness over seeds: {cfg.name}",
         "",
         f"Seeds {', '.join(map(str, cfg.case_seeds))} (sensor noise, loop and link draws); "
         f"{varied}.",
-        "y_a error std: Table 1's figure per run (cm); median, p95, max over the runs.",
+        lead_text,
+        f"y_a error std: the std (N - 1) of the y_a error per run (cm), {window}; median, p95, "
+        "max over the runs.",
+        "Delay in the prediction: none, told, or learned from the link's echoes starting from "
+        "the controller's initial guess.",
     ]
-    if cfg.reference.hold_s > 0:
+    if hold > 0:
         lines.append(
-            f"Static tip error: the largest tip error over the last {cfg.reference.hold_s / 2:g} s "
-            f"of each run, the second half of a {cfg.reference.hold_s:g} s hold of the reference "
-            "after the sines (mm); p95 over the runs."
+            f"Settling tip error: the largest tip error from {hold / 2:g} to {hold:g} s after the "
+            "sines stop (the reference held still; the tip is still settling then, so this is "
+            "the tail of the transient, not a static error), mm; p95 over the runs."
         )
+    settling = "| settling tip error p95 (mm) " if hold > 0 else ""
     lines += [
         "",
-        "| controller | scenario | n | y_a std median (cm) | p95 (cm) | max (cm) "
-        "| static tip error p95 (mm) | failed |",
-        "|---|---|---|---|---|---|---|---|",
+        "| controller | scenario | lead-in (s) | delay in the prediction | n "
+        f"| y_a std median (cm) | p95 (cm) | max (cm) {settling}| failed |",
+        "|---|---|---|---|---|---|---|---|" + ("---|" if hold > 0 else "") + "---|",
     ]
     for r in summary:
         scenario = r["scenario"] or f"constant {r['delay_ms']:g} ms"
+        spec = cfg.controller(r["controller"])
+        tip = f"| {_f(r.get(f'{TIP_SETTLING}_p95'), '.3f')} " if hold > 0 else ""
         lines.append(
-            f"| {r['controller']} | {scenario} | {r['n']} | {_f(r[f'{YA_STD}_median'])} "
-            f"| {_f(r[f'{YA_STD}_p95'])} | {_f(r[f'{YA_STD}_max'])} "
-            f"| {_f(r.get(f'{TIP_STATIC}_p95'), '.3f')} | {r['failed']} |"
+            f"| {r['controller']} | {scenario} | {lead_in_s(cfg, r['controller']):g} "
+            f"| {delay_model_text(spec)} | {r['n']} | {_f(r[f'{YA_STD}_median'])} "
+            f"| {_f(r[f'{YA_STD}_p95'])} | {_f(r[f'{YA_STD}_max'])} {tip}| {r['failed']} |"
         )
     return "\n".join(lines) + "\n"
 
 
-def distribution_figure(out: Path, results: list[CaseResult]) -> Path:
-    """Box and strip plot of the y_a error std over the runs: one panel per condition, one box
-    per controller (log scale). Written atomically to ``out / ROBUSTNESS_FIG``."""
+def _condition_title(cfg: ExperimentConfig, condition: str) -> str:
+    """A panel title: the scenario's name and its link in words, or the constant delay."""
+    if condition in {sc.name for sc in cfg.scenarios}:
+        up = cfg.scenario(condition).link().uplink
+        text = f"{up.delay_ms:g}"
+        if up.drift_to_ms is not None:
+            text += f" → {up.drift_to_ms:g}"
+        if up.jitter != "none" and up.jitter_ms > 0:
+            text += f" ± {up.jitter_ms:g}"
+        loss = up.loss + up.burst_loss
+        return f"{condition}\n{text} ms" + (f", {loss * 100:g} % loss" if loss else "")
+    return f"constant delay\n{condition}"
+
+
+def distribution_figure(cfg: ExperimentConfig, out: Path, results: list[CaseResult]) -> Path:
+    """Box and strip plot of the y_a error std over the runs: one panel per condition (titled
+    with its link), one box per controller (log scale), every run a point. Written atomically
+    to ``out / ROBUSTNESS_FIG``."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -72,9 +110,10 @@ def distribution_figure(out: Path, results: list[CaseResult]) -> Path:
     conditions = list(dict.fromkeys(c for _, c in by))
     labels = list(dict.fromkeys(lbl for lbl, _ in by))
     fig, axes = plt.subplots(
-        1, len(conditions), figsize=(3.2 * len(conditions) + 1, 4), sharey=True, squeeze=False
+        1, len(conditions), figsize=(3.6 * len(conditions) + 1.2, 4.8), sharey=True, squeeze=False
     )
     rng = np.random.default_rng(0)  # horizontal jitter of the points only
+    colours = ("#0072B2", "#D55E00", "#009E73", "#CC79A7", "#E69F00", "#56B4E9")
     for ax, cond in zip(axes[0], conditions, strict=True):
         data, names = [], []
         for label in labels:
@@ -82,15 +121,25 @@ def distribution_figure(out: Path, results: list[CaseResult]) -> Path:
             if rs:
                 data.append([r.metrics[YA_STD] for r in rs])
                 names.append(label)
-        ax.boxplot(data, widths=0.6, showfliers=False)
-        for i, values in enumerate(data, start=1):
-            ax.plot(i + rng.uniform(-0.15, 0.15, len(values)), values, "o", ms=3, alpha=0.6)
-        ax.set_xticks(range(1, len(names) + 1), names, rotation=30, ha="right", fontsize=8)
-        ax.set_title(cond, fontsize=9)
+        ax.boxplot(data, widths=0.6, showfliers=False, medianprops={"color": "black"})
+        for i, (label, values) in enumerate(zip(names, data, strict=True), start=1):
+            colour = colours[labels.index(label) % len(colours)]
+            x = i + rng.uniform(-0.15, 0.15, len(values))
+            ax.plot(x, values, "o", ms=3.5, alpha=0.7, color=colour)
+        ax.set_xticks(range(1, len(names) + 1), names, rotation=25, ha="right", fontsize=10)
+        ax.set_title(_condition_title(cfg, cond), fontsize=11)
         ax.set_yscale("log")
+        ax.tick_params(axis="y", labelsize=10)
         ax.grid(alpha=0.3, which="both")
-    axes[0, 0].set_ylabel("y_a error std per run (cm)")
-    fig.suptitle("Tracking error over seeds, per controller and link")
+    hold = cfg.reference.hold_s
+    over = f"over the {cfg.loop.duration_s - hold:g} s of sines" if hold > 0 else "over the run"
+    axes[0, 0].set_ylabel(f"y_a error std per run (cm),\n{over}", fontsize=11)
+    runs = len({r.seed for r in results})
+    fig.suptitle(
+        f"{cfg.name}: tracking error of each of {runs} seeded runs (plant mismatch, noise, link "
+        "draws) per controller and link; box = quartiles, line = median",
+        fontsize=11,
+    )
     fig.tight_layout()
     path = out / ROBUSTNESS_FIG
     with atomic.atomic_path(path) as tmp:

@@ -186,7 +186,7 @@ def _run(
         "report_s": t_report - t_runs,
     }
     if video and cfg.video.enabled and cfg.video.cases:
-        files["video"] = write_video(cfg, model, tuned, log=log, jobs=n_jobs)
+        files["video"] = write_video(cfg, model, tuned, log=log, jobs=n_jobs, results=results)
     wall["video_s"] = time.perf_counter() - t_report
     wall["total_s"] = time.perf_counter() - t0
     files["timing"] = atomic.write_json(

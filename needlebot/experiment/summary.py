@@ -13,10 +13,11 @@ import numpy as np
 
 from needlebot.experiment.result import CaseResult
 
-#: Table 1's figure, summarised in every row.
+#: Table 1's figure, summarised in every row (over the sines only when the runs end in a hold).
 YA_STD = "ya_error_std_cm"
-#: The static tip error over the final hold (``reference.hold_s``), when the runs have one.
-TIP_STATIC = "tip_static_error_mm"
+#: The largest tip error over the final hold's second half (``reference.hold_s``), when the
+#: runs have one: the tail of the transient after the sines stop, not a static error.
+TIP_SETTLING = "tip_settling_error_mm"
 
 
 def spread(values: Sequence[float | None]) -> dict[str, float | int | None]:
@@ -47,7 +48,7 @@ def summary_rows(results: Sequence[CaseResult]) -> list[dict[str, Any]]:
     """One row per controller × condition over the complete runs (results.json's ``summary``):
     ``controller``, ``scenario`` (None for a constant delay), ``delay_ms``, ``n`` (complete
     runs), ``failed``, then ``ya_error_std_cm_{mean,sd,median,p95,max}`` and, when the runs
-    measured it, ``tip_static_error_mm_{median,p95,max}``."""
+    measured it, ``tip_settling_error_mm_{median,p95,max}``."""
     rows = []
     for (label, _), rs in groups(results).items():
         done = [r for r in rs if r.complete]
@@ -60,9 +61,9 @@ def summary_rows(results: Sequence[CaseResult]) -> list[dict[str, Any]]:
             "failed": len(rs) - len(done),
         }
         row.update({f"{YA_STD}_{k}": ya[k] for k in ("mean", "sd", "median", "p95", "max")})
-        if any(TIP_STATIC in r.metrics for r in done):
-            tip = spread([r.metrics.get(TIP_STATIC) for r in done])
-            row.update({f"{TIP_STATIC}_{k}": tip[k] for k in ("median", "p95", "max")})
+        if any(TIP_SETTLING in r.metrics for r in done):
+            tip = spread([r.metrics.get(TIP_SETTLING) for r in done])
+            row.update({f"{TIP_SETTLING}_{k}": tip[k] for k in ("median", "p95", "max")})
         rows.append(row)
     return rows
 

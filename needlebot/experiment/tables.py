@@ -121,8 +121,9 @@ class ReferenceSpec:
             line from this entry point (mm) to the target (``Geometry.inverse_line``); when
             empty, the planner's default needle pose (``Geometry.inverse``).
         hold_s: paper-sines only: the last ``hold_s`` seconds of the run hold the reference at
-            rest (at its value when the hold starts); the static tip error
-            (``tip_static_error_mm``) is measured over the hold's second half.
+            rest (at its value when the hold starts); the settling tip error
+            (``tip_settling_error_mm``, the tail of the transient) is measured over the hold's
+            second half, Table 1's figure over the sines before it.
     """
 
     kind: Literal["paper-sines", "tip-steps"] = "paper-sines"

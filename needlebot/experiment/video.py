@@ -26,6 +26,7 @@ from needlebot.experiment.assemble import (
     make_plant,
     run_setup,
 )
+from needlebot.experiment.closeup import inset_scale, tip_span_m, video_span_m
 from needlebot.experiment.result import CaseResult
 from needlebot.experiment.spec import (
     Case,
@@ -42,13 +43,10 @@ from needlebot.loop import LoopLog
 TIP_VIEW = "tip"
 #: Sites whose pixel positions each frame records (both blocks' pivots and the needle tip).
 SITES = ("pivot_a", "pivot_b", "tip")
-#: How long the title card is shown (s) and the tip trail in the close-up (s).
-TITLE_S = 3.0
+#: How long the title card and the end card are shown (s), and the tip trail in the close-up (s).
+TITLE_S = 6.0
+END_S = 5.0
 TRAIL_S = 1.0
-#: The close-up's camera distance from the target (m, as ``tip_inset``'s) and its narrowest
-#: and widest vertical field of view (deg).
-INSET_DISTANCE_M = 0.03
-INSET_FOVY_DEG = (45.0, 120.0)
 #: x264 speed preset of the experiment video (encoding runs beside the composing).
 PRESET = "veryfast"
 
@@ -65,6 +63,7 @@ class CaseFrames:
         captions: F caption line tuples (case, TD, t, tip error).
         sites_px: (F, len(SITES), 2) pixel positions of :data:`SITES` in the first camera view.
         tip_inset_px: (F, 2) pixel position of the tip in the close-up (NaN without it).
+        inset_px_per_mm: (F,) the close-up's scale at the target (px/mm; NaN without it).
         t_s: (N,) control instants (s); ya_error_mm: (N,) reference minus block a's y (mm).
         lead_in_s: the case's lead-in before t = 0 (s), not part of the frames.
         render_fps: frames rendered per second of wall time.
@@ -77,23 +76,11 @@ class CaseFrames:
     captions: list[tuple[str, ...]]
     sites_px: np.ndarray
     tip_inset_px: np.ndarray
+    inset_px_per_mm: np.ndarray
     t_s: np.ndarray
     ya_error_mm: np.ndarray
     lead_in_s: float
     render_fps: float
-
-
-def inset_view(tip_m: np.ndarray, target_m: np.ndarray) -> tuple[np.ndarray, float, float]:
-    """(centre (3,) m, camera distance m, vertical field of view deg) of the close-up: centred
-    between tip and target; for a tip far from its target the camera moves back and the view
-    widens (within :data:`INSET_FOVY_DEG`) so that both stay in it."""
-    tip, target = np.asarray(tip_m, float), np.asarray(target_m, float)
-    err = float(np.linalg.norm(tip - target))
-    distance = max(INSET_DISTANCE_M, err)
-    # either point lies at most err / 2 from the centre, so at least distance - err / 2 deep
-    half = np.degrees(np.arctan(0.5 * err / (distance - 0.5 * err)))
-    fovy = float(np.clip(2.5 * half, *INSET_FOVY_DEG))
-    return 0.5 * (tip + target), distance, fovy
 
 
 def _targets(setup: CaseSetup) -> tuple[np.ndarray, np.ndarray]:
@@ -105,20 +92,28 @@ def _targets(setup: CaseSetup) -> tuple[np.ndarray, np.ndarray]:
     return ref, targets
 
 
-def render_case(setup: CaseSetup, video: VideoSpec) -> tuple[CaseFrames, CaseResult, LoopLog]:
+def render_case(
+    setup: CaseSetup, video: VideoSpec, inset_span_m: float | None = None
+) -> tuple[CaseFrames, CaseResult, LoopLog]:
     """Run one case with renderers attached and render its frames at ``video.fps``; also the
-    run's result and log."""
+    run's result and log. The tip close-up shows ``inset_span_m`` (m) around the target in
+    every frame (default: the case's largest tip error, :func:`tip_span_m`)."""
+    from needlebot.experiment.videocards import case_caption
     from needlebot.render import CaseView, FrameRenderer, RenderSettings, stack
 
-    case = setup.case
     views = video.shown_views
     cameras = [v for v in views if v != TIP_VIEW]
     with_tip = TIP_VIEW in views
     ref, targets = _targets(setup)
     n_frames = int(np.floor(setup.loop.duration_s * video.fps + 1e-9)) + 1
     frame_t = np.arange(n_frames) / video.fps
-    label = f"{case.label}, TD = {case.delay_ms:g} ms"
-    out: dict[str, list[Any]] = {k: [] for k in ("main", "inset", "caption", "sites", "tip")}
+    head = case_caption(setup)
+    label = head[0]
+    span = tip_span_m(setup) if inset_span_m is None else inset_span_m
+    distance, fovy = inset_scale(span)
+    out: dict[str, list[Any]] = {
+        k: [] for k in ("main", "inset", "caption", "sites", "tip", "scale")
+    }
     t_hist: list[float] = []
     err_hist: list[float] = []
     state: dict[str, Any] = {"next": 0, "render_s": 0.0, "rendered": 0}
@@ -148,18 +143,19 @@ def render_case(setup: CaseSetup, video: VideoSpec) -> tuple[CaseFrames, CaseRes
         t0 = time.perf_counter()
         target = targets[i]
         tip_mm = float(np.linalg.norm(tip - target) * 1e3)
-        caption = (label, f"t = {t_s:5.2f} s", f"tip error = {tip_mm:6.3f} mm")
+        caption = (*head, f"t = {t_s:5.2f} s", f"tip error (3-D) = {tip_mm:6.3f} mm")
         if with_tip:
-            centre, distance, fovy = inset_view(tip, target)
-            panel = view.panel(label, plant.data, tip, target, caption, fovy, distance, centre)
+            panel = view.panel(label, plant.data, tip, target, caption, fovy, distance)
             main, inset = panel.main, panel.inset
             out["tip"].append(view.inset.project(tip[None])[0])
+            out["scale"].append(view.inset.px_per_m(target) * 1e-3)
         else:
             from needlebot.render import target_marker
 
             main = view.main.render(plant.data, markers=(target_marker(target),))
             inset = None
             out["tip"].append(np.full(2, np.nan))
+            out["scale"].append(np.nan)
         out["sites"].append(view.main.project(plant.data.site_xpos[state["site_ids"]]))
         if state["extra"]:
             from needlebot.render import target_marker
@@ -174,7 +170,7 @@ def render_case(setup: CaseSetup, video: VideoSpec) -> tuple[CaseFrames, CaseRes
             out["inset"].append(inset)
             out["caption"].append(caption)
             state["next"] += 1
-        for extra in ("sites", "tip"):
+        for extra in ("sites", "tip", "scale"):
             while len(out[extra]) < len(out["main"]):
                 out[extra].append(out[extra][-1])
 
@@ -196,6 +192,7 @@ def render_case(setup: CaseSetup, video: VideoSpec) -> tuple[CaseFrames, CaseRes
         captions=out["caption"],
         sites_px=np.asarray(out["sites"]),
         tip_inset_px=np.asarray(out["tip"]),
+        inset_px_per_mm=np.asarray(out["scale"], float),
         t_s=np.asarray(t_hist),
         ya_error_mm=np.asarray(err_hist),
         lead_in_s=setup.loop_params().lead_in_s,
@@ -204,7 +201,7 @@ def render_case(setup: CaseSetup, video: VideoSpec) -> tuple[CaseFrames, CaseRes
     return frames, result, log
 
 
-def _render_job(args: tuple[CaseSetup, VideoSpec]) -> CaseFrames:
+def _render_job(args: tuple[CaseSetup, VideoSpec, float]) -> CaseFrames:
     """Process-pool entry: :func:`render_case`'s frames."""
     if multiprocessing.parent_process() is not None:
         # one rasteriser thread per worker (Mesa's llvmpipe reads this when the worker makes
@@ -227,6 +224,7 @@ def compose_frames(
         strip_height_px=max(100, shown[0].mains[0].shape[0] // 3 // 2 * 2),
         error_label="y_a error (mm)",
         trail_s=TRAIL_S,
+        twin=True,
     )
     top = 1.08 * max(float(np.abs(c.ya_error_mm).max(initial=0.0)) for c in shown) or 1.0
     layout = replace(layout, error_min_mm=-top, error_max_mm=top)  # fixed axis: no jumps
@@ -249,28 +247,6 @@ def compose_frames(
     return frame, n
 
 
-def title_lines(cfg: ExperimentConfig, shown: list[CaseFrames]) -> tuple[str, list[str]]:
-    """The title card's title and lines: what is compared, what the marks and the plot mean,
-    and the lead-in."""
-    title = " vs ".join(c.label for c in shown)
-    lead = sorted({c.lead_in_s for c in shown})
-    lead_text = (
-        "no lead-in: t = 0 is the start"
-        if lead == [0.0]
-        else f"lead-in of {'/'.join(f'{v:g}' for v in lead)} s before t = 0 (reference held, "
-        "not shown): a controller with preview may already move"
-    )
-    lines = [
-        cfg.description or cfg.name,
-        f"{len(shown)} case(s) side by side, {cfg.loop.duration_s:g} s at Ts = "
-        f"{cfg.loop.ts_s * 1e3:g} ms",
-        "red dot = needle tip, green = its target; inset: tip close-up, trail, mm scale",
-        "plot: y_a error = reference - block a's y (mm) of every case over time",
-        lead_text,
-    ]
-    return title, lines
-
-
 def write_frames(path: Path, frames: list[np.ndarray], fps: float) -> Path:
     """Write ``frames`` as an MP4 at ``path`` and the middle frame as a PNG beside it (the
     renderer writes both atomically)."""
@@ -291,7 +267,7 @@ def render_setup(
 ) -> tuple[list[np.ndarray], float, CaseResult, LoopLog]:
     """Composed frames of one case (its panel, legend and strip plot; no title card), the render
     rate (frames/s), the run's result and its log."""
-    frames_of, result, log = render_case(setup, video)
+    frames_of, result, log = render_case(setup, video)  # the inset's scale: the run's largest error
     frame, n = compose_frames([frames_of], setup.loop.duration_s, video.fps)
     return [frame(i) for i in range(n)], frames_of.render_fps, result, log
 
@@ -328,44 +304,56 @@ def write_video(
     tuned: dict,
     log: Callable[[str], None] = print,
     jobs: int = 1,
+    results: list[CaseResult] | None = None,
 ) -> Path:
     """Render the cases named in ``cfg.video.cases`` (each in a worker), write the MP4 (a title
-    card, then the cases side by side) and a PNG of the middle frame beside it. Returns the
-    MP4 path."""
-    from needlebot.render import VideoSettings, VideoWriter, title_card, write_png
+    card, the cases side by side, an end card of the run's Table 1 from ``results`` when given)
+    and a PNG of the middle frame beside it. Returns the MP4 path."""
+    from needlebot.experiment.videocards import end_texts, title_texts
+    from needlebot.render import VideoSettings, VideoWriter, draw_card, write_png
 
     path = video_path(cfg)
     cases_shown = video_cases(cfg)
+    setups = [case_setup(cfg, c, model, tuned) for c in cases_shown]
     log(
         "video: rendering "
         + ", ".join(f"{c.label} at TD = {c.delay_ms:g} ms" for c in cases_shown)
         + (f" in {min(jobs, len(cases_shown))} processes" if jobs > 1 else "")
         + " ..."
     )
-    args = [(case_setup(cfg, c, model, tuned), cfg.video) for c in cases_shown]
     t0 = time.perf_counter()
+    span = video_span_m(setups, results, jobs)  # one close-up scale for every panel
+    args = [(s, cfg.video, span) for s in setups]
     shown: list[CaseFrames] = pool_map(_render_job, args, n_workers=jobs)
     t_render = time.perf_counter()
     for c in shown:
         log(f"  {c.label}: {len(c.mains)} frames, {c.render_fps:.1f} rendered frames/s")
     frame, n = compose_frames(shown, cfg.loop.duration_s, cfg.video.fps)
     first = frame(0)
-    title, lines = title_lines(cfg, shown)
-    card = title_card(first.shape[1], first.shape[0], title, lines)
+    h, w = first.shape[:2]
+    cards = [(draw_card(w, h, title_texts(cfg, setups)), TITLE_S)]
+    ending = end_texts(cfg, results or [], [c.label for c in cases_shown])
+    if ending is not None:
+        cards.append((draw_card(w, h, ending), END_S))
     settings = VideoSettings(fps=cfg.video.fps, preset=PRESET)
     with VideoWriter(path, settings) as writer:  # atomic: appears when closed
         for _ in range(int(round(TITLE_S * cfg.video.fps))):
-            writer.append(card)
+            writer.append(cards[0][0])
         middle = first
         for i in range(n):
             composed = first if i == 0 else frame(i)
             if i == n // 2:
                 middle = composed
             writer.append(composed)
+        for card, seconds in cards[1:]:
+            for _ in range(int(round(seconds * cfg.video.fps))):
+                writer.append(card)
     write_png(path.with_suffix(".png"), middle)
     log(
         f"video: wrote {path} ({writer.frame_count} frames: {TITLE_S:g} s title card, "
-        f"{n} of the run) and {path.with_suffix('.png')}; {t_render - t0:.1f} s running and "
+        f"{n} of the run"
+        + (f", {END_S:g} s end card" if len(cards) > 1 else "")
+        + f") and {path.with_suffix('.png')}; {t_render - t0:.1f} s running and "
         f"rendering the cases, {time.perf_counter() - t_render:.1f} s composing and encoding"
     )
     return path

@@ -1,6 +1,6 @@
 """Headless rendering: GL back end (:mod:`.gl`), frames (:mod:`.frames`), 2-D overlays
-(:mod:`.overlay`), the experiment video's composed frame (:mod:`.compose`), files and recording
-(:mod:`.video`).
+(:mod:`.overlay`), the strip plot (:mod:`.strip`), text cards (:mod:`.cards`), the experiment
+video's composed frame (:mod:`.compose`), files and recording (:mod:`.video`).
 
 >>> with FrameRenderer(model, RenderSettings()) as renderer, \\
 ...         VideoWriter("renders/run.mp4", VideoSettings(fps=30)) as video:
@@ -10,6 +10,7 @@
 ...         recorder.record(plant.data, plant.time_s, caption=lambda: f"t = {plant.time_s:.2f} s")
 """
 
+from needlebot.render.cards import CardText, draw_card, layout_card, table_text, title_card
 from needlebot.render.compose import (
     CASE_RGB,
     TARGET_RGB,
@@ -42,7 +43,6 @@ from needlebot.render.gl import (
 )
 from needlebot.render.overlay import (
     LegendEntry,
-    Series,
     draw_legend,
     draw_marks,
     draw_polyline,
@@ -50,9 +50,8 @@ from needlebot.render.overlay import (
     paste,
     side_by_side,
     stack,
-    strip_plot,
-    title_card,
 )
+from needlebot.render.strip import Series, nice_ticks, strip_plot
 from needlebot.render.video import FrameSink, Recorder, VideoSettings, VideoWriter, write_png
 
 __all__ = [
@@ -63,6 +62,7 @@ __all__ = [
     "TIP_RGB",
     "TRAIL_RGB",
     "CaptionStyle",
+    "CardText",
     "CaseView",
     "FrameRenderer",
     "FrameSink",
@@ -80,18 +80,22 @@ __all__ = [
     "check_frame",
     "compose_frame",
     "draw_caption",
+    "draw_card",
     "draw_legend",
     "draw_marks",
     "draw_polyline",
     "draw_scale_bar",
     "install_hint",
+    "layout_card",
     "legend_entries",
+    "nice_ticks",
     "paste",
     "project_points",
     "select_backend",
     "side_by_side",
     "stack",
     "strip_plot",
+    "table_text",
     "target_marker",
     "tip_inset",
     "title_card",

@@ -23,7 +23,6 @@ from needlebot.render.frames import (
 from needlebot.render.overlay import (
     RGB,
     LegendEntry,
-    Series,
     draw_legend,
     draw_marks,
     draw_polyline,
@@ -31,8 +30,8 @@ from needlebot.render.overlay import (
     paste,
     side_by_side,
     stack,
-    strip_plot,
 )
+from needlebot.render.strip import Series, strip_plot
 
 if TYPE_CHECKING:  # pragma: no cover
     import mujoco
@@ -101,7 +100,8 @@ def tip_inset(
     (tx, ty), (px, py) = renderer.project(np.vstack([target, np.asarray(tip_m, float)]))
     frame = draw_marks(frame, [(tx, ty, 7, TARGET_RGB, "ring"), (px, py, 4, TIP_RGB, "dot")])
     frame = draw_scale_bar(frame, renderer.px_per_m(target) * 1e-3)
-    return draw_caption(frame, "tip close-up", CaptionStyle(font_px=12, margin_px=4, padding_px=3))
+    style = CaptionStyle(font_px=12, margin_px=4, padding_px=3)
+    return draw_caption(frame, "tip close-up (2-D view)", style)
 
 
 @dataclass(frozen=True)
@@ -138,6 +138,7 @@ class Layout:
         trail_s: trail length named in the legend (s).
         legend: draw the marker legend on the first panel.
         gap_px: space between panels (px).
+        twin: draw series too small for the strip's axis against a right axis of their own.
     """
 
     t_range_s: tuple[float, float] = (0.0, 10.0)
@@ -148,6 +149,7 @@ class Layout:
     trail_s: float = 1.0
     legend: bool = True
     gap_px: int = 4
+    twin: bool = False
 
 
 def compose_frame(panels: Sequence[Panel], t_now_s: float, layout: Layout = Layout()) -> np.ndarray:
@@ -184,6 +186,7 @@ def compose_frame(panels: Sequence[Panel], t_now_s: float, layout: Layout = Layo
                 t_now_s=t_now_s,
                 y_max=layout.error_max_mm,
                 y_min=layout.error_min_mm,
+                twin=layout.twin,
             )
         )
     out = stack(parts)

@@ -1,6 +1,7 @@
 """2-D overlays and compositing of (H, W, 3) uint8 frames (PIL, no GL): frames side by side and
-stacked, an inset pasted in, a legend, a scale bar, a trail of projected points, a strip plot of
-time series, and a title card. Every function returns a new array and leaves its inputs alone."""
+stacked, an inset pasted in, a legend, a scale bar, a trail of projected points (the strip plot
+is in :mod:`.strip`, the video's text cards in :mod:`.cards`). Every function returns a new
+array and leaves its inputs alone."""
 
 from __future__ import annotations
 
@@ -24,17 +25,6 @@ class LegendEntry:
     label: str
     rgb: RGB
     symbol: Literal["dot", "line"] = "dot"
-
-
-@dataclass(frozen=True)
-class Series:
-    """A time series for :func:`strip_plot`: times (N,) (s), values (N,), label and colour."""
-
-    label: str
-    t_s: np.ndarray
-    values: np.ndarray
-    rgb: RGB
-    width_px: int = 2
 
 
 def side_by_side(
@@ -213,97 +203,4 @@ def draw_scale_bar(
         draw.line([(x, y - 7), (x, y + 1)], fill=rgb, width=2)
     label = f"{length_mm:g} mm"
     draw.text(((x0 + x1) / 2, y - 6), label, font=font(font_px, mono=False), fill=rgb, anchor="mb")
-    return np.asarray(image).copy()
-
-
-def strip_plot(
-    series: Sequence[Series],
-    width: int,
-    height: int,
-    t_range_s: tuple[float, float],
-    y_label: str,
-    t_now_s: float | None = None,
-    y_max: float | None = None,
-    background_rgb: RGB = (250, 250, 250),
-    y_min: float | None = None,
-) -> np.ndarray:
-    """An (height, width, 3) uint8 plot of time series over ``t_range_s`` (s): axes with ticks,
-    a legend, a cursor at ``t_now_s``. The y axis runs from ``y_min`` (default: 0, or the
-    data's minimum if negative) to ``y_max`` (default: the data's maximum)."""
-    if width < 80 or height < 40:
-        raise UserError(f"strip plot needs at least 80x40 px, got {width}x{height}")
-    t0, t1 = t_range_s
-    if not t1 > t0:
-        raise UserError(f"t_range_s must increase, got {t_range_s}")
-    finite = [np.asarray(s.values, float) for s in series]
-    finite = [v[np.isfinite(v)] for v in finite]
-    data_max = max((float(v.max()) for v in finite if v.size), default=1.0)
-    data_min = min((float(v.min()) for v in finite if v.size), default=0.0)
-    hi = y_max if y_max is not None else (data_max if data_max > 0 else 1.0)
-    lo = y_min if y_min is not None else min(0.0, data_min)
-    hi = hi if hi > lo else lo + 1.0
-    from PIL import Image, ImageDraw
-
-    image = Image.new("RGB", (width, height), background_rgb)
-    draw = ImageDraw.Draw(image)
-    f = font(11, mono=False)
-    left, right, top, bottom = 46, 34, 22, 18
-    pw, ph = width - left - right, height - top - bottom
-
-    def to_px(t: np.ndarray, v: np.ndarray) -> np.ndarray:
-        x = left + (np.asarray(t, float) - t0) / (t1 - t0) * pw
-        y = top + (1.0 - (np.clip(np.asarray(v, float), lo, hi) - lo) / (hi - lo)) * ph
-        return np.column_stack([x, y])
-
-    draw.rectangle([left, top, left + pw, top + ph], outline=(120, 120, 120))
-    for level in (lo, 0.0 if lo < 0.0 < hi else 0.5 * (lo + hi), hi):
-        ((_, y),) = to_px(np.array([t0]), np.array([level]))
-        draw.line([(left - 3, y), (left + pw, y)], fill=(215, 215, 215))
-        draw.text((left - 5, y), f"{level:.3g}", font=f, fill=(60, 60, 60), anchor="rm")
-    step = nice_length((t1 - t0) / 4)
-    for tick in np.arange(math.ceil(t0 / step) * step, t1 + 1e-9, step):
-        ((x, _),) = to_px(np.array([tick]), np.array([lo]))
-        draw.line([(x, top + ph), (x, top + ph + 3)], fill=(120, 120, 120))
-        draw.text((x, top + ph + 4), f"{tick:g}", font=f, fill=(60, 60, 60), anchor="mt")
-    draw.text((left + pw + 6, top + ph + 4), "t (s)", font=f, fill=(60, 60, 60), anchor="lt")
-    draw.text((4, 4), y_label, font=f, fill=(30, 30, 30), anchor="lt")
-    for s in series:
-        ts, v = np.asarray(s.t_s, float), np.asarray(s.values, float)
-        keep = (ts >= t0) & (ts <= t1) & np.isfinite(v)
-        if keep.sum() >= 2:
-            pts = to_px(ts[keep], v[keep])
-            draw.line([tuple(p) for p in pts], fill=s.rgb, width=s.width_px, joint="curve")
-    if t_now_s is not None and t0 <= t_now_s <= t1:
-        ((x, _),) = to_px(np.array([t_now_s]), np.array([lo]))
-        draw.line([(x, top), (x, top + ph)], fill=(90, 90, 90), width=1)
-    x = 16 + int(f.getlength(y_label))
-    for s in series:
-        draw.line([(x, 10), (x + 16, 10)], fill=s.rgb, width=3)
-        draw.text((x + 20, 10), s.label, font=f, fill=(30, 30, 30), anchor="lm")
-        x += 32 + int(f.getlength(s.label))
-    return np.asarray(image).copy()
-
-
-def title_card(
-    width: int,
-    height: int,
-    title: str,
-    lines: Sequence[str] = (),
-    background_rgb: RGB = (24, 28, 36),
-) -> np.ndarray:
-    """An (height, width, 3) uint8 card: ``title`` large and centred, ``lines`` below it."""
-    if width < 16 or height < 16:
-        raise UserError(f"title card needs at least 16x16 px, got {width}x{height}")
-    from PIL import Image, ImageDraw
-
-    image = Image.new("RGB", (width, height), background_rgb)
-    draw = ImageDraw.Draw(image)
-    big = font(max(14, height // 14), mono=False)
-    small = font(max(11, height // 28), mono=False)
-    y = height * 0.32
-    draw.text((width / 2, y), title, font=big, fill=(255, 255, 255), anchor="mm")
-    y += height // 9
-    for line in lines:
-        draw.text((width / 2, y), line, font=small, fill=(200, 205, 215), anchor="mm")
-        y += int(small.size * 1.6)
     return np.asarray(image).copy()

@@ -3,7 +3,7 @@ top) while supplementary cases are dotted."""
 
 from pathlib import Path
 
-from needlebot.experiment.paper import headline_label, line_styles
+from needlebot.experiment.figures import headline_label, line_styles
 from needlebot.experiment.spec import load_experiment
 
 PAPER = Path(__file__).resolve().parents[2] / "experiments" / "paper_table1.toml"

@@ -13,11 +13,11 @@ from needlebot.experiment.spec import VideoSpec, load_experiment
 from needlebot.experiment.video import (
     SITES,
     compose_frames,
-    inset_view,
+    inset_scale,
     render_case,
-    title_lines,
     video_cases,
 )
+from needlebot.experiment.videocards import case_caption, title_texts
 
 SMALL = textwrap.dedent(
     """
@@ -54,10 +54,8 @@ def small_cfg(tmp_path):
 
 @pytest.mark.gl
 def test_frames_show_both_blocks_and_the_tip_inset(small_cfg, gl_backend):
-    shown = [
-        render_case(case_setup(small_cfg, c, None, {}), small_cfg.video)[0]
-        for c in video_cases(small_cfg)
-    ]
+    setups = [case_setup(small_cfg, c, None, {}) for c in video_cases(small_cfg)]
+    shown = [render_case(s, small_cfg.video, inset_span_m=0.01)[0] for s in setups]
     w, h = small_cfg.video.width, small_cfg.video.height
     for c in shown:
         assert len(c.mains) == 4 and np.allclose(c.frame_t_s, [0.0, 0.1, 0.2, 0.3])
@@ -79,21 +77,47 @@ def test_frames_show_both_blocks_and_the_tip_inset(small_cfg, gl_backend):
     ih, iw = inset.shape[:2]
     right = composed[:h, -w:]
     assert np.array_equal(right[h - ih - 6 : h - 6, w - iw - 6 : w - 6], inset)
-    title, lines = title_lines(small_cfg, shown)
-    assert "pid-paper" in title and "open-loop" in title
-    assert any("lead-in of 0.1 s" in line for line in lines)
+    texts = " ".join(t.text for t in title_texts(small_cfg, setups))
+    assert "pid-paper" in texts and "open-loop" in texts and "4 motors" in texts
+    assert "0.1 s lead-in" in texts and "biopsy needle positioner" in texts
+    # one close-up scale: the same scale bar in both panels and in every frame
+    scales = np.concatenate([c.inset_px_per_mm for c in shown])
+    assert np.all(np.isfinite(scales)) and np.allclose(scales, scales[0], rtol=1e-6)
+    for c in shown:
+        assert c.captions[0][1] == "0.1 s lead-in at rest, delay learned from the link" or (
+            "delay told" in c.captions[0][1]
+        )
 
 
-@pytest.mark.parametrize("err_mm", [0.0, 1.0, 10.0, 25.0, 80.0])
-def test_close_up_keeps_tip_and_target_in_view(err_mm):
-    target = np.array([0.0, 0.0, -0.05])
-    for direction in np.eye(3):  # sideways, and along the close-up's line of sight too
-        tip = target + direction * err_mm * 1e-3
-        centre, distance, fovy = inset_view(tip, target)
-        assert np.allclose(centre, 0.5 * (tip + target)) and 45.0 <= fovy <= 120.0
-        # angle of either point from the line of sight, seen from anywhere at that distance
-        half = np.degrees(np.arctan(0.5 * err_mm * 1e-3 / (distance - 0.5 * err_mm * 1e-3)))
-        assert half < 0.5 * fovy
+@pytest.mark.parametrize("span_mm", [0.1, 1.0, 10.0, 25.0, 80.0])
+def test_close_up_scale_keeps_any_tip_within_the_span_in_view(span_mm):
+    distance, fovy = inset_scale(span_mm * 1e-3)
+    assert 45.0 <= fovy <= 120.0 and distance >= 0.03
+    # a tip span_mm off the target, seen from the camera, stays inside the view's half-height
+    half = np.degrees(np.arctan(span_mm * 1e-3 / (distance - span_mm * 1e-3)))
+    assert half < 0.5 * fovy
+    # the scale grows with the span (a bigger error, a wider view), never shrinks
+    assert inset_scale(2 * span_mm * 1e-3)[1] >= fovy
+
+
+def test_caption_names_the_link_delay_of_a_reach(small_cfg):
+    """``reach --delay-ms 250`` puts the delay in the loop's link and runs the case at 0 ms:
+    the caption takes the delay from the link."""
+    import dataclasses
+
+    from needlebot.link import preset
+
+    link = preset("constant")
+    link = dataclasses.replace(link, uplink=dataclasses.replace(link.uplink, delay_ms=250.0))
+    cfg = dataclasses.replace(small_cfg, loop=dataclasses.replace(small_cfg.loop, link=link))
+    setup = case_setup(cfg, video_cases(cfg)[0], None, {})
+    assert setup.case.delay_ms == 0.0
+    assert case_caption(setup)[0] == "pid-paper, TD = 250 ms"
+    jittery = dataclasses.replace(
+        cfg, loop=dataclasses.replace(cfg.loop, link=preset("jittery-250"))
+    )
+    setup = case_setup(jittery, video_cases(jittery)[0], None, {})
+    assert case_caption(setup)[0] == "pid-paper, TD = 250 ± 50 ms, 1 % loss"
 
 
 def test_views_are_checked(small_cfg):

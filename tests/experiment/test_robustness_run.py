@@ -66,11 +66,11 @@ def test_seeds_and_mismatch_give_a_summary_with_spread(tmp_path):
         runs = [c for c in results["cases"] if c["controller"] == label]
         assert [c["seed"] for c in runs] == [0, 1, 2] and row["n"] == 3
         ya = np.array([c["ya_error_std_cm"] for c in runs])
-        tip = np.array([c["tip_static_error_mm"] for c in runs])
+        tip = np.array([c["tip_settling_error_mm"] for c in runs])
         assert row["ya_error_std_cm_median"] == pytest.approx(np.median(ya))
         assert row["ya_error_std_cm_max"] == pytest.approx(ya.max())
         assert row["ya_error_std_cm_sd"] == pytest.approx(np.std(ya, ddof=1))
-        assert row["tip_static_error_mm_p95"] == pytest.approx(np.percentile(tip, 95))
+        assert row["tip_settling_error_mm_p95"] == pytest.approx(np.percentile(tip, 95))
         assert row["ya_error_std_cm_sd"] > 0  # the seeds' plants and noise differ
         # each seed's mismatch factors are recorded with its runs, within +-30 %
         factors = [c["mismatch_screw_friction_n"] for c in runs]

@@ -16,7 +16,7 @@ from needlebot.loop.reference import paper_sines, sample_times
 def result(label, value, scenario=None, delay=250.0, seed=0, error=None, tip=None):
     metrics = {"ya_error_std_cm": value, "tip_rms_mm": 10 * value}
     if tip is not None:
-        metrics["tip_static_error_mm"] = tip
+        metrics["tip_settling_error_mm"] = tip
     return CaseResult(
         controller=label,
         registry_name="mpc",
@@ -63,14 +63,14 @@ def test_summary_rows_per_controller_and_scenario_match_numpy():
         assert r["ya_error_std_cm_median"] == pytest.approx(np.median(v))
         assert r["ya_error_std_cm_p95"] == pytest.approx(np.percentile(v, 95))
         assert r["ya_error_std_cm_max"] == pytest.approx(v.max())
-        assert r["tip_static_error_mm_p95"] == pytest.approx(np.percentile(t, 95))
+        assert r["tip_settling_error_mm_p95"] == pytest.approx(np.percentile(t, 95))
     assert rows[-1]["failed"] == 1 and rows[0]["failed"] == 0
 
 
 def test_constant_delay_rows_have_no_scenario_and_no_static_error_without_a_hold():
     rows = summary_rows([result("pid", 0.3, delay=50.0, seed=s) for s in range(3)])
     assert rows[0]["scenario"] is None and rows[0]["delay_ms"] == 50.0
-    assert "tip_static_error_mm_p95" not in rows[0]
+    assert "tip_settling_error_mm_p95" not in rows[0]
 
 
 def test_mean_sd_text_over_seeds():

@@ -1,0 +1,279 @@
+"""The paper's figures 8-10 for our runs and the overlay on the authors' logged runs.
+
+Every listed curve stays visible where curves lie on each other (or on the reference): each
+curve carries its own marker, placed at times staggered between the curves, and the curves
+closest to the reference are drawn last. The error figure uses a symmetric-log axis so that
+errors a hundred times smaller than the largest still show. The plotted seed is named, and the
+blocks' travel (the reference's clip) is marked."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from needlebot import atomic
+from needlebot.controllers import registry
+from needlebot.experiment.paper import AUTHORS_RUNS
+from needlebot.experiment.result import CaseResult
+from needlebot.experiment.spec import Case, ExperimentConfig
+
+#: Line colours (Okabe-Ito, colour-blind safe): the headline case's first, then the others'.
+HEADLINE_COLOUR = "#009E73"
+CASE_COLOURS = ("#0072B2", "#CC79A7", "#D55E00", "#000000", "#E69F00", "#56B4E9")
+CASE_DASHES = ("-", "--", "-.", (0, (5, 1, 1, 1, 1, 1)))
+CASE_MARKERS = ("o", "s", "^", "v", "D", "P", "X", "*")
+REFERENCE_STYLE = {"color": "0.78", "lw": 4.0, "zorder": 1, "solid_capstyle": "butt"}
+#: Markers per curve: one every MARK_EVERY_S seconds, curve k's shifted by k / (curves) of that.
+MARK_EVERY_S = 1.0
+#: The error figure's symmetric-log axis is linear within this (cm).
+SYMLOG_LINEAR_CM = 0.01
+
+
+def headline_label(cfg: ExperimentConfig) -> str | None:
+    """The case the figures put forward: the first main (not supplementary) controller of the
+    experiment that reproduces no row of the paper (``registry.info(name).paper_row`` is None);
+    None when every main controller is a paper row."""
+    for spec in cfg.controllers:
+        if not spec.supplementary and registry.info(spec.registry_name).paper_row is None:
+            return spec.label
+    return None
+
+
+def line_styles(cfg: ExperimentConfig, labels: list[str]) -> dict[str, dict[str, Any]]:
+    """Matplotlib keywords per case label: the headline solid, a little thicker and in its own
+    colour; supplementary cases dotted; the others in distinct colours and dash patterns; every
+    case its own marker."""
+    head = headline_label(cfg)
+    supplementary = {c.label for c in cfg.controllers if c.supplementary}
+    styles: dict[str, dict[str, Any]] = {}
+    k = 0
+    for i, label in enumerate(labels):
+        marker = {"marker": CASE_MARKERS[i % len(CASE_MARKERS)], "ms": 5, "mfc": "none"}
+        if label == head:
+            styles[label] = {"color": HEADLINE_COLOUR, "lw": 1.8, "ls": "-", **marker}
+            continue
+        colour = CASE_COLOURS[k % len(CASE_COLOURS)]
+        dash = ":" if label in supplementary else CASE_DASHES[k % len(CASE_DASHES)]
+        styles[label] = {"color": colour, "lw": 1.1, "ls": dash, **marker}
+        k += 1
+    return styles
+
+
+def mark_every(t_s: np.ndarray, k: int, n: int) -> list[int]:
+    """Sample indices of curve ``k``'s markers (of ``n`` curves): every :data:`MARK_EVERY_S`,
+    shifted by ``k / n`` of that, so that curves on top of each other show every marker."""
+    t = np.asarray(t_s, float)
+    if len(t) < 2:
+        return [0] if len(t) else []
+    times = np.arange(t[0] + MARK_EVERY_S * (k + 0.5) / max(n, 1), t[-1], MARK_EVERY_S)
+    return sorted(set(np.searchsorted(t, times).clip(0, len(t) - 1).tolist()))
+
+
+def _legend_outside(ax: Any) -> None:
+    """The panel's legend to the right of its axes (never on the data)."""
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
+
+
+def _error_std(values: np.ndarray) -> float:
+    return float(np.std(values, ddof=1)) if len(values) > 1 else float("nan")
+
+
+def _travel_lines(ax: Any, clip_cm: float) -> None:
+    """Dashed lines at ± the blocks' travel (cm), labelled once."""
+    for sign in (1, -1):
+        ax.axhline(
+            sign * clip_cm,
+            color="0.35",
+            lw=0.8,
+            ls=(0, (2, 2)),
+            zorder=0,
+            label=f"travel ±{clip_cm:g} cm (reference clipped)" if sign > 0 else None,
+        )
+
+
+def paper_figures(
+    cfg: ExperimentConfig,
+    out: Path,
+    cases: list[Case],
+    results: list[CaseResult],
+    arrays: list[dict[str, np.ndarray]],
+    authors_dir: Path | None,
+) -> dict[str, Path]:
+    """Figures 8-10 of the paper for our complete cases (one seed's runs: the first), and the
+    overlay on the authors' runs when their data is there. Each file is written atomically."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    delays = sorted({c.delay_ms for c in cases})
+    labels = list(dict.fromkeys(c.label for c in cases))
+    by_case = {
+        (c.label, c.delay_ms): a
+        for c, r, a in zip(cases, results, arrays, strict=True)
+        if r.complete
+    }
+    seeds = sorted({r.seed for r in results if r.seed is not None})
+    seed_text = (
+        f"seed {seeds[0]} of the {len(cfg.case_seeds)} seeds" if len(seeds) == 1 else "one run"
+    )
+    styles = line_styles(cfg, labels)
+    head = headline_label(cfg)
+    clip_cm = cfg.reference.clip_m * 100
+
+    def save(fig: Any, name: str) -> Path:
+        path = out / name
+        with atomic.atomic_path(path) as tmp:
+            fig.savefig(tmp, dpi=100)
+        plt.close(fig)
+        return path
+
+    def grid(title: str, ylabel: str, signal: Any, ref: Any = None, error: bool = False) -> Any:
+        fig, axes = plt.subplots(
+            len(delays), 1, figsize=(12, 2.6 * len(delays)), sharex=True, squeeze=False
+        )
+        for ax, d in zip(axes[:, 0], delays, strict=True):
+            shown = [lbl for lbl in labels if (lbl, d) in by_case]
+            if ref is not None and shown:
+                first = by_case[(shown[0], d)]
+                ax.plot(first["t_s"], ref(first), label="reference", **REFERENCE_STYLE)
+            if not error and ref is not None and ylabel.startswith("y_a"):
+                _travel_lines(ax, clip_cm)
+
+            def far(label: str, d: float = d) -> float:  # farthest from the reference first
+                a = by_case[(label, d)]
+                base = ref(a) if ref is not None else 0.0
+                return -float(np.max(np.abs(signal(a) - base)))
+
+            for label in sorted(shown, key=far):
+                arr = by_case[(label, d)]
+                values = signal(arr)
+                text = label + (" (headline)" if label == head else "")
+                if error:
+                    text += f", std {_error_std(values):.4f} cm"
+                k = labels.index(label)
+                ax.plot(
+                    arr["t_s"],
+                    values,
+                    label=text,
+                    markevery=mark_every(arr["t_s"], k, len(labels)),
+                    zorder=3 + shown.index(label),
+                    **styles[label],
+                )
+            if error:
+                ax.set_yscale("symlog", linthresh=SYMLOG_LINEAR_CM)
+                ax.axhline(0.0, color="0.5", lw=0.6, zorder=0)
+            ax.set_title(f"TD = {d:g} ms", fontsize=9)
+            ax.set_ylabel(ylabel)
+            ax.grid(alpha=0.3)
+            _legend_outside(ax)
+        axes[-1, 0].set_xlabel("t (s)")
+        fig.suptitle(f"{title}; {seed_text}; every curve marked (markers staggered in time)")
+        fig.tight_layout()
+        return fig
+
+    files = {
+        "fig8": save(
+            grid(
+                "Block a, y (paper Fig. 8)",
+                "y_a (cm)",
+                lambda a: a["blocks_m"][:, 1] * 100,
+                ref=lambda a: a["reference_m"][:, 1] * 100,
+            ),
+            "fig8_ya_trajectories.png",
+        )
+    }
+    geom = cfg.geometry
+    files["fig9"] = save(
+        grid(
+            "Needle tip z (paper Fig. 9)",
+            "tip z (cm)",
+            lambda a: a["tip_m"][:, 2] * 100,
+            ref=lambda a: geom.forward(a["reference_m"])[:, 2] * 100,
+        ),
+        "fig9_tip_z.png",
+    )
+    files["fig10"] = save(
+        grid(
+            "Error of block a, y: reference - block (paper Fig. 10)",
+            f"y_a error (cm),\nsymlog: linear within ±{SYMLOG_LINEAR_CM:g}",
+            lambda a: (a["reference_m"][:, 1] - a["blocks_m"][:, 1]) * 100,
+            error=True,
+        ),
+        "fig10_ya_error.png",
+    )
+    runs = authors_dir / AUTHORS_RUNS if authors_dir else None
+    if runs is not None and runs.exists():
+        fig = authors_overlay(runs, delays, labels, by_case, styles, head, clip_cm, plt)
+        files["overlay"] = save(fig, "overlay_authors.png")
+    return files
+
+
+def authors_overlay(
+    runs: Path,
+    delays: list[float],
+    labels: list[str],
+    by_case: dict,
+    styles: dict[str, dict[str, Any]],
+    head: str | None,
+    clip_cm: float,
+    plt: Any,
+) -> Any:
+    """Our y_a under the paper's MPC and PID (and the headline case) next to the authors'
+    logged runs, the travel marked: our blocks stop at it, the authors' simulated PID did not."""
+    with np.load(runs) as z:
+        authors = {k: z[k] for k in z.files}
+    wanted = ["mpc-paper", "pid-paper"] + ([head] if head else [])
+    shown = [label for label in dict.fromkeys(wanted) if label in labels]
+    fig, axes = plt.subplots(
+        len(delays), 1, figsize=(12, 2.6 * len(delays) + 0.6), sharex=True, squeeze=False
+    )
+    for ax, d in zip(axes[:, 0], delays, strict=True):
+        prefix = f"d{d:g}ms__"
+        if prefix + "t_s" in authors:
+            t = authors[prefix + "t_s"]
+            ax.plot(t, authors[prefix + "y1_desired_cm"], label="reference", **REFERENCE_STYLE)
+            for col, colour, name in (
+                ("y1_mpc_cm", "#0072B2", "MPC"),
+                ("y1_pid_cm", "#D55E00", "PID (no travel limit)"),
+            ):
+                ax.plot(
+                    t,
+                    authors[prefix + col],
+                    color=colour,
+                    alpha=0.35,
+                    lw=3.0,
+                    zorder=2,
+                    label=f"authors' {name}",
+                )
+        _travel_lines(ax, clip_cm)
+        for label in shown:
+            a = by_case.get((label, d))
+            if a is not None:
+                suffix = " (headline)" if label == head else ""
+                if label.startswith("pid"):
+                    suffix += " (stops at the travel)"
+                ax.plot(
+                    a["t_s"],
+                    a["blocks_m"][:, 1] * 100,
+                    label=f"ours: {label}{suffix}",
+                    markevery=mark_every(a["t_s"], labels.index(label), len(labels)),
+                    zorder=5,
+                    **styles[label],
+                )
+        ax.set_title(f"TD = {d:g} ms", fontsize=9)
+        ax.set_ylabel("y_a (cm)")
+        ax.grid(alpha=0.3)
+        _legend_outside(ax)
+    axes[-1, 0].set_xlabel("t (s)")
+    fig.suptitle(
+        "Our physics runs over the authors' logged runs (block a, y). Our blocks stop at the "
+        f"±{clip_cm:g} cm travel (the plant's end stops), so our PID is clipped there; the "
+        "authors' PID ran on a model without travel limits and goes beyond it.",
+        fontsize=10,
+        wrap=True,
+    )
+    fig.tight_layout()
+    return fig
