@@ -10,8 +10,9 @@ the experiment wrote (table1.md: Table 1 over seeds, by protocol) and its wall t
 (timing.json); pastes results/telesurgery/robustness.md and its wall time between
 ``<!-- robustness:start -->`` and ``<!-- robustness:end -->``, and the summary of
 results/step_reach/step_reach.md between ``<!-- steps:start -->`` and ``<!-- steps:end -->``, when
-those experiments have run; copies the overlay figure, the robustness figure and a video frame
-into docs/img/ (downscaled) for the README. Every number pasted comes from those files.
+those experiments have run; copies the overlay figure, the robustness figure, a video frame and
+the video's title and end cards into docs/img/ (downscaled) for the README. Every number pasted
+comes from those files.
 """
 
 from __future__ import annotations
@@ -99,6 +100,8 @@ def main(argv: list[str]) -> int:
         (results / "overlay_authors.png", img / "overlay_authors.png", 800),
         (robust / "robustness_ya_std.png", img / "robustness_ya_std.png", 900),
         (frame, img / "paper_table1_frame.png", 800),
+        (frame.with_name(frame.stem + "_title.png"), img / "paper_table1_title.png", 800),
+        (frame.with_name(frame.stem + "_end.png"), img / "paper_table1_end.png", 800),
     ):
         if src.exists():
             im = Image.open(src).convert("RGB")

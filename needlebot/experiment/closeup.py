@@ -12,7 +12,7 @@ from needlebot.pool import pool_map
 #: The close-up's camera distance from the target (m, as ``tip_inset``'s) and its narrowest
 #: and widest vertical field of view (deg).
 INSET_DISTANCE_M = 0.03
-INSET_FOVY_DEG = (45.0, 120.0)
+INSET_FOVY_DEG = (45.0, 70.0)
 
 
 def inset_scale(span_m: float) -> tuple[float, float]:

@@ -47,6 +47,8 @@ SITES = ("pivot_a", "pivot_b", "tip")
 TITLE_S = 6.0
 END_S = 5.0
 TRAIL_S = 1.0
+#: The title and end cards' PNGs, beside the MP4 (``renders/paper_table1_title.png``, ...).
+CARD_SUFFIXES = ("_title.png", "_end.png")
 #: x264 speed preset of the experiment video (encoding runs beside the composing).
 PRESET = "veryfast"
 
@@ -307,8 +309,8 @@ def write_video(
     results: list[CaseResult] | None = None,
 ) -> Path:
     """Render the cases named in ``cfg.video.cases`` (each in a worker), write the MP4 (a title
-    card, the cases side by side, an end card of the run's Table 1 from ``results`` when given)
-    and a PNG of the middle frame beside it. Returns the MP4 path."""
+    card, the cases side by side, an end card of the run's Table 1 from ``results`` when given),
+    a PNG of the middle frame and of each card beside it. Returns the MP4 path."""
     from needlebot.experiment.videocards import end_texts, title_texts
     from needlebot.render import VideoSettings, VideoWriter, draw_card, write_png
 
@@ -349,11 +351,13 @@ def write_video(
             for _ in range(int(round(seconds * cfg.video.fps))):
                 writer.append(card)
     write_png(path.with_suffix(".png"), middle)
+    for (card, _), suffix in zip(cards, CARD_SUFFIXES, strict=False):
+        write_png(path.with_name(path.stem + suffix), card)
     log(
         f"video: wrote {path} ({writer.frame_count} frames: {TITLE_S:g} s title card, "
         f"{n} of the run"
         + (f", {END_S:g} s end card" if len(cards) > 1 else "")
-        + f") and {path.with_suffix('.png')}; {t_render - t0:.1f} s running and "
+        + f") and its PNGs; {t_render - t0:.1f} s running and "
         f"rendering the cases, {time.perf_counter() - t_render:.1f} s composing and encoding"
     )
     return path

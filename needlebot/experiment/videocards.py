@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING
 
 from needlebot.experiment.assemble import CaseSetup
 from needlebot.experiment.spec import ExperimentConfig
-from needlebot.experiment.words import controller_text
+from needlebot.experiment.words import controller_text, delay_mode, delay_model_text
 
 if TYPE_CHECKING:  # pragma: no cover
     from needlebot.experiment.result import CaseResult
@@ -51,7 +51,12 @@ def protocol_text(setup: CaseSetup) -> str:
     reference is previewed, e.g. ``"no lead-in, delay told"``."""
     lead = setup.loop_params().lead_in_s
     parts = [f"{lead:g} s lead-in at rest" if lead > 0 else "no lead-in"]
-    parts.append("delay told" if setup.controller.delay_known else "delay learned from the link")
+    mode = delay_mode(setup.controller)
+    parts.append(
+        {"known": "delay told", "learned": "delay learned from the link"}.get(
+            mode, "no delay model"
+        )
+    )
     if setup.controller.live_reference:
         parts.append("reference streamed live")
     return ", ".join(parts)
@@ -105,6 +110,14 @@ def _positions(n: int) -> list[str]:
     return [f"Panel {i + 1} (from the left)" for i in range(n)]
 
 
+def _column(key: str) -> str:
+    """A column head: ``"TD 250 ms"`` for a constant delay, the scenario's name for a link."""
+    try:
+        return f"TD {float(key):g} ms"
+    except ValueError:
+        return key
+
+
 def end_texts(
     cfg: ExperimentConfig, results: Sequence[CaseResult], shown: Sequence[str]
 ) -> list[CardText] | None:
@@ -125,23 +138,31 @@ def end_texts(
         col = r["scenario"] or f"{r['delay_ms']:g}"
         by.setdefault(r["controller"], {})[col] = f"{r['std_cm']['mean']:.4f}"
     lead = {r["controller"]: r["lead_in_s"] for r in rows}
-    header = ["controller (TD, ms:)", "lead-in", *cols]
+    header = ["controller", "lead-in", "delay model", *(_column(k) for k in cols)]
     table = [
-        [("* " if c in shown else "  ") + c, f"{lead[c]:g} s", *(v.get(k, "-") for k in cols)]
+        [
+            ("* " if c in shown else "  ") + c,
+            f"{lead[c]:g} s",
+            delay_model_text(cfg.controller(c)),
+            *(v.get(k, "-") for k in cols),
+        ]
         for c, v in by.items()
     ]
     for family, name in (("MPC", "paper's MPC"), ("pid", "paper's PID")):
         printed = [PAPER_TABLE1_CM.get(f"Y1-{family}-{k}") for k in cols]
         if any(p is not None for p in printed):
-            table.append(["  " + name, "0 s", *("-" if p is None else f"{p:.4f}" for p in printed)])
+            model = "none"  # neither of the paper's controllers models the delay
+            cells = ("-" if p is None else f"{p:.4f}" for p in printed)
+            table.append(["  " + name, "0 s", model, *cells])
     seeds = len(cfg.case_seeds)
     return [
         CardText("Table 1 of this run", "title"),
         CardText(
             f"Std of the y_a error (cm), mean over {seeds} seed{'s' if seeds > 1 else ''}; "
-            "columns: constant delay TD (ms) or link; * = shown in this video; the last rows "
-            "are the paper's printed values (its runs had no lead-in). All rows: "
-            f"{cfg.name}'s table1.md."
+            "columns: a constant delay TD or a link; * = shown in this video; delay model: "
+            "none, told, or learned from the link starting from its initial guess. The last "
+            "rows are the paper's printed values (its runs had no lead-in). Every row with its "
+            f"spread: {cfg.name}'s table1.md."
         ),
         CardText(table_text(header, table), "mono"),
     ]

@@ -64,11 +64,12 @@ def _wrap(text: str, f: Any, max_w: float) -> list[str]:
             if line:
                 lines.append(line)
             while f.getlength(word) > max_w and len(word) > 1:
-                k = len(word)
-                while k > 1 and f.getlength(word[:k]) > max_w:
-                    k -= 1
-                lines.append(word[:k])
-                word = word[k:]
+                lo, hi = 1, len(word)  # the longest head that fits, by bisection
+                while lo < hi:
+                    mid = (lo + hi + 1) // 2
+                    lo, hi = (mid, hi) if f.getlength(word[:mid]) <= max_w else (lo, mid - 1)
+                lines.append(word[:lo])
+                word = word[lo:]
             line = word
         lines.append(line)
     return lines
@@ -88,14 +89,19 @@ def layout_card(
     margin. ``body_px`` is the largest body font tried (default height / 26)."""
     margin = max(2.0, 0.04 * min(width, height))
     max_w, max_h = width - 2 * margin, height - 2 * margin
-    size = float(body_px if body_px is not None else height / 26)
-    while True:
-        placed = _place(texts, size, max_w)
-        total = placed[-1][1] + placed[-1][2] if placed else 0.0
-        smallest = min((round(size * ROLE_SCALE[t.role]) for t in texts), default=MIN_FONT_PX)
-        if total <= max_h or smallest <= MIN_FONT_PX:
-            break
-        size *= 0.93
+    start = max(MIN_FONT_PX, int(body_px if body_px is not None else height / 26))
+
+    def block(size: int) -> tuple[list, float]:
+        rows = _place(texts, size, max_w)
+        return rows, (rows[-1][1] + rows[-1][2] if rows else 0.0)
+
+    placed, total = block(start)
+    if total > max_h:  # the largest body font whose block fits, by bisection
+        lo, hi = MIN_FONT_PX, start - 1
+        while lo < hi:
+            mid = (lo + hi + 1) // 2
+            lo, hi = (mid, hi) if block(mid)[1] <= max_h else (lo, mid - 1)
+        placed, total = block(lo)
     out: list[PlacedLine] = []
     top = margin + max(0.0, (max_h - total) / 2)
     for text, y, h, px, role, mono, align, w in placed:

@@ -117,7 +117,7 @@ def check_frame(frame: np.ndarray, name: str = "frame") -> None:
         raise UserError(f"{name} must have dtype uint8, got {frame.dtype}")
 
 
-@functools.lru_cache(maxsize=16)
+@functools.lru_cache(maxsize=256)
 def font(size_px: int, mono: bool = True) -> Any:
     """A TrueType font (DejaVu, shipped with matplotlib) of ``size_px`` px; PIL's as fallback."""
     from PIL import ImageFont
@@ -151,9 +151,20 @@ def draw_caption(
     x0, y0 = corner if corner is not None else (style.margin_px, style.margin_px)
     origin = (x0 + style.padding_px, y0 + style.padding_px)
     probe = ImageDraw.Draw(Image.new("RGB", (1, 1)))
-    _, _, right, bottom = probe.multiline_textbbox(
-        origin, text, font=font(style.font_px), spacing=style.line_spacing_px
-    )
+    size = style.font_px
+    while True:  # shrink the font until the lines fit the frame's width (down to 7 px)
+        _, _, right, bottom = probe.multiline_textbbox(
+            origin, text, font=font(size), spacing=style.line_spacing_px
+        )
+        if right + style.padding_px <= frame.shape[1] or size <= 7:
+            break
+        size -= 1
+    if right + style.padding_px > frame.shape[1]:  # still too wide: cut each line short
+        f, room = font(size), frame.shape[1] - origin[0] - style.padding_px
+        text = "\n".join(_fit_line(line, f, room) for line in text.split("\n"))
+        _, _, right, bottom = probe.multiline_textbbox(
+            origin, text, font=f, spacing=style.line_spacing_px
+        )
     x1 = min(frame.shape[1], right + style.padding_px)
     y1 = min(frame.shape[0], bottom + style.padding_px)
     out = frame.copy()
@@ -164,11 +175,20 @@ def draw_caption(
     ImageDraw.Draw(image).multiline_text(
         origin,
         text,
-        font=font(style.font_px),
+        font=font(size),
         fill=tuple(style.text_rgb),
         spacing=style.line_spacing_px,
     )
     return np.asarray(image).copy()
+
+
+def _fit_line(line: str, f: Any, room_px: float) -> str:
+    """``line`` cut short with an ellipsis so that it is at most ``room_px`` wide."""
+    if f.getlength(line) <= room_px:
+        return line
+    while line and f.getlength(line + "…") > room_px:
+        line = line[:-1]
+    return line + "…"
 
 
 def project_points(

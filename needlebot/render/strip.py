@@ -135,7 +135,7 @@ def strip_plot(
             draw.text(
                 (left + pw + 5, y), _tick_text(level, r_step), font=f, fill=colour, anchor="lm"
             )
-    t_step = nice_length((t1 - t0) / max(2, pw // (6 * fs)))
+    t_step = nice_length((t1 - t0) / max(2, pw // (10 * fs)))
     for tick in np.arange(math.ceil(t0 / t_step) * t_step, t1 + 1e-9, t_step):
         ((x, _),) = px(np.array([tick]), np.array([lo]), lo, hi)
         draw.line([(x, top + ph), (x, top + ph + 3)], fill=AXIS_RGB)

@@ -108,14 +108,24 @@ def best_toml(summary: Mapping[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_plots(study: optuna.Study, out_dir: Path) -> dict[str, str | None]:
-    """The optimisation history and the parameter importances (None with a note when there is
-    not enough to show: importances need two tuned settings and two completed trials)."""
+def write_plots(
+    study: optuna.Study,
+    out_dir: Path,
+    objective: str = "objective",
+    metric: str = "",
+    baseline_value: float | None = None,
+) -> dict[str, str | None]:
+    """The optimisation history (:func:`needlebot.tuning.history.history_figure`: the objective
+    in the unit of ``metric``, the defaults' ``baseline_value`` as a line, pruned trials shown)
+    and the parameter importances (None with a note when there is not enough to show:
+    importances need two tuned settings and two completed trials)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from optuna.visualization import matplotlib as ovm
+
+    from needlebot.tuning.history import history_figure, metric_unit
 
     files: dict[str, str | None] = {"history": None, "importances": None}
     notes: list[str] = []
@@ -123,8 +133,8 @@ def write_plots(study: optuna.Study, out_dir: Path) -> dict[str, str | None]:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         if complete:
-            ax = ovm.plot_optimization_history(study)
-            files["history"] = str(_save(ax.figure, out_dir / HISTORY_PNG))
+            fig = history_figure(study, objective, metric_unit(metric), baseline_value)
+            files["history"] = str(_save(fig, out_dir / HISTORY_PNG))
             plt.close("all")
         else:
             notes.append("no completed trial: no optimisation history")
@@ -145,7 +155,7 @@ def write_plots(study: optuna.Study, out_dir: Path) -> dict[str, str | None]:
 
 
 def _save(fig: Any, path: Path) -> Path:
-    fig.set_size_inches(7.0, 4.5)
+    fig.set_size_inches(9.0, 4.5)
     fig.tight_layout()
     with atomic.atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=110)

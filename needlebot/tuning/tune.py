@@ -92,7 +92,9 @@ def tune(
             bar.close()
     t_trials = time.perf_counter()
     study = load(prepared)
-    plots = write_plots(study, opts.out_dir)
+    plots = write_plots(
+        study, opts.out_dir, objective, defn.objective.metric, baseline_value=baseline.value
+    )
     trial_s = t_trials - t_prepared
     summary = study_summary(
         study,

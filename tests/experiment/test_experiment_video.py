@@ -9,6 +9,7 @@ import pytest
 
 from needlebot.core.errors import UserError
 from needlebot.experiment.assemble import case_setup
+from needlebot.experiment.closeup import INSET_FOVY_DEG
 from needlebot.experiment.spec import VideoSpec, load_experiment
 from needlebot.experiment.video import (
     SITES,
@@ -84,15 +85,13 @@ def test_frames_show_both_blocks_and_the_tip_inset(small_cfg, gl_backend):
     scales = np.concatenate([c.inset_px_per_mm for c in shown])
     assert np.all(np.isfinite(scales)) and np.allclose(scales, scales[0], rtol=1e-6)
     for c in shown:
-        assert c.captions[0][1] == "0.1 s lead-in at rest, delay learned from the link" or (
-            "delay told" in c.captions[0][1]
-        )
+        assert c.captions[0][1] == "0.1 s lead-in at rest, no delay model"  # PID, open loop
 
 
 @pytest.mark.parametrize("span_mm", [0.1, 1.0, 10.0, 25.0, 80.0])
 def test_close_up_scale_keeps_any_tip_within_the_span_in_view(span_mm):
     distance, fovy = inset_scale(span_mm * 1e-3)
-    assert 45.0 <= fovy <= 120.0 and distance >= 0.03
+    assert INSET_FOVY_DEG[0] <= fovy <= INSET_FOVY_DEG[1] and distance >= 0.03
     # a tip span_mm off the target, seen from the camera, stays inside the view's half-height
     half = np.degrees(np.arctan(span_mm * 1e-3 / (distance - span_mm * 1e-3)))
     assert half < 0.5 * fovy

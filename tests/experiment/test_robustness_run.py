@@ -119,3 +119,50 @@ def test_a_scenario_only_study_reports_without_the_paper_figures(tmp_path):
     assert (out / "robustness_ya_std.png").exists() and not (
         out / "fig8_ya_trajectories.png"
     ).exists()
+
+
+def test_a_run_with_a_hold_reports_table_1_over_the_sines_and_the_settling_error(tmp_path):
+    from needlebot.experiment import run_case
+    from needlebot.experiment.assemble import hold_start
+    from needlebot.experiment.spec import Case
+
+    path = tmp_path / "exp.toml"
+    path.write_text(TINY)
+    cfg = load_experiment(path)
+    result, log = run_case(cfg, Case("pid-paper", 50.0, seed=0), None)
+    sines = log.t_s <= cfg.loop.duration_s - cfg.reference.hold_s + 1e-9
+    assert sines.sum() == hold_start(cfg) + 1  # the sines' samples, the hold's first included
+    err_cm = (log.reference_m[:, 1] - log.blocks_m[:, 1]) * 100
+    assert result.metrics["ya_error_std_cm"] == pytest.approx(np.std(err_cm[sines], ddof=1))
+    assert abs(result.metrics["ya_error_std_cm"] - np.std(err_cm, ddof=1)) > 1e-6
+    tail = log.t_s >= cfg.loop.duration_s - cfg.reference.hold_s / 2 - 1e-9
+    tip_err = np.linalg.norm(log.tip_m - cfg.geometry.forward(log.reference_m), axis=1)
+    assert result.metrics["tip_settling_error_mm"] == pytest.approx(tip_err[tail].max() * 1e3)
+    assert "tip_static_error_mm" not in result.metrics
+
+
+def test_robustness_table_names_its_window_lead_in_and_the_learned_delay_start():
+    from needlebot.experiment.robustness import robustness_markdown
+    from needlebot.experiment.spec import ControllerSpec, ExperimentConfig, ReferenceSpec
+
+    cfg = ExperimentConfig(
+        name="t",
+        controllers=(ControllerSpec(label="mpc", lead_in_s=0.5), ControllerSpec(label="pid")),
+        seeds=(0, 1),
+        reference=ReferenceSpec(kind="paper-sines", hold_s=1.0),
+    )
+    rows = [
+        {"controller": c, "scenario": None, "delay_ms": 250.0, "n": 2, "failed": 0}
+        | {f"ya_error_std_cm_{k}": 0.01 for k in ("median", "p95", "max")}
+        | {"tip_settling_error_mm_p95": 0.1}
+        for c in ("mpc", "pid")
+    ]
+    text = robustness_markdown(cfg, rows)
+    assert f"over the {cfg.loop.duration_s - 1.0:g} s of sines only" in text
+    assert "Settling tip error: the largest tip error from 0.5 to 1 s after the sines stop" in text
+    assert "not a static error" in text and "static tip error" not in text.lower().replace(
+        "not a static error", ""
+    )
+    assert "| mpc | constant 250 ms | 0.5 | learned, from 300 ms | 2 |" in text
+    assert f"| pid | constant 250 ms | {cfg.loop.lead_in_s:g} | none | 2 |" in text
+    assert "Lead-in: " in text and "0.5 s" in text
