@@ -7,7 +7,7 @@ import numpy as np
 
 from needlebot.experiment.assemble import CaseSetup, run_setup
 from needlebot.experiment.result import CaseResult
-from needlebot.pool import pool_map
+from needlebot.jobs.pool import pool_map
 
 #: The close-up's camera distance from the target (m, as ``tip_inset``'s) and its narrowest
 #: and widest vertical field of view (deg).

@@ -13,8 +13,8 @@ from typing import Any
 
 import numpy as np
 
-from needlebot import atomic
 from needlebot.controllers import registry
+from needlebot.core import atomic
 from needlebot.experiment.paper import AUTHORS_RUNS
 from needlebot.experiment.result import CaseResult
 from needlebot.experiment.spec import Case, ExperimentConfig
@@ -253,7 +253,7 @@ def authors_overlay(
             a = by_case.get((label, d))
             if a is not None:
                 suffix = " (headline)" if label == head else ""
-                if label.startswith("pid"):
+                if label == "pid-paper":
                     suffix += " (stops at the travel)"
                 ax.plot(
                     a["t_s"],

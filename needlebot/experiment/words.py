@@ -3,21 +3,33 @@ prediction runs through (none, told, or learned from the link starting from an i
 
 from __future__ import annotations
 
+import dataclasses
+
+from needlebot.controllers import registry
 from needlebot.experiment.spec import ControllerSpec
 
-#: The learned-delay MPC's default starting guess (ms), as ``MPCSettings.initial_delay_ms``.
-DEFAULT_INITIAL_DELAY_MS = 300.0
+#: The built-in MPC presets' ``delay_compensation`` (``needlebot/controllers/builtins.py``),
+#: which the registry keeps inside their factories.
+PRESET_DELAY = {"mpc": "learned", "mpc-delay-aware": "known", "mpc-paper": "off"}
+
+
+def _fields(spec: ControllerSpec) -> set[str]:
+    """The setting names the controller declares at registration (none: free-form)."""
+    settings_type = registry.info(spec.registry_name).settings_type
+    if settings_type is None or not dataclasses.is_dataclass(settings_type):
+        return set()
+    return {f.name for f in dataclasses.fields(settings_type)}
 
 
 def delay_mode(spec: ControllerSpec) -> str:
     """``"learned"``, ``"known"`` or ``"none"``: how the controller's prediction treats the
-    command delay (registry presets included: ``mpc-delay-aware`` is told it)."""
-    name = spec.registry_name
-    if not name.startswith("mpc") or name == "mpc-paper":
+    command delay, from its ``delay_compensation`` setting (controllers without one: none)."""
+    if "delay_compensation" not in _fields(spec):
         return "none"
-    mode = spec.settings.get("delay_compensation") or (
-        "known" if name == "mpc-delay-aware" else "learned"
-    )
+    mode = spec.settings.get("delay_compensation") or PRESET_DELAY.get(spec.registry_name)
+    if mode is None:
+        settings_type = registry.info(spec.registry_name).settings_type
+        mode = getattr(settings_type(), "delay_compensation", "off") if settings_type else "off"
     return {"off": "none"}.get(str(mode), str(mode))
 
 
@@ -25,8 +37,7 @@ def initial_delay_ms(spec: ControllerSpec) -> float:
     """Where a learned delay starts (ms): the controller's ``initial_delay_ms``."""
     from needlebot.controllers.mpc import MPCSettings
 
-    default = getattr(MPCSettings(), "initial_delay_ms", DEFAULT_INITIAL_DELAY_MS)
-    return float(spec.settings.get("initial_delay_ms", default))
+    return float(spec.settings.get("initial_delay_ms", MPCSettings().initial_delay_ms))
 
 
 def delay_model_text(spec: ControllerSpec) -> str:
@@ -39,11 +50,16 @@ def delay_model_text(spec: ControllerSpec) -> str:
 
 
 def controller_text(spec: ControllerSpec) -> str:
-    """What a controller is, in words (from its registry name and settings)."""
-    name = spec.registry_name
-    if name == "mpc-paper":
+    """What a controller is, in words (from its declared paper row and settings)."""
+    row = registry.info(spec.registry_name).paper_row
+    fields = _fields(spec)
+    if row == "MPC":
         return "The paper's MPC: a Δu model and a condensed QP, no model of the delay"
-    if name.startswith("mpc"):
+    if row == "pid":
+        return "The paper's PID (Kp = 13, Ki = 2), no model of the delay"
+    if row == "reality":
+        return "Open loop: the reference fed to the motors, no feedback"
+    if "delay_compensation" in fields:
         mode = delay_mode(spec)
         if mode == "none":
             return "MPC on the identified ARX model, no model of the delay"
@@ -54,11 +70,11 @@ def controller_text(spec: ControllerSpec) -> str:
             f"{initial_delay_ms(spec):g} ms) and predicts through it"
         )
         return f"MPC on the identified ARX model that {how}"
-    if name == "pid-paper":
-        return "The paper's PID (Kp = 13, Ki = 2), no model of the delay"
-    if name.startswith("pid"):
-        tuned = " (gains tuned on the physics)" if spec.tune or name == "pid-tuned" else ""
+    if "kp" in fields:
+        tuned = (
+            " (gains tuned on the physics)"
+            if spec.tune or spec.registry_name == "pid-tuned"
+            else ""
+        )
         return f"A PID per motor{tuned}, no model of the delay"
-    if name == "open-loop":
-        return "Open loop: the reference fed to the motors, no feedback"
-    return f"The plug-in controller {name!r}"
+    return f"The plug-in controller {spec.registry_name!r}"

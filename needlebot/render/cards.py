@@ -11,7 +11,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from needlebot.errors import UserError
+from needlebot.core.errors import UserError
 from needlebot.render.frames import font
 
 RGB = tuple[int, int, int]

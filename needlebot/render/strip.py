@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from needlebot.errors import UserError
+from needlebot.core.errors import UserError
 from needlebot.render.frames import font
 from needlebot.render.overlay import RGB, nice_length
 

@@ -122,8 +122,7 @@ def test_a_scenario_only_study_reports_without_the_paper_figures(tmp_path):
 
 
 def test_a_run_with_a_hold_reports_table_1_over_the_sines_and_the_settling_error(tmp_path):
-    from needlebot.experiment import run_case
-    from needlebot.experiment.assemble import hold_start
+    from needlebot.experiment.assemble import hold_start, run_case
     from needlebot.experiment.spec import Case
 
     path = tmp_path / "exp.toml"

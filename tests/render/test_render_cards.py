@@ -67,8 +67,8 @@ PAPER = Path(__file__).resolve().parents[2] / "experiments" / "paper_table1.toml
 
 
 def test_title_card_names_the_robot_each_controller_and_the_protocol_difference():
-    from needlebot.experiment import load_experiment
     from needlebot.experiment.assemble import case_setup
+    from needlebot.experiment.spec import load_experiment
     from needlebot.experiment.video import video_cases
     from needlebot.experiment.videocards import title_texts
 
@@ -87,8 +87,8 @@ def test_title_card_names_the_robot_each_controller_and_the_protocol_difference(
 
 
 def test_end_card_has_the_runs_table_1_numbers():
-    from needlebot.experiment import load_experiment
     from needlebot.experiment.result import CaseResult
+    from needlebot.experiment.spec import load_experiment
     from needlebot.experiment.videocards import end_texts
 
     cfg = load_experiment(PAPER)
