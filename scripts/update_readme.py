@@ -4,6 +4,7 @@
     .venv/bin/needlebot experiment experiments/telesurgery.toml --no-video   # optional
     .venv/bin/needlebot experiment experiments/step_reach.toml               # optional
     .venv/bin/python scripts/update_readme.py [results/paper_table1] [renders/paper_table1.png]
+    .venv/bin/python scripts/update_readme.py --images-only ...   # only docs/img/
 
 Replaces the block between ``<!-- table1:start -->`` and ``<!-- table1:end -->`` with the tables
 the experiment wrote (table1.md: Table 1 over seeds, by protocol) and its wall times
@@ -61,8 +62,13 @@ def wall_line(results: Path) -> str:
 
 
 def main(argv: list[str]) -> int:
+    images_only = "--images-only" in argv
+    argv = [a for a in argv if a != "--images-only"]
     results = Path(argv[1]) if len(argv) > 1 else ROOT / "results" / "paper_table1"
     frame = Path(argv[2]) if len(argv) > 2 else ROOT / "renders" / "paper_table1.png"
+    if images_only:
+        copy_images(results, results.parent / "telesurgery", frame)
+        return 0
     readme = ROOT / "README.md"
     text = readme.read_text()
     table = body((results / "table1.md").read_text())
@@ -92,6 +98,14 @@ def main(argv: list[str]) -> int:
         if ok:
             print(f"pasted the summary of {steps}")
     atomic.write_text(readme, text)
+    copy_images(results, robust, frame)
+    print("updated README.md")
+    return 0
+
+
+def copy_images(results: Path, robust: Path, frame: Path) -> None:
+    """The README's figures, downscaled into docs/img/: the overlay, the robustness figure, a
+    video frame and the video's title and end cards (those that exist)."""
     img = ROOT / "docs" / "img"
     img.mkdir(parents=True, exist_ok=True)
     from PIL import Image
@@ -109,8 +123,6 @@ def main(argv: list[str]) -> int:
             with atomic.atomic_path(dst) as tmp:
                 im.quantize(colors=256, method=Image.Quantize.FASTOCTREE).save(tmp, optimize=True)
             print(f"wrote {dst}")
-    print("updated README.md")
-    return 0
 
 
 if __name__ == "__main__":

@@ -71,9 +71,22 @@ def mark_every(t_s: np.ndarray, k: int, n: int) -> list[int]:
     return sorted(set(np.searchsorted(t, times).clip(0, len(t) - 1).tolist()))
 
 
-def _legend_outside(ax: Any) -> None:
-    """The panel's legend to the right of its axes (never on the data)."""
-    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
+def _legend_outside(ax: Any, order: list[str] | None = None) -> None:
+    """The panel's legend to the right of its axes (never on the data); entries whose label
+    starts with one of ``order`` come in that order (after the others)."""
+    handles, texts = ax.get_legend_handles_labels()
+    if order:
+
+        def rank(text: str) -> int:
+            hits = [i for i, o in enumerate(order) if text == o or text.startswith(o + " ")]
+            hits += [i for i, o in enumerate(order) if text.startswith(o + ",")]
+            return min(hits) if hits else -1
+
+        pairs = sorted(zip(handles, texts, strict=True), key=lambda p: rank(p[1]))
+        handles, texts = [h for h, _ in pairs], [t for _, t in pairs]
+    ax.legend(
+        handles, texts, fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0
+    )
 
 
 def _error_std(values: np.ndarray) -> float:
@@ -108,6 +121,19 @@ def paper_figures(
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    with plt.style.context("default"):  # not a style another library set in this process
+        return _paper_figures(cfg, out, cases, results, arrays, authors_dir, plt)
+
+
+def _paper_figures(
+    cfg: ExperimentConfig,
+    out: Path,
+    cases: list[Case],
+    results: list[CaseResult],
+    arrays: list[dict[str, np.ndarray]],
+    authors_dir: Path | None,
+    plt: Any,
+) -> dict[str, Path]:
     delays = sorted({c.delay_ms for c in cases})
     labels = list(dict.fromkeys(c.label for c in cases))
     by_case = {
@@ -168,9 +194,13 @@ def paper_figures(
             ax.set_title(f"TD = {d:g} ms", fontsize=9)
             ax.set_ylabel(ylabel)
             ax.grid(alpha=0.3)
-            _legend_outside(ax)
+            _legend_outside(ax, labels)
         axes[-1, 0].set_xlabel("t (s)")
-        fig.suptitle(f"{title}; {seed_text}; every curve marked (markers staggered in time)")
+        note = f"; symlog axis, linear within ±{SYMLOG_LINEAR_CM:g} cm" if error else ""
+        fig.suptitle(
+            f"{title}; {seed_text}; every curve marked (markers staggered in time){note}",
+            fontsize=10,
+        )
         fig.tight_layout()
         return fig
 
@@ -198,7 +228,7 @@ def paper_figures(
     files["fig10"] = save(
         grid(
             "Error of block a, y: reference - block (paper Fig. 10)",
-            f"y_a error (cm),\nsymlog: linear within ±{SYMLOG_LINEAR_CM:g}",
+            "y_a error (cm)",
             lambda a: (a["reference_m"][:, 1] - a["blocks_m"][:, 1]) * 100,
             error=True,
         ),

@@ -106,6 +106,13 @@ def distribution_figure(cfg: ExperimentConfig, out: Path, results: list[CaseResu
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    with plt.style.context("default"):  # not a style another library set in this process
+        return _distribution_figure(cfg, out, results, plt)
+
+
+def _distribution_figure(
+    cfg: ExperimentConfig, out: Path, results: list[CaseResult], plt: Any
+) -> Path:
     by = groups([r for r in results if r.complete])
     conditions = list(dict.fromkeys(c for _, c in by))
     labels = list(dict.fromkeys(lbl for lbl, _ in by))
