@@ -33,15 +33,6 @@ class Series:
     width_px: int = 2
 
 
-def nice_ticks(lo: float, hi: float, n: int = 4) -> list[float]:
-    """About ``n`` round tick values (1, 2 or 5 times a power of ten apart) within [lo, hi]."""
-    if not hi > lo:
-        return [lo]
-    step = nice_length((hi - lo) / max(1, n))
-    first = math.ceil(lo / step - 1e-9) * step
-    return [float(v) for v in np.arange(first, hi + step * 1e-6, step)]
-
-
 def nice_bound(value: float) -> float:
     """The smallest 1, 2, 2.5, 5 or 10 times a power of ten at or above ``value`` (> 0)."""
     if not value > 0:
@@ -50,8 +41,19 @@ def nice_bound(value: float) -> float:
     return min(m * power for m in (1.0, 2.0, 2.5, 5.0, 10.0) if m * power >= value * (1 - 1e-9))
 
 
+def nice_ticks(lo: float, hi: float, n: int = 4) -> list[float]:
+    """At most about ``n + 1`` round tick values within [lo, hi], 1, 2, 2.5 or 5 times a power
+    of ten apart (:func:`nice_bound` of the range / ``n``)."""
+    if not hi > lo:
+        return [lo]
+    step = nice_bound((hi - lo) / max(1, n))
+    first = math.ceil(lo / step - 1e-9) * step
+    return [float(v) for v in np.arange(first, hi + step * 1e-6, step)]
+
+
 def _tick_text(v: float, step: float) -> str:
-    decimals = max(0, -math.floor(math.log10(step) + 1e-9)) if step > 0 else 0
+    """``v`` with as many decimals as the tick step needs (0.25 -> 2, 5 -> 0)."""
+    decimals = next((d for d in range(7) if abs(round(step, d) - step) <= 1e-9 * step), 6)
     text = f"{v:.{decimals}f}"
     return "0" if float(text) == 0 else text
 
@@ -108,10 +110,15 @@ def strip_plot(
     f = font(fs, mono=False)
     image = Image.new("RGB", (width, height), background_rgb)
     draw = ImageDraw.Draw(image)
-    tick_w = max(f.getlength(_tick_text(v, 1.0)) for v in (lo, hi, -r_top)) + 14
-    left, right = int(tick_w) + 4, (int(tick_w) + 4 if right_s else 14)
     top, bottom = fs + 12, 2 * fs + 12
-    pw, ph = width - left - right, height - top - bottom
+    ph = height - top - bottom
+    ticks = nice_ticks(lo, hi, max(2, ph // (3 * fs)))
+    r_ticks = nice_ticks(-r_top, r_top, max(2, ph // (3 * fs))) if right_s else []
+    step = ticks[1] - ticks[0] if len(ticks) > 1 else 1.0
+    r_step = r_ticks[1] - r_ticks[0] if len(r_ticks) > 1 else 1.0
+    left = 12 + int(max(f.getlength(_tick_text(v, step)) for v in ticks))
+    right = 12 + int(max((f.getlength(_tick_text(v, r_step)) for v in r_ticks), default=2))
+    pw = width - left - right
 
     def px(t: np.ndarray, v: np.ndarray, a: float, b: float) -> np.ndarray:
         x = left + (np.asarray(t, float) - t0) / (t1 - t0) * pw
@@ -119,16 +126,12 @@ def strip_plot(
         return np.column_stack([x, y])
 
     draw.rectangle([left, top, left + pw, top + ph], outline=AXIS_RGB)
-    ticks = nice_ticks(lo, hi, max(2, ph // (3 * fs)))
-    step = ticks[1] - ticks[0] if len(ticks) > 1 else 1.0
     for level in ticks:
         ((_, y),) = px(np.array([t0]), np.array([level]), lo, hi)
         draw.line([(left - 3, y), (left + pw, y)], fill=(222, 222, 222))
         draw.text((left - 5, y), _tick_text(level, step), font=f, fill=TEXT_RGB, anchor="rm")
     if right_s:
         colour = right_s[0].rgb if len(right_s) == 1 else TEXT_RGB
-        r_ticks = nice_ticks(-r_top, r_top, max(2, ph // (3 * fs)))
-        r_step = r_ticks[1] - r_ticks[0] if len(r_ticks) > 1 else 1.0
         for level in r_ticks:
             ((_, y),) = px(np.array([t0]), np.array([level]), -r_top, r_top)
             draw.line([(left + pw, y), (left + pw + 3, y)], fill=colour)

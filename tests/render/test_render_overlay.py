@@ -88,3 +88,26 @@ def test_title_card_has_text() -> None:
     assert card.shape == (240, 320, 3)
     bright = np.all(card > 200, axis=2)
     assert bright.sum() > 200 and not bright[:40].any()
+
+
+def test_strip_plot_ticks_are_round_and_a_flat_trace_gets_its_own_axis() -> None:
+    assert render.nice_ticks(-9.79, 9.79, 4) == [-5.0, 0.0, 5.0]
+    assert render.nice_ticks(0.0, 1.0, 4) == [0.0, 0.25, 0.5, 0.75, 1.0]
+    t = np.linspace(0, 10, 500)
+    big = render.Series("paper", t, 9.0 * np.sin(t), (0, 114, 178))
+    small = render.Series("delay-aware", t, 0.05 * np.sin(t), (213, 94, 0))
+    spans = {}
+    for twin in (False, True):
+        img = render.strip_plot([big, small], 600, 160, (0.0, 10.0), "y_a error (mm)", twin=twin)
+        rows = np.nonzero(np.all(img[30:-30] == (213, 94, 0), axis=2).any(axis=1))[0]
+        spans[twin] = rows.max() - rows.min()
+    assert spans[False] <= 4 and spans[True] > 40  # flat on the shared axis, a sine on its own
+    # every tick label inside the image: none cut at the left or right edge
+    for img_ in (render.strip_plot([small], 300, 120, (0.0, 10.0), "e", y_min=-0.25, y_max=0.25),):
+        assert (
+            not (img_[:, :2] < 120).all(axis=2).any() and not (img_[:, -2:] < 120).all(axis=2).any()
+        )
+    # the x label sits alone on the bottom line, centred, clear of the tick labels above it
+    img = render.strip_plot([big, small], 600, 160, (0.0, 10.0), "y_a error (mm)", twin=True)
+    ink = np.nonzero((img[-13:] < 120).all(axis=2).any(axis=0))[0]
+    assert ink.size and ink.min() > 250 and ink.max() < 350
