@@ -106,6 +106,39 @@ def _travel_lines(ax: Any, clip_cm: float) -> None:
         )
 
 
+def _panel(
+    ax: Any,
+    curves: list[tuple[str, np.ndarray, np.ndarray]],
+    ref_curve: tuple[np.ndarray, np.ndarray] | None,
+    error: bool,
+    styles: dict[str, dict[str, Any]],
+    labels: list[str],
+    head: str | None,
+) -> None:
+    """One delay's panel: the reference (if any), then the curves (label, t (N,), values (N,))
+    farthest from the reference first, so that those on it are drawn last, on top."""
+    if ref_curve is not None:
+        ax.plot(*ref_curve, label="reference", **REFERENCE_STYLE)
+    base = ref_curve[1] if ref_curve is not None else 0.0
+    order = sorted(curves, key=lambda c: -float(np.max(np.abs(c[2] - base))))
+    for rank, (label, t_s, values) in enumerate(order):
+        text = label + (" (headline)" if label == head else "")
+        if error:
+            text += f", std {_error_std(values):.4f} cm"
+        ax.plot(
+            t_s,
+            values,
+            label=text,
+            markevery=mark_every(t_s, labels.index(label), len(labels)),
+            zorder=3 + rank,
+            **styles[label],
+        )
+    if error:
+        ax.set_yscale("symlog", linthresh=SYMLOG_LINEAR_CM)
+        ax.axhline(0.0, color="0.5", lw=0.6, zorder=0)
+    ax.grid(alpha=0.3)
+
+
 def paper_figures(
     cfg: ExperimentConfig,
     out: Path,
@@ -162,38 +195,16 @@ def _paper_figures(
         )
         for ax, d in zip(axes[:, 0], delays, strict=True):
             shown = [lbl for lbl in labels if (lbl, d) in by_case]
+            curves = [(lbl, by_case[(lbl, d)]["t_s"], signal(by_case[(lbl, d)])) for lbl in shown]
+            ref_curve = None
             if ref is not None and shown:
                 first = by_case[(shown[0], d)]
-                ax.plot(first["t_s"], ref(first), label="reference", **REFERENCE_STYLE)
+                ref_curve = (first["t_s"], ref(first))
+            _panel(ax, curves, ref_curve, error, styles, labels, head)
             if not error and ref is not None and ylabel.startswith("y_a"):
                 _travel_lines(ax, clip_cm)
-
-            def far(label: str, d: float = d) -> float:  # farthest from the reference first
-                a = by_case[(label, d)]
-                base = ref(a) if ref is not None else 0.0
-                return -float(np.max(np.abs(signal(a) - base)))
-
-            for label in sorted(shown, key=far):
-                arr = by_case[(label, d)]
-                values = signal(arr)
-                text = label + (" (headline)" if label == head else "")
-                if error:
-                    text += f", std {_error_std(values):.4f} cm"
-                k = labels.index(label)
-                ax.plot(
-                    arr["t_s"],
-                    values,
-                    label=text,
-                    markevery=mark_every(arr["t_s"], k, len(labels)),
-                    zorder=3 + shown.index(label),
-                    **styles[label],
-                )
-            if error:
-                ax.set_yscale("symlog", linthresh=SYMLOG_LINEAR_CM)
-                ax.axhline(0.0, color="0.5", lw=0.6, zorder=0)
             ax.set_title(f"TD = {d:g} ms", fontsize=9)
             ax.set_ylabel(ylabel)
-            ax.grid(alpha=0.3)
             _legend_outside(ax, labels)
         axes[-1, 0].set_xlabel("t (s)")
         note = f"; symlog axis, linear within ±{SYMLOG_LINEAR_CM:g} cm" if error else ""

@@ -183,10 +183,24 @@ def render_case(
             state["view"].close()
             for r in state["extra"]:
                 r.close()
+    out["t"], out["err"] = t_hist, err_hist
+    frames = _case_frames(label, frame_t, out, with_tip, setup, state)
+    return frames, result, log
+
+
+def _case_frames(
+    label: str,
+    frame_t: np.ndarray,
+    out: dict[str, list[Any]],
+    with_tip: bool,
+    setup: CaseSetup,
+    state: dict[str, Any],
+) -> CaseFrames:
+    """:class:`CaseFrames` from what :func:`render_case`'s observer recorded."""
     n = len(out["main"])
     if n == 0:
         raise UserError(f"video: case {label} produced no frames")
-    frames = CaseFrames(
+    return CaseFrames(
         label=label,
         frame_t_s=frame_t[:n],
         mains=out["main"],
@@ -195,12 +209,11 @@ def render_case(
         sites_px=np.asarray(out["sites"]),
         tip_inset_px=np.asarray(out["tip"]),
         inset_px_per_mm=np.asarray(out["scale"], float),
-        t_s=np.asarray(t_hist),
-        ya_error_mm=np.asarray(err_hist),
+        t_s=np.asarray(out["t"]),
+        ya_error_mm=np.asarray(out["err"]),
         lead_in_s=setup.loop_params().lead_in_s,
         render_fps=state["rendered"] / max(state["render_s"], 1e-9),
     )
-    return frames, result, log
 
 
 def _render_job(args: tuple[CaseSetup, VideoSpec, float]) -> CaseFrames:
