@@ -42,13 +42,18 @@ def nice_bound(value: float) -> float:
 
 
 def nice_ticks(lo: float, hi: float, n: int = 4) -> list[float]:
-    """At most about ``n + 1`` round tick values within [lo, hi], 1, 2, 2.5 or 5 times a power
-    of ten apart (:func:`nice_bound` of the range / ``n``)."""
+    """About ``n + 1`` (at least 3) round tick values within [lo, hi], 1, 2, 2.5 or 5 times a
+    power of ten apart (:func:`nice_bound` of the range / ``n``, smaller when that gives fewer
+    than 3)."""
     if not hi > lo:
         return [lo]
     step = nice_bound((hi - lo) / max(1, n))
-    first = math.ceil(lo / step - 1e-9) * step
-    return [float(v) for v in np.arange(first, hi + step * 1e-6, step)]
+    while True:
+        first = math.ceil(lo / step - 1e-9) * step
+        ticks = [float(v) for v in np.arange(first, hi + step * 1e-6, step)]
+        if len(ticks) >= 3 or step < (hi - lo) * 1e-3:
+            return ticks
+        step = nice_length(step * 0.999)  # the next smaller round step: at least 3 ticks
 
 
 def _tick_text(v: float, step: float) -> str:
@@ -112,8 +117,8 @@ def strip_plot(
     draw = ImageDraw.Draw(image)
     top, bottom = fs + 12, 2 * fs + 12
     ph = height - top - bottom
-    ticks = nice_ticks(lo, hi, max(2, ph // (3 * fs)))
-    r_ticks = nice_ticks(-r_top, r_top, max(2, ph // (3 * fs))) if right_s else []
+    ticks = nice_ticks(lo, hi, max(3, ph // (3 * fs)))
+    r_ticks = nice_ticks(-r_top, r_top, max(3, ph // (3 * fs))) if right_s else []
     step = ticks[1] - ticks[0] if len(ticks) > 1 else 1.0
     r_step = r_ticks[1] - r_ticks[0] if len(r_ticks) > 1 else 1.0
     left = 12 + int(max(f.getlength(_tick_text(v, step)) for v in ticks))

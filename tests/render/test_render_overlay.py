@@ -92,6 +92,8 @@ def test_title_card_has_text() -> None:
 
 def test_strip_plot_ticks_are_round_and_a_flat_trace_gets_its_own_axis() -> None:
     assert render.nice_ticks(-9.79, 9.79, 4) == [-5.0, 0.0, 5.0]
+    assert render.nice_ticks(-9.79, 9.79, 3) == [-5.0, 0.0, 5.0]  # never a lone 0
+    assert render.nice_ticks(-6.9, 6.9, 2) == [-5.0, 0.0, 5.0]
     assert render.nice_ticks(0.0, 1.0, 4) == [0.0, 0.25, 0.5, 0.75, 1.0]
     t = np.linspace(0, 10, 500)
     big = render.Series("paper", t, 9.0 * np.sin(t), (0, 114, 178))
