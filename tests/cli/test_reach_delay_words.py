@@ -15,6 +15,7 @@ def cache(model_cache):
     return model_cache
 
 
+@pytest.mark.slow
 def test_a_link_that_loses_every_command_learns_no_delay(capsys):
     rc = main(["reach", "--tip-mm=5,3,-48", "--loss=1.0", "--duration-s=0.3", "--json"])
     res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])

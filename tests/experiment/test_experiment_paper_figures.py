@@ -55,8 +55,8 @@ def _near(img, hex_colour, tol=40):
     return int((np.abs(img[..., :3].astype(int) - rgb).sum(axis=2) < tol).sum())
 
 
-@pytest.mark.parametrize("on_top", [True])
-def test_every_curve_shows_where_three_of_them_lie_on_the_reference(tmp_path, on_top):
+@pytest.mark.slow
+def test_every_curve_shows_where_three_of_them_lie_on_the_reference(tmp_path):
     import matplotlib.image
 
     cfg = load_experiment(PAPER)
