@@ -133,8 +133,9 @@ def write_plots(
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         if complete:
-            fig = history_figure(study, objective, metric_unit(metric), baseline_value)
-            files["history"] = str(_save(fig, out_dir / HISTORY_PNG))
+            with plt.style.context("default"):  # optuna's plots set ggplot for the process
+                fig = history_figure(study, objective, metric_unit(metric), baseline_value)
+                files["history"] = str(_save(fig, out_dir / HISTORY_PNG))
             plt.close("all")
         else:
             notes.append("no completed trial: no optimisation history")
