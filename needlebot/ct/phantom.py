@@ -125,32 +125,40 @@ def planning_grid(
     return axial_grid(allp.min(axis=0), allp.max(axis=0), spacing_mm)
 
 
-def tissue_distance(scene: Scene, params: PhantomParams):  # type: ignore[no-untyped-def]
-    """Signed distance (mm, negative inside) of LPS points to the tissue block."""
-    inv = rigid.invert(scene.robot_to_lps_mm)
-    w, top, bottom = params.tissue_half_width_mm, params.tissue_top_mm, params.tissue_bottom_mm
-
-    def sd(pts: np.ndarray) -> np.ndarray:
-        p = rigid.apply(inv, pts)
-        return np.maximum.reduce(
-            [np.abs(p[..., 0]) - w, np.abs(p[..., 1]) - w, p[..., 2] - top, bottom - p[..., 2]]
-        )
-
-    return sd
-
-
-def render_tissue(hu: np.ndarray, grid: Grid, scene: Scene, params: PhantomParams) -> None:
-    """Add the soft-tissue block and its lesion to ``hu`` (in place, on air)."""
+def _tissue_box(grid: Grid, scene: Scene, params: PhantomParams) -> tuple[np.ndarray, np.ndarray]:
+    """Index bounds (i, j, k) [lo, hi) of the grid's voxels that may hold tissue."""
     w = params.tissue_half_width_mm + 2.0
-    corners = np.array(
-        [[x, y, z] for x in (-w, w) for y in (-w, w) for z in (params.tissue_bottom_mm, params.tissue_top_mm + 2.0)]
-    )
+    z = (params.tissue_bottom_mm - 2.0, params.tissue_top_mm + 2.0)
+    corners = np.array([[x, y, zz] for x in (-w, w) for y in (-w, w) for zz in z])
     idx = grid.to_index(rigid.apply(scene.robot_to_lps_mm, corners))
     lo = np.maximum(np.floor(idx.min(axis=0)).astype(int), 0)
     hi = np.minimum(np.ceil(idx.max(axis=0)).astype(int) + 1, np.asarray(grid.shape)[::-1])
-    if np.all(hi > lo):
-        box = (slice(lo[2], hi[2]), slice(lo[1], hi[1]), slice(lo[0], hi[0]))
-        render.add_region(hu, grid, box, tissue_distance(scene, params), params.tissue_hu - params.air_hu)
+    return lo, np.maximum(hi, lo)
+
+
+def render_tissue(hu: np.ndarray, grid: Grid, scene: Scene, params: PhantomParams) -> None:
+    """Add the soft-tissue block (a box in the robot frame, with a partial-volume edge one voxel
+    wide) and its lesion to ``hu`` (in place, on air)."""
+    inv = rigid.invert(scene.robot_to_lps_mm)
+    # robot-frame coordinates are affine in the voxel indices: p = origin + i a_i + j a_j + k a_k
+    steps = inv[:3, :3] @ grid.axes  # columns: robot mm per step of i, j, k
+    origin = rigid.apply(inv, np.asarray(grid.origin_mm))
+    w, top, bottom = params.tissue_half_width_mm, params.tissue_top_mm, params.tissue_bottom_mm
+    edge_mm = float(np.mean(grid.spacing_mm))
+    lo, hi = _tissue_box(grid, scene, params)
+    ii = np.arange(lo[0], hi[0], dtype=np.float32)
+    jj = np.arange(lo[1], hi[1], dtype=np.float32)
+    contrast = np.float32((params.tissue_hu - params.air_hu) / edge_mm)
+    for k in range(lo[2], hi[2]):
+        base = origin + k * steps[:, 2]
+        x, y, z = (
+            np.add.outer(jj * np.float32(steps[a, 1]), ii * np.float32(steps[a, 0])) + np.float32(base[a])
+            for a in range(3)
+        )
+        sd = np.maximum(np.maximum(np.abs(x) - w, np.abs(y) - w), np.maximum(z - top, bottom - z))
+        if sd.min() > edge_mm:
+            continue
+        hu[k, lo[1] : hi[1], lo[0] : hi[0]] += np.clip(np.float32(0.5 * edge_mm) - sd, 0.0, np.float32(edge_mm)) * contrast
     render.add_ball(
         hu, grid, scene.lesion_lps_mm, params.lesion_radius_mm,
         params.lesion_hu - params.tissue_hu, params.psf_sigma_mm,

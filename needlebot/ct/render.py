@@ -10,8 +10,6 @@ under a micrometre; larger objects get a partial-volume edge one voxel wide.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
-
 import numpy as np
 from scipy import ndimage
 from scipy.special import erf
@@ -90,24 +88,6 @@ def add_ball(
     hu[box] += (contrast_hu / len(offsets)) * frac.astype(hu.dtype)
 
 
-def add_region(
-    hu: np.ndarray,
-    grid: Grid,
-    box: tuple[slice, ...],
-    signed_distance: Callable[[np.ndarray], np.ndarray],
-    contrast_hu: float,
-) -> None:
-    """Add ``contrast_hu`` inside a region given by its signed distance (mm, negative inside)
-    of LPS points (..., 3), within ``box`` of the grid, slice by slice, with a partial-volume
-    edge one voxel wide."""
-    edge_mm = float(np.mean(grid.spacing_mm))
-    for k in range(box[0].start, box[0].stop):
-        one = (slice(k, k + 1), box[1], box[2])
-        pts = grid.to_lps(box_index_points(one))[0]
-        frac = np.clip(0.5 - signed_distance(pts) / edge_mm, 0.0, 1.0)
-        hu[k, box[1], box[2]] += (contrast_hu * frac).astype(hu.dtype)
-
-
 def add_rod(
     hu: np.ndarray,
     grid: Grid,
@@ -122,14 +102,23 @@ def add_rod(
     ``length_mm``, of ``radius_mm``, averaged over each voxel and blurred by ``blur_sigma_mm``
     (the metal's blooming), to the whole of ``hu``."""
     idx = box_index_points((slice(0, grid.shape[0]), slice(0, grid.shape[1]), slice(0, grid.shape[2])))
-    frac = np.zeros(grid.shape)
+    rel = grid.to_lps(idx) - tip_mm
+    s = rel @ axis
+    r = np.linalg.norm(rel - s[..., None] * axis, axis=-1)
+    half_diagonal = 0.5 * float(np.linalg.norm(grid.spacing_mm))
+    near = (r <= radius_mm + half_diagonal) & (s >= -half_diagonal) & (s <= length_mm + half_diagonal)
+    inner = (r < radius_mm - half_diagonal) & (s > half_diagonal) & (s < length_mm - half_diagonal)
+    frac = inner.astype(float)
+    edge = near & ~inner
+    pts = idx[edge]
+    hits = np.zeros(len(pts))
     offsets = _subsample_offsets(grid)
     for off in offsets:
-        rel = grid.to_lps(idx + off) - tip_mm
-        s = rel @ axis
-        r = np.linalg.norm(rel - s[..., None] * axis, axis=-1)
-        frac += (r <= radius_mm) & (s >= 0.0) & (s <= length_mm)
-    frac /= len(offsets)
+        rel_e = grid.to_lps(pts + off) - tip_mm
+        se = rel_e @ axis
+        re = np.linalg.norm(rel_e - se[:, None] * axis, axis=-1)
+        hits += (re <= radius_mm) & (se >= 0.0) & (se <= length_mm)
+    frac[edge] = hits / len(offsets)
     sigma_vox = [blur_sigma_mm / s for s in grid.spacing_mm[::-1]]
     hu += (contrast_hu * ndimage.gaussian_filter(frac, sigma_vox, mode="constant")).astype(hu.dtype)
 
