@@ -18,7 +18,7 @@ from numpy.typing import ArrayLike
 from needlebot.ct import render, rigid
 from needlebot.ct.grid import Grid, Volume, axial_grid
 from needlebot.ct.phantom import PhantomParams, Scene, render_tissue
-from needlebot.errors import RunError
+from needlebot.core.errors import RunError
 
 #: Highest value the scanner stores (HU): steel saturates.
 SATURATION_HU = 3071.0

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from needlebot.ct.grid import Grid, Volume
-from needlebot.errors import UserError
+from needlebot.core.errors import UserError
 
 CT_IMAGE_STORAGE = "1.2.840.10008.5.1.4.1.1.2"
 #: Stored value = HU - intercept; 12-bit unsigned: -1024 .. 3071 HU (steel saturates).

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from needlebot.errors import UserError
+from needlebot.core.errors import UserError
 
 #: Default distance tolerance (mm): well above the localisation error, well below half the
 #: smallest gap between two of the model's pairwise distances (SPEC §8: 5 mm).

@@ -9,6 +9,7 @@ sit where they were built, which is the SPEC §8 table plus a small mounting err
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -17,7 +18,7 @@ from numpy.typing import ArrayLike
 from needlebot.ct import render, rigid
 from needlebot.ct.grid import Grid, Volume, axial_grid
 from needlebot.ct.markers import MARKER_DIAMETER_MM, MARKERS_ROBOT_MM
-from needlebot.errors import UserError
+from needlebot.core.errors import UserError
 
 #: The robot's mounting on the patient before the placement's own rotation: robot -> LPS axes.
 MOUNT_ROTATION = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
@@ -65,14 +66,41 @@ class Scene:
     def lesion_lps_mm(self) -> np.ndarray:
         return rigid.apply(self.robot_to_lps_mm, self.lesion_robot_mm)
 
-    def truth(self) -> dict:
-        """The ``truth.json`` of the scene (known only to the simulator)."""
-        return {
+    def truth(self, params: PhantomParams | None = None) -> dict:
+        """The ``truth.json`` of the scene (known only to the simulator), with the phantom's
+        parameters when given."""
+        out = {
             "robot_to_lps_mm": self.robot_to_lps_mm.tolist(),
             "lesion_lps_mm": self.lesion_lps_mm.tolist(),
             "lesion_robot_mm": self.lesion_robot_mm.tolist(),
             "markers_lps_mm": rigid.apply(self.robot_to_lps_mm, self.markers_robot_mm).tolist(),
         }
+        if params is not None:
+            out["phantom"] = dataclasses.asdict(params)
+        return out
+
+
+def scene_from_truth(truth: dict) -> tuple[Scene, PhantomParams]:
+    """The scene and phantom of a ``truth.json`` object.
+
+    Raises:
+        UserError: a key is missing or has the wrong shape.
+    """
+    try:
+        matrix = np.asarray(truth["robot_to_lps_mm"], dtype=float)
+        markers_lps = np.asarray(truth["markers_lps_mm"], dtype=float)
+        lesion = np.asarray(truth["lesion_robot_mm"], dtype=float)
+        fields = {f.name for f in dataclasses.fields(PhantomParams)}
+        raw = {k: v for k, v in truth.get("phantom", {}).items() if k in fields}
+        if "seed_translation_mm" in raw:
+            raw["seed_translation_mm"] = tuple(raw["seed_translation_mm"])
+        params = PhantomParams(**raw)
+    except (KeyError, TypeError, ValueError) as exc:
+        raise UserError(f"truth file: missing or malformed {exc}") from None
+    if matrix.shape != (4, 4) or markers_lps.shape != (7, 3) or lesion.shape != (3,):
+        raise UserError("truth file: robot_to_lps_mm must be 4 x 4, markers_lps_mm 7 x 3")
+    inv = rigid.invert(matrix)
+    return Scene(matrix, rigid.apply(inv, markers_lps), lesion), params
 
 
 def placement(pose_deg: ArrayLike, pose_mm: ArrayLike) -> np.ndarray:

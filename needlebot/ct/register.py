@@ -13,7 +13,7 @@ from needlebot.ct.grid import Volume
 from needlebot.ct.markers import MARKER_NAMES, MARKERS_ROBOT_MM, WORKSPACE_CENTRE_MM
 from needlebot.ct.match import DEFAULT_TOL_MM, match_by_distances
 from needlebot.ct.registration import fitzpatrick_tre, fle_from_fre, fre_mm, rigid_fit
-from needlebot.errors import UserError
+from needlebot.core.errors import UserError
 
 #: Largest residual (mm) a matched marker may keep after the fit.
 MAX_RESIDUAL_MM = 1.0
