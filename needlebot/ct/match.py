@@ -22,7 +22,8 @@ def match_by_distances(
     """Map found-point index -> model index, for the largest distance-consistent assignment.
 
     Raises:
-        UserError: two different assignments of the largest size (an ambiguous match).
+        UserError: two different assignments of the largest size, 3 or more (an ambiguous
+            match; fewer than 3 cannot register anyway and are returned as found).
     """
     found = np.asarray(found_mm, dtype=float)
     model = np.asarray(model_mm, dtype=float)
@@ -54,8 +55,8 @@ def match_by_distances(
         search(i + 1)
 
     search(0)
-    if best_size < 2:
-        return {}
+    if best_size < 3:
+        return best[0] if best else {}  # too few to register: the caller says so
     if len(best) > 1:
         raise UserError(
             f"ambiguous fiducial match: {len(best)} different assignments of {best_size} markers "
