@@ -48,7 +48,12 @@ def run(args: argparse.Namespace) -> int:
 
     if args.jobs is not None and not 0 <= args.jobs <= 256:
         raise UserError(f"--jobs must be in 0..256 (0 = every CPU), got {args.jobs}")
-    cfg = load_experiment(experiment_file(args.file))
+    path = experiment_file(args.file)
+    from needlebot.ct.study import is_study_file, run_study_command
+
+    if is_study_file(path):  # a CT targeting study: its own cases and report
+        return run_study_command(path, args.out, args.jobs, progress=not args.quiet)
+    cfg = load_experiment(path)
     t0 = time.perf_counter()
     outcome = run_experiment(
         cfg,

@@ -49,7 +49,7 @@ Kind = Literal["experiment", "tuning", "unknown"]
 def file_kind(path: Path) -> Kind:
     """What a TOML file is, read from its content (not its name): ``"tuning"`` with a
     ``[controller]``, ``[protocol]``, ``[space]`` or ``[search]`` table, ``"experiment"`` with
-    a ``[[controllers]]`` list, else ``"unknown"`` (also unreadable or invalid TOML: its loader
+    a ``[[controllers]]`` list or ``kind = "ct-targeting"`` (a CT study), else ``"unknown"`` (also unreadable or invalid TOML: its loader
     reports what is wrong)."""
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
@@ -57,7 +57,7 @@ def file_kind(path: Path) -> Kind:
         return "unknown"
     if any(isinstance(data.get(t), dict) for t in TUNING_TABLES):
         return "tuning"
-    return "experiment" if "controllers" in data else "unknown"
+    return "experiment" if "controllers" in data or data.get("kind") == "ct-targeting" else "unknown"
 
 
 def _shipped(kind: Kind) -> list[Path]:

@@ -59,13 +59,12 @@ def render_confirmation(
     """The confirmation CT on ``grid``: tissue, lesion and the needle whose tip is at
     ``tip_lps_mm`` and whose unit ``axis_lps`` points from the hub to the tip."""
     axis = np.asarray(axis_lps, dtype=float) / np.linalg.norm(axis_lps)
-    hu = np.full(grid.shape, params.air_hu, dtype=np.float32)
+    hu = render.noise_volume(grid.shape, params.air_hu, params.noise_hu, np.random.default_rng([seed, 2]))
     render_tissue(hu, grid, scene, params)
     blur = float(np.hypot(params.psf_sigma_mm, needle.blooming_sigma_mm))
     render.add_rod(hu, grid, tip_lps_mm, -axis, needle.shaft_mm, needle.radius_mm, needle.contrast_hu, blur)
     if needle.streak_hu > 0:
         _add_streaks(hu, grid, tip_lps_mm, -axis, needle)
-    render.add_noise(hu, params.noise_hu, np.random.default_rng([seed, 2]))
     np.minimum(hu, SATURATION_HU, out=hu)
     return Volume(hu, grid)
 

@@ -14,9 +14,16 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy import ndimage
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
 
 from needlebot.ct.grid import Volume
 from needlebot.ct.markers import MARKER_DIAMETER_MM
+
+
+#: Above this many bright voxels they are labelled in the volume instead of clustered as points.
+_MAX_POINT_CLUSTERING = 200_000
 
 
 @dataclass(frozen=True)
@@ -43,38 +50,49 @@ def find_markers(volume: Volume, params: FinderParams = FinderParams()) -> list[
     grid = volume.grid
     voxel_mm3 = float(np.prod(grid.spacing_mm))
     marker_mm3 = math.pi / 6 * MARKER_DIAMETER_MM**3
-    mask = volume.hu > params.threshold_hu
-    labels, n = ndimage.label(mask)
-    if n == 0:
-        return []
     found = []
     shape = np.asarray(volume.hu.shape)
-    for index, box in enumerate(ndimage.find_objects(labels), start=1):
-        if box is None:
-            continue
-        lo = np.array([s.start for s in box])
-        hi = np.array([s.stop for s in box])
+    for kji in bright_clusters(volume.hu, params.threshold_hu):
+        lo, hi = kji.min(axis=0), kji.max(axis=0) + 1
         if np.any(lo == 0) or np.any(hi == shape):
             continue  # cut by the edge of the scan: its centroid would be biased
-        size_mm3 = float(np.count_nonzero(labels[box] == index)) * voxel_mm3
+        size_mm3 = len(kji) * voxel_mm3
         if not params.volume_range[0] <= size_mm3 / marker_mm3 <= params.volume_range[1]:
             continue
-        peak = float(volume.hu[box].max())
-        centre = _weighted_centre(volume, labels, index, box, params)
+        peak = float(volume.hu[tuple(kji.T)].max())
+        centre = _weighted_centre(volume, kji, params)
         if centre is not None:
             found.append(Candidate(centre, size_mm3, peak))
     return found
 
 
-def _weighted_centre(
-    volume: Volume, labels: np.ndarray, index: int, box: tuple[slice, ...], params: FinderParams
-) -> np.ndarray | None:
-    """Intensity-weighted centroid (LPS mm) over a box centred on the component's peak region."""
+def bright_clusters(hu: np.ndarray, threshold_hu: float) -> list[np.ndarray]:
+    """The 26-connected clusters of voxels above ``threshold_hu``, each as (M, 3) indices
+    (k, j, i). The bright voxels are few, so they are clustered as points, not labelled in the
+    whole volume."""
+    mask = hu > threshold_hu
+    flat = np.flatnonzero(mask)
+    if flat.size == 0:
+        return []
+    if flat.size > _MAX_POINT_CLUSTERING:
+        labels, n = ndimage.label(mask, structure=np.ones((3, 3, 3)))
+        return [np.argwhere(labels[box] == i + 1) + [s.start for s in box]
+                for i, box in enumerate(ndimage.find_objects(labels)) if box is not None]
+    kji = np.column_stack(np.unravel_index(flat, hu.shape))
+    pairs = cKDTree(kji).query_pairs(r=1.75, output_type="ndarray")  # sqrt(3): 26 neighbours
+    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(kji),) * 2)
+    n, which = connected_components(graph, directed=False)
+    order = np.argsort(which, kind="stable")
+    splits = np.cumsum(np.bincount(which, minlength=n))[:-1]
+    return np.split(kji[order], splits)
+
+
+def _weighted_centre(volume: Volume, kji: np.ndarray, params: FinderParams) -> np.ndarray | None:
+    """Intensity-weighted centroid (LPS mm) over a box centred on a cluster of bright voxels
+    (k, j, i), or None when the box leaves the volume."""
     grid = volume.grid
-    sub = volume.hu[box]
-    kji = np.argwhere(labels[box] == index)
-    w = sub[tuple(kji.T)] - params.threshold_hu
-    seed = box_start(box) + (kji * w[:, None]).sum(axis=0) / w.sum()  # k, j, i
+    w = volume.hu[tuple(kji.T)].astype(float) - params.threshold_hu
+    seed = (kji * w[:, None]).sum(axis=0) / w.sum()  # k, j, i
     reach = MARKER_DIAMETER_MM / 2 + params.box_reach_mm
     half = np.ceil(reach / np.asarray(grid.spacing_mm)[::-1]).astype(int)
     centre = np.rint(seed).astype(int)
@@ -95,5 +113,3 @@ def _weighted_centre(
     return grid.to_lps([ci, cj, ck])
 
 
-def box_start(box: tuple[slice, ...]) -> np.ndarray:
-    return np.array([s.start for s in box], dtype=float)

@@ -197,12 +197,11 @@ def render_planning(
     scene: Scene, grid: Grid, params: PhantomParams = PhantomParams(), seed: int = 0
 ) -> Volume:
     """The planning CT of ``scene`` on ``grid``: phantom, lesion, markers, noise (HU)."""
-    hu = np.full(grid.shape, params.air_hu, dtype=np.float32)
+    hu = render.noise_volume(grid.shape, params.air_hu, params.noise_hu, np.random.default_rng([seed, 1]))
     render_tissue(hu, grid, scene, params)
     for centre in rigid.apply(scene.robot_to_lps_mm, scene.markers_robot_mm):
         render.add_ball(
             hu, grid, centre, MARKER_DIAMETER_MM / 2, params.marker_hu - params.air_hu,
             params.psf_sigma_mm,
         )
-    render.add_noise(hu, params.noise_hu, np.random.default_rng([seed, 1]))
     return Volume(hu, grid)

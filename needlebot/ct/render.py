@@ -123,7 +123,14 @@ def add_rod(
     hu += (contrast_hu * ndimage.gaussian_filter(frac, sigma_vox, mode="constant")).astype(hu.dtype)
 
 
-def add_noise(hu: np.ndarray, sigma_hu: float, rng: np.random.Generator) -> None:
-    """Add white Gaussian noise of ``sigma_hu`` to ``hu`` (in place)."""
-    if sigma_hu > 0:
-        hu += rng.standard_normal(hu.shape, dtype=np.float32) * np.float32(sigma_hu)
+def noise_volume(
+    shape: tuple[int, int, int], level_hu: float, sigma_hu: float, rng: np.random.Generator
+) -> np.ndarray:
+    """A float32 volume of ``level_hu`` plus white Gaussian noise of ``sigma_hu`` (one pass:
+    the noise array is the volume)."""
+    if sigma_hu <= 0:
+        return np.full(shape, level_hu, dtype=np.float32)
+    hu = rng.standard_normal(shape, dtype=np.float32)
+    hu *= np.float32(sigma_hu)
+    hu += np.float32(level_hu)
+    return hu
