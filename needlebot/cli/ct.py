@@ -30,6 +30,8 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     ph.add_argument("--pose-mm", default=None, metavar="TX,TY,TZ",
                     help="the robot frame's origin in LPS (mm)")
     ph.add_argument("--noise-hu", default=None, help="image noise std (HU; 0: noiseless)")
+    ph.add_argument("--png", type=Path, default=None,
+                    help="also write a slice image (lesion slice and the markers' projection)")
     reg = ct.add_parser("register", help="register a CT series to the robot (fiducials)")
     reg.add_argument("series", type=Path, help="folder of the DICOM CT series")
     reg.add_argument("--reader", choices=("pydicom", "sitk"), default="pydicom",
@@ -97,6 +99,10 @@ def _phantom(args: argparse.Namespace) -> int:
     volume = render_planning(scene, grid, params, seed)
     write_series(volume, args.out / "ct", seed=seed)
     write_json(args.out / "truth.json", {**scene.truth(params), "seed": seed, "spacing_mm": list(spacing)})
+    if args.png is not None:
+        from needlebot.ct.figures import phantom_png
+
+        phantom_png(volume, scene.lesion_lps_mm, args.png)
     n = grid.shape
     print(f"wrote {args.out / 'ct'}/ ({n[0]} slices of {n[2]} x {n[1]}, spacing "
           f"{', '.join(f'{s:g}' for s in spacing)} mm) and {args.out / 'truth.json'}")

@@ -35,19 +35,19 @@ def write_series(
     slice in the grid's k order; returns the folder."""
     import pydicom
     from pydicom.dataset import FileMetaDataset
-    from pydicom.uid import ExplicitVRLittleEndian, generate_uid
+    from pydicom.uid import UID, ExplicitVRLittleEndian, generate_uid
 
     folder = Path(folder)
     grid = volume.grid
     d = np.asarray(grid.direction)
-    study, series, frame = (generate_uid(entropy_srcs=[str(seed), description, x]) for x in "sfr")
+    study, series, frame = (str(generate_uid(entropy_srcs=[str(seed), description, x])) for x in "sfr")
     stored = np.clip(np.rint(volume.hu - RESCALE_INTERCEPT), 0, MAX_STORED).astype(np.uint16)
     folder.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(dir=folder.parent, prefix=f".{folder.name}.{os.getpid()}."))
     try:
         for k in range(grid.shape[0]):
             meta = FileMetaDataset()
-            meta.MediaStorageSOPClassUID = CT_IMAGE_STORAGE
+            meta.MediaStorageSOPClassUID = UID(CT_IMAGE_STORAGE)
             meta.MediaStorageSOPInstanceUID = generate_uid(entropy_srcs=[series, str(k)])
             meta.TransferSyntaxUID = ExplicitVRLittleEndian
             ds = pydicom.Dataset()

@@ -35,12 +35,10 @@ class Grid:
         s = np.asarray(spacing_mm, dtype=float)
         if s.shape != (3,) or not np.all(s > 0):
             raise ValueError(f"grid spacing must be 3 positive lengths (mm), got {s}")
-        return Grid(
-            tuple(float(x) for x in np.asarray(origin_mm, dtype=float)),  # type: ignore[arg-type]
-            tuple(tuple(float(x) for x in row) for row in d),
-            tuple(float(x) for x in s),  # type: ignore[arg-type]
-            tuple(int(n) for n in np.asarray(shape)),  # type: ignore[arg-type]
-        )
+        o = [float(x) for x in np.asarray(origin_mm, dtype=float)]
+        n = [int(x) for x in np.asarray(shape)]
+        rows = tuple((float(r[0]), float(r[1]), float(r[2])) for r in d)
+        return Grid((o[0], o[1], o[2]), rows, (float(s[0]), float(s[1]), float(s[2])), (n[0], n[1], n[2]))
 
     @property
     def axes(self) -> np.ndarray:

@@ -130,19 +130,10 @@ def run_job(job: Job) -> list[dict]:
     return rows
 
 
-#: Columns of the summary table: (row key, heading).
-COLUMNS = (
-    ("error_true_mm", "true tip error"),
-    ("registration_mm", "registration"),
-    ("control_mm", "control"),
-    ("imaging_mm", "imaging"),
-    ("error_image_mm", "error in the image"),
-    ("image_minus_true_mm", "|image - true|"),
-)
-
-
 def summarise(rows: list[dict]) -> list[dict]:
     """Median and p95 of each column per (slice step, link), with the TRE comparison."""
+    from needlebot.ct.study_report import COLUMNS
+
     out = []
     for sl in sorted({r["slice_mm"] for r in rows}):
         for link in dict.fromkeys(r["link"] for r in rows):

@@ -6,6 +6,17 @@ from pathlib import Path
 
 import numpy as np
 
+#: Columns of the summary table: (row key, heading).
+COLUMNS = (
+    ("error_true_mm", "true tip error"),
+    ("registration_mm", "registration"),
+    ("control_mm", "control"),
+    ("imaging_mm", "imaging"),
+    ("error_image_mm", "error in the image"),
+    ("image_minus_true_mm", "|image - true|"),
+)
+
+
 #: Published targeting errors of CT-guided robots (mm): (label, low, high) ranges or values.
 CLINICAL_MM: tuple[tuple[str, float, float], ...] = (
     ("iSYS-1 phantom", 1.61, 2.04),
@@ -16,8 +27,6 @@ CLINICAL_MM: tuple[tuple[str, float, float], ...] = (
 
 
 def table(summary: list[dict], wall_s: float, n_rows: int) -> str:
-    from needlebot.ct.study import COLUMNS
-
     head = "| slice (mm) | link | n | " + " | ".join(h for _, h in COLUMNS) + " | TRE actual mean / p95 | TRE predicted mean |"
     rule = "|" + "---|" * (len(COLUMNS) + 5)
     lines = [
@@ -38,7 +47,7 @@ def table(summary: list[dict], wall_s: float, n_rows: int) -> str:
             f"| {e['slice_mm']:g} | {e['link']} | {e['n']} | {cells} | "
             f"{e['tre_actual_mean_mm']:.3f} / {e['tre_actual_p95_mm']:.3f} | {e['tre_predicted_mean_mm']:.3f} |"
         )
-    lines += ["", f"{n_rows} targeting runs in {wall_s:.1f} s wall.", ""]
+    lines += ["", f"{n_rows} rows in {wall_s:.1f} s wall.", ""]
     return "\n".join(lines)
 
 

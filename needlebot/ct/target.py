@@ -72,8 +72,8 @@ def drive(tip_mm: np.ndarray, entry_mm: np.ndarray | None, spec: DriveSpec, *, q
     from needlebot.loop import LoopParams
 
     registry.info(spec.controller)
-    tip = tuple(float(v) for v in tip_mm)
-    entry = () if entry_mm is None else tuple(float(v) for v in entry_mm)
+    tip = (float(tip_mm[0]), float(tip_mm[1]), float(tip_mm[2]))
+    entry: tuple[float, ...] = () if entry_mm is None else tuple(float(v) for v in entry_mm)
     cfg = ExperimentConfig(
         name="ct-target",
         controllers=(ControllerSpec(label=spec.controller),),
@@ -107,7 +107,9 @@ def measure(
     seed: int = 0,
     out: Path | None = None,
 ) -> dict:
-    """Confirmation scan of the needle in its physical pose and the error budget (mm).
+    """Confirmation scan of the needle in its physical pose and the error budget (mm); with
+    ``out``, the scan is written there as a DICOM series and its slice image beside it
+    (``confirm.png``).
 
     The aim in the image is the planned tip mapped through the registration. Parts (vectors
     that add up): registration = true image of the planned tip - the aim; control = true image
@@ -126,6 +128,10 @@ def measure(
     # the needle was inserted along the planned axis (robot -z side of block b), as planned
     planned_axis = reg.to_lps(planned_tip_robot_mm) - reg.to_lps(np.array([*(pivot_b_robot_m[:2] * 1e3), 0.0]))
     found = find_needle(volume, planned_axis)
+    if out is not None:
+        from needlebot.ct.figures import confirm_png
+
+        confirm_png(volume, tip_true, found.tip_lps_mm, out.parent / "confirm.png")
     angle = float(np.degrees(np.arccos(np.clip(found.axis_lps @ axis_true, -1.0, 1.0))))
     return {
         "aim_lps_mm": aim.tolist(),
