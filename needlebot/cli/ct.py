@@ -23,40 +23,71 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     ph = ct.add_parser("phantom", help="write a synthetic planning CT and its truth.json")
     ph.add_argument("out", type=Path, help="output folder: OUT/ct/ (the series), OUT/truth.json")
     ph.add_argument("--seed", default="0", help="seed of the placement, lesion and noise")
-    ph.add_argument("--spacing-mm", default="0.78,0.78,1.0", metavar="SX,SY,SZ",
-                    help="pixel spacing along rows and columns and the slice step (mm)")
-    ph.add_argument("--pose-deg", default=None, metavar="RX,RY,RZ",
-                    help="the robot's rotation after its mounting, R_x R_y R_z (degrees)")
-    ph.add_argument("--pose-mm", default=None, metavar="TX,TY,TZ",
-                    help="the robot frame's origin in LPS (mm)")
+    ph.add_argument(
+        "--spacing-mm",
+        default="0.78,0.78,1.0",
+        metavar="SX,SY,SZ",
+        help="pixel spacing along rows and columns and the slice step (mm)",
+    )
+    ph.add_argument(
+        "--pose-deg",
+        default=None,
+        metavar="RX,RY,RZ",
+        help="the robot's rotation after its mounting, R_x R_y R_z (degrees)",
+    )
+    ph.add_argument(
+        "--pose-mm", default=None, metavar="TX,TY,TZ", help="the robot frame's origin in LPS (mm)"
+    )
     ph.add_argument("--noise-hu", default=None, help="image noise std (HU; 0: noiseless)")
-    ph.add_argument("--png", type=Path, default=None,
-                    help="also write a slice image (lesion slice and the markers' projection)")
+    ph.add_argument(
+        "--png",
+        type=Path,
+        default=None,
+        help="also write a slice image (lesion slice and the markers' projection)",
+    )
     reg = ct.add_parser("register", help="register a CT series to the robot (fiducials)")
     reg.add_argument("series", type=Path, help="folder of the DICOM CT series")
-    reg.add_argument("--reader", choices=("pydicom", "sitk"), default="pydicom",
-                     help="pixel reader (headers are always checked with pydicom)")
+    reg.add_argument(
+        "--reader",
+        choices=("pydicom", "sitk"),
+        default="pydicom",
+        help="pixel reader (headers are always checked with pydicom)",
+    )
     reg.add_argument("--json", action="store_true", help="print one JSON object")
     tg = ct.add_parser("target", help="drive the needle to a target given in image coordinates")
     tg.add_argument("series", type=Path, help="folder of the planning CT series")
     tg.add_argument("--target-lps", required=True, metavar="X,Y,Z", help="target (LPS mm)")
-    tg.add_argument("--entry-lps", default=None, metavar="X,Y,Z",
-                    help="skin entry (LPS mm): the needle is put on the line entry -> target")
-    tg.add_argument("--truth", type=Path, default=None,
-                    help="the scene's truth.json: render a confirmation scan and the error budget")
+    tg.add_argument(
+        "--entry-lps",
+        default=None,
+        metavar="X,Y,Z",
+        help="skin entry (LPS mm): the needle is put on the line entry -> target",
+    )
+    tg.add_argument(
+        "--truth",
+        type=Path,
+        default=None,
+        help="the scene's truth.json: render a confirmation scan and the error budget",
+    )
     tg.add_argument("--controller", default="mpc", help="controller name (as for reach)")
     tg.add_argument("--link", default=None, metavar="PRESET", help="a named link (as for reach)")
     tg.add_argument("--delay-ms", default=None, help="command delay of the link (ms)")
     tg.add_argument("--seed", default="0", help="seed of the sensor noise and the scan")
     tg.add_argument("--duration-s", default="2.0", help="simulated time (s)")
-    tg.add_argument("--out", type=Path, default=None,
-                    help="folder for confirm/ (the confirmation series) and target.json")
+    tg.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="folder for confirm/ (the confirmation series) and target.json",
+    )
     tg.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=run)
     return p
 
 
-def _triple(text: str | None, flag: str, *, positive: bool = False) -> tuple[float, float, float] | None:
+def _triple(
+    text: str | None, flag: str, *, positive: bool = False
+) -> tuple[float, float, float] | None:
     if text is None:
         return None
     values = parse_tip_mm(text, flag)
@@ -94,18 +125,24 @@ def _phantom(args: argparse.Namespace) -> int:
         if noise < 0:
             raise UserError(f"--noise-hu must be >= 0, got {args.noise_hu}")
         params = dataclasses.replace(params, noise_hu=noise)
-    scene = random_scene(seed, params, _triple(args.pose_deg, "--pose-deg"), _triple(args.pose_mm, "--pose-mm"))
+    scene = random_scene(
+        seed, params, _triple(args.pose_deg, "--pose-deg"), _triple(args.pose_mm, "--pose-mm")
+    )
     grid = planning_grid(scene, spacing, params)
     volume = render_planning(scene, grid, params, seed)
     write_series(volume, args.out / "ct", seed=seed)
-    write_json(args.out / "truth.json", {**scene.truth(params), "seed": seed, "spacing_mm": list(spacing)})
+    write_json(
+        args.out / "truth.json", {**scene.truth(params), "seed": seed, "spacing_mm": list(spacing)}
+    )
     if args.png is not None:
         from needlebot.ct.figures import phantom_png
 
         phantom_png(volume, scene.lesion_lps_mm, args.png)
     n = grid.shape
-    print(f"wrote {args.out / 'ct'}/ ({n[0]} slices of {n[2]} x {n[1]}, spacing "
-          f"{', '.join(f'{s:g}' for s in spacing)} mm) and {args.out / 'truth.json'}")
+    print(
+        f"wrote {args.out / 'ct'}/ ({n[0]} slices of {n[2]} x {n[1]}, spacing "
+        f"{', '.join(f'{s:g}' for s in spacing)} mm) and {args.out / 'truth.json'}"
+    )
     lesion = scene.lesion_lps_mm
     print(f"lesion at LPS ({', '.join(f'{v:.2f}' for v in lesion)}) mm")
     return 0
@@ -117,9 +154,14 @@ def _print_registration(out: dict) -> None:
         print("  " + "  ".join(f"{v:+10.4f}" for v in row))
     for f in out["fiducials"]:
         p = f["lps_mm"]
-        print(f"  {f['name']}  LPS ({p[0]:8.2f}, {p[1]:8.2f}, {p[2]:8.2f}) mm  residual {f['residual_mm']:.3f} mm")
-    print(f"FRE {out['fre_mm']:.3f} mm over {len(out['fiducials'])} fiducials; predicted TRE at the "
-          f"workspace centre {out['tre_predicted_mm']:.3f} mm (FLE {out['fle_estimated_mm']:.3f} mm)")
+        print(
+            f"  {f['name']}  LPS ({p[0]:8.2f}, {p[1]:8.2f}, {p[2]:8.2f}) mm  "
+            f"residual {f['residual_mm']:.3f} mm"
+        )
+    print(
+        f"FRE {out['fre_mm']:.3f} mm over {len(out['fiducials'])} fiducials; predicted TRE at the "
+        f"workspace centre {out['tre_predicted_mm']:.3f} mm (FLE {out['fle_estimated_mm']:.3f} mm)"
+    )
 
 
 def _register(args: argparse.Namespace) -> int:
@@ -155,7 +197,12 @@ def _target(args: argparse.Namespace) -> int:
             truth = scene_from_truth(json.loads(args.truth.read_text()))
         except (OSError, json.JSONDecodeError) as exc:
             raise UserError(f"--truth {args.truth}: {exc}") from None
-    spec = DriveSpec(args.controller, reach_link(args.link, args.delay_ms, None, None), _seed(args.seed), duration)
+    spec = DriveSpec(
+        args.controller,
+        reach_link(args.link, args.delay_ms, None, None),
+        _seed(args.seed),
+        duration,
+    )
     volume = read_series(args.series)
     reg = register_volume(volume)
     target_r, entry_r, _ = plan(reg, target, None if entry is None else np.array(entry))
@@ -178,8 +225,19 @@ def _target(args: argparse.Namespace) -> int:
         scene, params = truth
         pivot = np.array([log.blocks_m[-1][2], log.blocks_m[-1][3], 0.0])
         confirm_dir = None if args.out is None else args.out / "confirm"
-        out.update(measure(scene, reg, planned_m * 1e3, tip_m, pivot, volume.grid.spacing_mm,
-                           params, seed=spec.seed, out=confirm_dir))
+        out.update(
+            measure(
+                scene,
+                reg,
+                planned_m * 1e3,
+                tip_m,
+                pivot,
+                volume.grid.spacing_mm,
+                params,
+                seed=spec.seed,
+                out=confirm_dir,
+            )
+        )
         if confirm_dir is not None:
             out["confirm_series"] = str(confirm_dir)
     if args.out is not None:
@@ -195,15 +253,25 @@ def _print_target(out: dict) -> None:
     def f(p: list) -> str:
         return "(" + ", ".join(f"{v:.3f}" for v in p) + ")"
 
-    print(f"registration: FRE {out['fre_mm']:.3f} mm, predicted TRE {out['tre_predicted_mm']:.3f} mm")
+    print(
+        f"registration: FRE {out['fre_mm']:.3f} mm, predicted TRE {out['tre_predicted_mm']:.3f} mm"
+    )
     print(f"target  LPS {f(out['target_lps_mm'])} mm = robot {f(out['target_robot_mm'])} mm")
-    print(f"tip     robot {f([v * 1e3 for v in out['tip_robot_m']])} mm = LPS {f(out['tip_lps_mm'])} mm "
-          f"(through the registration), {out['controller']} over {out['link']}")
+    print(
+        f"tip     robot {f([v * 1e3 for v in out['tip_robot_m']])} mm = "
+        f"LPS {f(out['tip_lps_mm'])} mm "
+        f"(through the registration), {out['controller']} over {out['link']}"
+    )
     if "error_true_mm" in out:
         parts = out["error_parts_mm"]
-        print(f"error   true {out['error_true_mm']:.3f} mm; in the confirmation scan "
-              f"{out['error_image_mm']:.3f} mm (tip found at LPS {f(out['tip_image_lps_mm'])} mm)")
-        print(f"parts   registration {parts['registration']:.3f} mm, control {parts['control']:.3f} mm, "
-              f"imaging {parts['imaging']:.3f} mm")
+        print(
+            f"error   true {out['error_true_mm']:.3f} mm; in the confirmation scan "
+            f"{out['error_image_mm']:.3f} mm (tip found at LPS {f(out['tip_image_lps_mm'])} mm)"
+        )
+        print(
+            f"parts   registration {parts['registration']:.3f} mm, "
+            f"control {parts['control']:.3f} mm, "
+            f"imaging {parts['imaging']:.3f} mm"
+        )
     if out["stopped_early"]:
         print(f"note: the run stopped early: {out['stopped_early']}")

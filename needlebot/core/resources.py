@@ -49,15 +49,17 @@ Kind = Literal["experiment", "tuning", "unknown"]
 def file_kind(path: Path) -> Kind:
     """What a TOML file is, read from its content (not its name): ``"tuning"`` with a
     ``[controller]``, ``[protocol]``, ``[space]`` or ``[search]`` table, ``"experiment"`` with
-    a ``[[controllers]]`` list or ``kind = "ct-targeting"`` (a CT study), else ``"unknown"`` (also unreadable or invalid TOML: its loader
-    reports what is wrong)."""
+    a ``[[controllers]]`` list or ``kind = "ct-targeting"`` (a CT study), else ``"unknown"``
+    (also unreadable or invalid TOML: its loader reports what is wrong)."""
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
         return "unknown"
     if any(isinstance(data.get(t), dict) for t in TUNING_TABLES):
         return "tuning"
-    return "experiment" if "controllers" in data or data.get("kind") == "ct-targeting" else "unknown"
+    if "controllers" in data or data.get("kind") == "ct-targeting":
+        return "experiment"
+    return "unknown"
 
 
 def _shipped(kind: Kind) -> list[Path]:

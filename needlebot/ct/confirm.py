@@ -15,10 +15,13 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
+from needlebot.core.errors import RunError
 from needlebot.ct import render, rigid
 from needlebot.ct.grid import Grid, Volume, axial_grid
 from needlebot.ct.phantom import PhantomParams, Scene, render_tissue
-from needlebot.core.errors import RunError
+
+#: The default phantom (the scene the needle is scanned in).
+_PHANTOM = PhantomParams()
 
 #: Highest value the scanner stores (HU): steel saturates.
 SATURATION_HU = 3071.0
@@ -39,7 +42,12 @@ class NeedleParams:
     slab_margin_mm: float = 12.0
 
 
-def confirmation_grid(tip_lps_mm: np.ndarray, axis_lps: np.ndarray, spacing_mm: ArrayLike, needle: NeedleParams = NeedleParams()) -> Grid:
+def confirmation_grid(
+    tip_lps_mm: np.ndarray,
+    axis_lps: np.ndarray,
+    spacing_mm: ArrayLike,
+    needle: NeedleParams = NeedleParams(),
+) -> Grid:
     """Axial slab around the needle's last ``slab_up_mm`` (tip at the centre of its depth)."""
     top = tip_lps_mm - needle.slab_up_mm * axis_lps
     pts = np.vstack([tip_lps_mm, top])
@@ -52,25 +60,33 @@ def render_confirmation(
     tip_lps_mm: np.ndarray,
     axis_lps: np.ndarray,
     grid: Grid,
-    params: PhantomParams = PhantomParams(),
+    params: PhantomParams = _PHANTOM,
     needle: NeedleParams = NeedleParams(),
     seed: int = 0,
 ) -> Volume:
     """The confirmation CT on ``grid``: tissue, lesion and the needle whose tip is at
     ``tip_lps_mm`` and whose unit ``axis_lps`` points from the hub to the tip."""
     axis = np.asarray(axis_lps, dtype=float) / np.linalg.norm(axis_lps)
-    hu = render.noise_volume(grid.shape, params.air_hu, params.noise_hu, np.random.default_rng([seed, 2]))
+    hu = render.noise_volume(
+        grid.shape, params.air_hu, params.noise_hu, np.random.default_rng([seed, 2])
+    )
     render_tissue(hu, grid, scene, params)
     blur = float(np.hypot(params.psf_sigma_mm, needle.blooming_sigma_mm))
-    render.add_rod(hu, grid, tip_lps_mm, -axis, needle.shaft_mm, needle.radius_mm, needle.contrast_hu, blur)
+    render.add_rod(
+        hu, grid, tip_lps_mm, -axis, needle.shaft_mm, needle.radius_mm, needle.contrast_hu, blur
+    )
     if needle.streak_hu > 0:
         _add_streaks(hu, grid, tip_lps_mm, -axis, needle)
     np.minimum(hu, SATURATION_HU, out=hu)
     return Volume(hu, grid)
 
 
-def _add_streaks(hu: np.ndarray, grid: Grid, start: np.ndarray, up: np.ndarray, needle: NeedleParams) -> None:
-    idx = render.box_index_points((slice(0, grid.shape[0]), slice(0, grid.shape[1]), slice(0, grid.shape[2])))
+def _add_streaks(
+    hu: np.ndarray, grid: Grid, start: np.ndarray, up: np.ndarray, needle: NeedleParams
+) -> None:
+    idx = render.box_index_points(
+        (slice(0, grid.shape[0]), slice(0, grid.shape[1]), slice(0, grid.shape[2]))
+    )
     rel = grid.to_lps(idx) - start
     s = np.clip(rel @ up, 0.0, needle.shaft_mm)
     d = np.linalg.norm(rel - s[..., None] * up, axis=-1)
@@ -128,7 +144,12 @@ def _whole(grid: Grid) -> tuple[slice, ...]:
 
 
 def _refit_axis(
-    pts: np.ndarray, hu: np.ndarray, centre: np.ndarray, axis: np.ndarray, tip_s: float, radius_mm: float
+    pts: np.ndarray,
+    hu: np.ndarray,
+    centre: np.ndarray,
+    axis: np.ndarray,
+    tip_s: float,
+    radius_mm: float,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Weighted principal axis of the bright voxels of the shaft near the tip; the centre moved
     along the axis so that ``tip_s`` keeps its meaning."""
@@ -136,7 +157,14 @@ def _refit_axis(
     sa = rel @ axis
     r = np.linalg.norm(rel - sa[..., None] * axis, axis=-1)
     shaft = (r < radius_mm) & (sa > tip_s - 25.0) & (sa < tip_s - 3.0)
-    w = np.clip(hu[shaft] - np.median(hu[(r > radius_mm + 1) & (r < radius_mm + 4) & (sa > tip_s - 25.0) & (sa < tip_s)]), 0, None)
+    w = np.clip(
+        hu[shaft]
+        - np.median(
+            hu[(r > radius_mm + 1) & (r < radius_mm + 4) & (sa > tip_s - 25.0) & (sa < tip_s)]
+        ),
+        0,
+        None,
+    )
     p = pts[shaft]
     c = (p * w[:, None]).sum(axis=0) / w.sum()
     _, _, vt = np.linalg.svd((p - c) * np.sqrt(w)[:, None], full_matrices=False)
@@ -145,7 +173,9 @@ def _refit_axis(
     return new_axis, c - ((c - centre) @ axis) * new_axis
 
 
-def _background_along(sa: np.ndarray, r: np.ndarray, hu: np.ndarray, radius_mm: float) -> np.ndarray:
+def _background_along(
+    sa: np.ndarray, r: np.ndarray, hu: np.ndarray, radius_mm: float
+) -> np.ndarray:
     """Background (HU) at each voxel: the mean of an annulus one streak wavelength wide around
     the axis, in 1 mm steps of s, interpolated."""
     ring = (r > radius_mm + 0.5) & (r < radius_mm + 3.5)
@@ -169,7 +199,9 @@ def _smooth_step(s: np.ndarray, at: float, half_width: float) -> np.ndarray:
     return x - np.sin(2 * np.pi * x) / (2 * np.pi)
 
 
-def needle_pose_lps(scene: Scene, tip_robot_m: np.ndarray, pivot_b_robot_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def needle_pose_lps(
+    scene: Scene, tip_robot_m: np.ndarray, pivot_b_robot_m: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """The physical needle's tip (LPS mm) and unit axis (LPS, towards the tip) from its tip and
     block b's pivot in the robot frame (m)."""
     tip = rigid.apply(scene.robot_to_lps_mm, np.asarray(tip_robot_m) * 1e3)

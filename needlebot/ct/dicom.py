@@ -16,8 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from needlebot.ct.grid import Grid, Volume
 from needlebot.core.errors import UserError
+from needlebot.ct.grid import Grid, Volume
 
 CT_IMAGE_STORAGE = "1.2.840.10008.5.1.4.1.1.2"
 #: Stored value = HU - intercept; 12-bit unsigned: -1024 .. 3071 HU (steel saturates).
@@ -29,7 +29,11 @@ _ORIENTATION_TOL = 1e-4
 
 
 def write_series(
-    volume: Volume, folder: str | os.PathLike[str], *, description: str = "needlebot CT", seed: int = 0
+    volume: Volume,
+    folder: str | os.PathLike[str],
+    *,
+    description: str = "needlebot CT",
+    seed: int = 0,
 ) -> Path:
     """Write ``volume`` to ``folder`` (replaced as a whole) as a DICOM CT series, one file per
     slice in the grid's k order; returns the folder."""
@@ -40,7 +44,9 @@ def write_series(
     folder = Path(folder)
     grid = volume.grid
     d = np.asarray(grid.direction)
-    study, series, frame = (str(generate_uid(entropy_srcs=[str(seed), description, x])) for x in "sfr")
+    study, series, frame = (
+        str(generate_uid(entropy_srcs=[str(seed), description, x])) for x in "sfr"
+    )
     stored = np.clip(np.rint(volume.hu - RESCALE_INTERCEPT), 0, MAX_STORED).astype(np.uint16)
     folder.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(dir=folder.parent, prefix=f".{folder.name}.{os.getpid()}."))
@@ -67,7 +73,11 @@ def write_series(
             ds.Rows, ds.Columns = grid.shape[1], grid.shape[2]
             ds.SamplesPerPixel, ds.PhotometricInterpretation = 1, "MONOCHROME2"
             ds.BitsAllocated, ds.BitsStored, ds.HighBit, ds.PixelRepresentation = 16, 12, 11, 0
-            ds.RescaleIntercept, ds.RescaleSlope, ds.RescaleType = f"{RESCALE_INTERCEPT:g}", "1", "HU"
+            ds.RescaleIntercept, ds.RescaleSlope, ds.RescaleType = (
+                f"{RESCALE_INTERCEPT:g}",
+                "1",
+                "HU",
+            )
             ds.PixelData = stored[k].tobytes()
             ds.save_as(tmp / f"slice_{k:04d}.dcm", enforce_file_format=True)
         if folder.exists():
@@ -105,7 +115,10 @@ def _headers(folder: Path) -> list:  # type: ignore[type-arg]
 def _check_one_ct_series(folder: Path, headers: list) -> None:  # type: ignore[type-arg]
     for ds in headers:
         sop = str(ds.get("SOPClassUID", ""))
-        if ds.get("Modality") != "CT" or sop not in (CT_IMAGE_STORAGE, "1.2.840.10008.5.1.4.1.1.2.1"):
+        if ds.get("Modality") != "CT" or sop not in (
+            CT_IMAGE_STORAGE,
+            "1.2.840.10008.5.1.4.1.1.2.1",
+        ):
             raise UserError(
                 f"CT series {folder}: not CT (Modality {ds.get('Modality')!r}, SOP class {sop})"
             )
@@ -125,7 +138,9 @@ def series_grid(folder: Path, headers: list) -> tuple[Grid, np.ndarray]:  # type
         raise UserError(f"CT series {folder}: slices with different orientations")
     u, v = iop[0, :3], iop[0, 3:]
     if abs(np.linalg.norm(u) - 1) > 1e-3 or abs(np.linalg.norm(v) - 1) > 1e-3 or abs(u @ v) > 1e-3:
-        raise UserError(f"CT series {folder}: ImageOrientationPatient is not two unit, orthogonal vectors")
+        raise UserError(
+            f"CT series {folder}: ImageOrientationPatient is not two unit, orthogonal vectors"
+        )
     u, v = u / np.linalg.norm(u), v / np.linalg.norm(v)
     w = np.cross(u, v)
     spacing = np.array([[float(x) for x in ds.PixelSpacing] for ds in headers])
@@ -139,9 +154,10 @@ def series_grid(folder: Path, headers: list) -> tuple[Grid, np.ndarray]:  # type
         along = steps @ w
         if np.min(along) < _POSITION_TOL_MM:
             raise UserError(f"CT series {folder}: two slices at the same position")
-        if np.max(np.abs(along - along.mean())) > _POSITION_TOL_MM or np.max(
-            np.linalg.norm(steps - np.outer(along, w), axis=1)
-        ) > _POSITION_TOL_MM:
+        if (
+            np.max(np.abs(along - along.mean())) > _POSITION_TOL_MM
+            or np.max(np.linalg.norm(steps - np.outer(along, w), axis=1)) > _POSITION_TOL_MM
+        ):
             raise UserError(
                 f"CT series {folder}: slice positions are not evenly spaced along the normal "
                 f"(steps {along.min():.3f}-{along.max():.3f} mm)"
@@ -180,7 +196,9 @@ def _read_sitk(folder: Path, grid: Grid) -> Volume:
 
     names = sitk.ImageSeriesReader.GetGDCMSeriesFileNames(str(folder))
     if len(names) != grid.shape[0]:
-        raise UserError(f"CT series {folder}: SimpleITK finds {len(names)} slices, the headers {grid.shape[0]}")
+        raise UserError(
+            f"CT series {folder}: SimpleITK finds {len(names)} slices, the headers {grid.shape[0]}"
+        )
     image = sitk.ReadImage(names, sitk.sitkFloat32)
     direction = np.array(image.GetDirection()).reshape(3, 3)
     g = Grid.make(image.GetOrigin(), direction, image.GetSpacing(), image.GetSize()[::-1])

@@ -21,7 +21,6 @@ from scipy.spatial import cKDTree
 from needlebot.ct.grid import Volume
 from needlebot.ct.markers import MARKER_DIAMETER_MM
 
-
 #: Above this many bright voxels they are labelled in the volume instead of clustered as points.
 _MAX_POINT_CLUSTERING = 200_000
 
@@ -76,8 +75,11 @@ def bright_clusters(hu: np.ndarray, threshold_hu: float) -> list[np.ndarray]:
         return []
     if flat.size > _MAX_POINT_CLUSTERING:
         labels, n = ndimage.label(mask, structure=np.ones((3, 3, 3)))
-        return [np.argwhere(labels[box] == i + 1) + [s.start for s in box]
-                for i, box in enumerate(ndimage.find_objects(labels)) if box is not None]
+        return [
+            np.argwhere(labels[box] == i + 1) + [s.start for s in box]
+            for i, box in enumerate(ndimage.find_objects(labels))
+            if box is not None
+        ]
     kji = np.column_stack(np.unravel_index(flat, hu.shape))
     pairs = cKDTree(kji).query_pairs(r=1.75, output_type="ndarray")  # sqrt(3): 26 neighbours
     graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(kji),) * 2)
@@ -111,5 +113,3 @@ def _weighted_centre(volume: Volume, kji: np.ndarray, params: FinderParams) -> n
     cj = (weights.sum(axis=(0, 2)) @ j) / total
     ci = (weights.sum(axis=(0, 1)) @ i) / total
     return grid.to_lps([ci, cj, ck])
-
-

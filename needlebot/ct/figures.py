@@ -44,8 +44,13 @@ def phantom_png(volume: Volume, lesion_lps_mm: np.ndarray, path: Path) -> None:
     fig, axes = plt.subplots(1, 2, figsize=(8.0, 2.6), dpi=100)
     axes[0].imshow(volume.hu[k], cmap="gray", vmin=-20, vmax=130, extent=_extent(volume))
     axes[0].plot(lesion_lps_mm[0], lesion_lps_mm[1], "o", mfc="none", color="tab:red", ms=14)
-    axes[0].set_title(f"axial slice S = {volume.grid.to_lps([0, 0, k])[2]:.1f} mm: phantom, lesion (circled)", fontsize=8)
-    axes[1].imshow(volume.hu.max(axis=0), cmap="gray", vmin=-1000, vmax=3000, extent=_extent(volume))
+    axes[0].set_title(
+        f"axial slice S = {volume.grid.to_lps([0, 0, k])[2]:.1f} mm: phantom, lesion (circled)",
+        fontsize=8,
+    )
+    axes[1].imshow(
+        volume.hu.max(axis=0), cmap="gray", vmin=-1000, vmax=3000, extent=_extent(volume)
+    )
     axes[1].set_title("maximum intensity along S: the 7 fiducials", fontsize=8)
     for ax in axes:
         ax.set_xlabel("L (mm)", fontsize=7)
@@ -55,7 +60,9 @@ def phantom_png(volume: Volume, lesion_lps_mm: np.ndarray, path: Path) -> None:
     _save(fig, path)
 
 
-def confirm_png(volume: Volume, tip_true_lps_mm: np.ndarray, tip_found_lps_mm: np.ndarray, path: Path) -> None:
+def confirm_png(
+    volume: Volume, tip_true_lps_mm: np.ndarray, tip_found_lps_mm: np.ndarray, path: Path
+) -> None:
     """The confirmation scan's axial slice through the needle's tip and the maximum intensity
     across the slab, with the true tip (simulator) and the tip found in the image."""
     import matplotlib
@@ -70,8 +77,18 @@ def confirm_png(volume: Volume, tip_true_lps_mm: np.ndarray, tip_found_lps_mm: n
     axes[1].imshow(volume.hu.max(axis=0), cmap="gray", vmin=-200, vmax=3071, extent=_extent(volume))
     axes[1].set_title("maximum intensity across the slab", fontsize=8)
     for ax in axes:
-        ax.plot(tip_true_lps_mm[0], tip_true_lps_mm[1], "o", mfc="none", color="tab:green", ms=9, label="true tip")
-        ax.plot(tip_found_lps_mm[0], tip_found_lps_mm[1], "x", color="tab:red", ms=7, label="found tip")
+        ax.plot(
+            tip_true_lps_mm[0],
+            tip_true_lps_mm[1],
+            "o",
+            mfc="none",
+            color="tab:green",
+            ms=9,
+            label="true tip",
+        )
+        ax.plot(
+            tip_found_lps_mm[0], tip_found_lps_mm[1], "x", color="tab:red", ms=7, label="found tip"
+        )
         ax.set_xlabel("L (mm)", fontsize=7)
         ax.set_ylabel("P (mm)", fontsize=7)
         ax.tick_params(labelsize=6)

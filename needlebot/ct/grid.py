@@ -38,7 +38,9 @@ class Grid:
         o = [float(x) for x in np.asarray(origin_mm, dtype=float)]
         n = [int(x) for x in np.asarray(shape)]
         rows = tuple((float(r[0]), float(r[1]), float(r[2])) for r in d)
-        return Grid((o[0], o[1], o[2]), rows, (float(s[0]), float(s[1]), float(s[2])), (n[0], n[1], n[2]))
+        return Grid(
+            (o[0], o[1], o[2]), rows, (float(s[0]), float(s[1]), float(s[2])), (n[0], n[1], n[2])
+        )
 
     @property
     def axes(self) -> np.ndarray:
@@ -73,4 +75,6 @@ class Volume:
 
     def __post_init__(self) -> None:
         if self.hu.shape != self.grid.shape:
-            raise ValueError(f"volume shape {self.hu.shape} differs from its grid's {self.grid.shape}")
+            raise ValueError(
+                f"volume shape {self.hu.shape} differs from its grid's {self.grid.shape}"
+            )

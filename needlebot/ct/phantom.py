@@ -15,10 +15,10 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
+from needlebot.core.errors import UserError
 from needlebot.ct import render, rigid
 from needlebot.ct.grid import Grid, Volume, axial_grid
 from needlebot.ct.markers import MARKER_DIAMETER_MM, MARKERS_ROBOT_MM
-from needlebot.core.errors import UserError
 
 #: The robot's mounting on the patient before the placement's own rotation: robot -> LPS axes.
 MOUNT_ROTATION = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
@@ -139,14 +139,21 @@ def random_scene(
 
 
 def planning_grid(
-    scene: Scene, spacing_mm: ArrayLike = DEFAULT_SPACING_MM, params: PhantomParams = PhantomParams()
+    scene: Scene,
+    spacing_mm: ArrayLike = DEFAULT_SPACING_MM,
+    params: PhantomParams = PhantomParams(),
 ) -> Grid:
     """Axial grid cropped to the markers (plus margin) and the phantom under the robot."""
     r = MARKER_DIAMETER_MM / 2 + params.margin_mm
     pts = [rigid.apply(scene.robot_to_lps_mm, scene.markers_robot_mm + d) for d in (-r, r)]
     w = params.tissue_half_width_mm
     corners = np.array(
-        [[x, y, z] for x in (-w, w) for y in (-w, w) for z in (params.scan_bottom_mm, params.tissue_top_mm)]
+        [
+            [x, y, z]
+            for x in (-w, w)
+            for y in (-w, w)
+            for z in (params.scan_bottom_mm, params.tissue_top_mm)
+        ]
     )
     pts.append(rigid.apply(scene.robot_to_lps_mm, corners))
     allp = np.vstack(pts)
@@ -180,16 +187,23 @@ def render_tissue(hu: np.ndarray, grid: Grid, scene: Scene, params: PhantomParam
     for k in range(lo[2], hi[2]):
         base = origin + k * steps[:, 2]
         x, y, z = (
-            np.add.outer(jj * np.float32(steps[a, 1]), ii * np.float32(steps[a, 0])) + np.float32(base[a])
+            np.add.outer(jj * np.float32(steps[a, 1]), ii * np.float32(steps[a, 0]))
+            + np.float32(base[a])
             for a in range(3)
         )
         sd = np.maximum(np.maximum(np.abs(x) - w, np.abs(y) - w), np.maximum(z - top, bottom - z))
         if sd.min() > edge_mm:
             continue
-        hu[k, lo[1] : hi[1], lo[0] : hi[0]] += np.clip(np.float32(0.5 * edge_mm) - sd, 0.0, np.float32(edge_mm)) * contrast
+        hu[k, lo[1] : hi[1], lo[0] : hi[0]] += (
+            np.clip(np.float32(0.5 * edge_mm) - sd, 0.0, np.float32(edge_mm)) * contrast
+        )
     render.add_ball(
-        hu, grid, scene.lesion_lps_mm, params.lesion_radius_mm,
-        params.lesion_hu - params.tissue_hu, params.psf_sigma_mm,
+        hu,
+        grid,
+        scene.lesion_lps_mm,
+        params.lesion_radius_mm,
+        params.lesion_hu - params.tissue_hu,
+        params.psf_sigma_mm,
     )
 
 
@@ -197,11 +211,17 @@ def render_planning(
     scene: Scene, grid: Grid, params: PhantomParams = PhantomParams(), seed: int = 0
 ) -> Volume:
     """The planning CT of ``scene`` on ``grid``: phantom, lesion, markers, noise (HU)."""
-    hu = render.noise_volume(grid.shape, params.air_hu, params.noise_hu, np.random.default_rng([seed, 1]))
+    hu = render.noise_volume(
+        grid.shape, params.air_hu, params.noise_hu, np.random.default_rng([seed, 1])
+    )
     render_tissue(hu, grid, scene, params)
     for centre in rigid.apply(scene.robot_to_lps_mm, scene.markers_robot_mm):
         render.add_ball(
-            hu, grid, centre, MARKER_DIAMETER_MM / 2, params.marker_hu - params.air_hu,
+            hu,
+            grid,
+            centre,
+            MARKER_DIAMETER_MM / 2,
+            params.marker_hu - params.air_hu,
             params.psf_sigma_mm,
         )
     return Volume(hu, grid)

@@ -7,13 +7,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from needlebot.core.errors import UserError
 from needlebot.ct import rigid
 from needlebot.ct.fiducials import FinderParams, find_markers
 from needlebot.ct.grid import Volume
 from needlebot.ct.markers import MARKER_NAMES, MARKERS_ROBOT_MM, WORKSPACE_CENTRE_MM
 from needlebot.ct.match import DEFAULT_TOL_MM, match_by_distances
 from needlebot.ct.registration import fitzpatrick_tre, fle_from_fre, fre_mm, rigid_fit
-from needlebot.core.errors import UserError
+
+#: The default marker finder.
+_FINDER = FinderParams()
 
 #: Largest residual (mm) a matched marker may keep after the fit.
 MAX_RESIDUAL_MM = 1.0
@@ -48,7 +51,7 @@ class Registration:
             "tre_point_robot_mm": WORKSPACE_CENTRE_MM.tolist(),
             "fiducials": [
                 {"name": n, "lps_mm": p.tolist(), "residual_mm": float(r)}
-                for n, p, r in zip(self.names, self.found_lps_mm, self.residual_mm)
+                for n, p, r in zip(self.names, self.found_lps_mm, self.residual_mm, strict=True)
             ],
         }
 
@@ -87,7 +90,7 @@ def register_points(found_lps_mm: np.ndarray, tol_mm: float = DEFAULT_TOL_MM) ->
     )
 
 
-def register_volume(volume: Volume, finder: FinderParams = FinderParams()) -> Registration:
+def register_volume(volume: Volume, finder: FinderParams = _FINDER) -> Registration:
     """Find the markers in ``volume`` and register them (see :func:`register_points`)."""
     found = find_markers(volume, finder)
     if len(found) < 3:

@@ -10,6 +10,7 @@ under a micrometre; larger objects get a partial-volume edge one voxel wide.
 from __future__ import annotations
 
 import math
+
 import numpy as np
 from scipy import ndimage
 from scipy.special import erf
@@ -101,12 +102,16 @@ def add_rod(
     """Add a straight rod (a needle) from ``tip_mm`` (LPS) along the unit ``axis`` for
     ``length_mm``, of ``radius_mm``, averaged over each voxel and blurred by ``blur_sigma_mm``
     (the metal's blooming), to the whole of ``hu``."""
-    idx = box_index_points((slice(0, grid.shape[0]), slice(0, grid.shape[1]), slice(0, grid.shape[2])))
+    idx = box_index_points(
+        (slice(0, grid.shape[0]), slice(0, grid.shape[1]), slice(0, grid.shape[2]))
+    )
     rel = grid.to_lps(idx) - tip_mm
     s = rel @ axis
     r = np.linalg.norm(rel - s[..., None] * axis, axis=-1)
     half_diagonal = 0.5 * float(np.linalg.norm(grid.spacing_mm))
-    near = (r <= radius_mm + half_diagonal) & (s >= -half_diagonal) & (s <= length_mm + half_diagonal)
+    near = (
+        (r <= radius_mm + half_diagonal) & (s >= -half_diagonal) & (s <= length_mm + half_diagonal)
+    )
     inner = (r < radius_mm - half_diagonal) & (s > half_diagonal) & (s < length_mm - half_diagonal)
     frac = inner.astype(float)
     edge = near & ~inner

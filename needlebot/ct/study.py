@@ -42,7 +42,9 @@ class StudyConfig:
     controller: str = "mpc"
     duration_s: float = 2.0
     jobs: int = 2
-    scenarios: tuple[Scenario, ...] = field(default_factory=lambda: (Scenario("none"),))  # () = registration only
+    scenarios: tuple[Scenario, ...] = field(
+        default_factory=lambda: (Scenario("none"),)
+    )  # () = registration only
 
     def __post_init__(self) -> None:
         if self.kind != KIND:
@@ -94,7 +96,9 @@ def run_job(job: Job) -> list[dict]:
     params = PhantomParams()
     scene = random_scene(job.placement, params)
     spacing = (job.pixel_mm, job.pixel_mm, job.slice_mm)
-    volume = render_planning(scene, planning_grid(scene, spacing, params), params, seed=1000 * job.placement + job.seed)
+    volume = render_planning(
+        scene, planning_grid(scene, spacing, params), params, seed=1000 * job.placement + job.seed
+    )
     reg = register_volume(volume)
     del volume
     base = {
@@ -103,7 +107,9 @@ def run_job(job: Job) -> list[dict]:
         "slice_mm": job.slice_mm,
         "fre_mm": reg.fre_mm,
         "tre_predicted_mm": reg.tre_predicted_mm,
-        "tre_actual_mm": rigid.discrepancy_mm(reg.robot_to_lps_mm, scene.robot_to_lps_mm, WORKSPACE_CENTRE_MM[None]),
+        "tre_actual_mm": rigid.discrepancy_mm(
+            reg.robot_to_lps_mm, scene.robot_to_lps_mm, WORKSPACE_CENTRE_MM[None]
+        ),
         "ct_wall_s": time.perf_counter() - t0,
     }
     if not job.scenarios:
@@ -116,17 +122,19 @@ def run_job(job: Job) -> list[dict]:
         summary, log, planned = drive(target_r, None, spec)
         pivot = np.array([log.blocks_m[-1][2], log.blocks_m[-1][3], 0.0])
         m = measure(scene, reg, planned * 1e3, log.tip_m[-1], pivot, spacing, params, seed=job.seed)
-        rows.append({
-            **base,
-            "link": sc.name,
-            "error_true_mm": m["error_true_mm"],
-            "error_image_mm": m["error_image_mm"],
-            "image_minus_true_mm": abs(m["error_image_mm"] - m["error_true_mm"]),
-            **{f"{k}_mm": v for k, v in m["error_parts_mm"].items()},
-            "axis_error_deg": m["axis_error_deg"],
-            "stopped_early": summary.error,
-            "run_wall_s": time.perf_counter() - t1,
-        })
+        rows.append(
+            {
+                **base,
+                "link": sc.name,
+                "error_true_mm": m["error_true_mm"],
+                "error_image_mm": m["error_image_mm"],
+                "image_minus_true_mm": abs(m["error_image_mm"] - m["error_true_mm"]),
+                **{f"{k}_mm": v for k, v in m["error_parts_mm"].items()},
+                "axis_error_deg": m["axis_error_deg"],
+                "stopped_early": summary.error,
+                "run_wall_s": time.perf_counter() - t1,
+            }
+        )
     return rows
 
 
@@ -156,7 +164,9 @@ def summarise(rows: list[dict]) -> list[dict]:
     return out
 
 
-def run_study(cfg: StudyConfig, out_dir: Path, jobs: int | None = None, progress: bool = True) -> dict:
+def run_study(
+    cfg: StudyConfig, out_dir: Path, jobs: int | None = None, progress: bool = True
+) -> dict:
     """Run every job (in the one process pool), write results.json, the table and the figure."""
     from needlebot.core.atomic import write_json, write_text
     from needlebot.ct.study_report import figure, table
@@ -204,7 +214,9 @@ def is_study_file(path: Path) -> bool:
         return False
 
 
-def run_study_command(path: Path, out: str | Path | None, jobs: int | None, progress: bool = True) -> int:
+def run_study_command(
+    path: Path, out: str | Path | None, jobs: int | None, progress: bool = True
+) -> int:
     """``needlebot experiment`` on a CT study file: run it and print its table."""
     cfg = load_study(path)
     out_dir = Path(out) if out is not None else Path("results") / cfg.name
@@ -214,8 +226,10 @@ def run_study_command(path: Path, out: str | Path | None, jobs: int | None, prog
         jobs = os.cpu_count() or 1
     result = run_study(cfg, out_dir, jobs, progress)
     print((out_dir / "ct_targeting.md").read_text())
-    print(f"experiment {cfg.name}: {result['jobs']} CTs, {len(result['rows'])} rows in "
-          f"{result['wall_s']:.1f} s wall; results: {out_dir}/ (results.json, ct_targeting.md, "
-          "ct_targeting.png)")
+    print(
+        f"experiment {cfg.name}: {result['jobs']} CTs, {len(result['rows'])} rows in "
+        f"{result['wall_s']:.1f} s wall; results: {out_dir}/ (results.json, ct_targeting.md, "
+        "ct_targeting.png)"
+    )
     failed = [r for r in result["rows"] if r.get("stopped_early")]
     return 1 if failed else 0

@@ -27,7 +27,11 @@ CLINICAL_MM: tuple[tuple[str, float, float], ...] = (
 
 
 def table(summary: list[dict], wall_s: float, n_rows: int) -> str:
-    head = "| slice (mm) | link | n | " + " | ".join(h for _, h in COLUMNS) + " | TRE actual mean / p95 | TRE predicted mean |"
+    head = (
+        "| slice (mm) | link | n | "
+        + " | ".join(h for _, h in COLUMNS)
+        + " | TRE actual mean / p95 | TRE predicted mean |"
+    )
     rule = "|" + "---|" * (len(COLUMNS) + 5)
     lines = [
         "# CT targeting error budget",
@@ -45,7 +49,8 @@ def table(summary: list[dict], wall_s: float, n_rows: int) -> str:
         )
         lines.append(
             f"| {e['slice_mm']:g} | {e['link']} | {e['n']} | {cells} | "
-            f"{e['tre_actual_mean_mm']:.3f} / {e['tre_actual_p95_mm']:.3f} | {e['tre_predicted_mean_mm']:.3f} |"
+            f"{e['tre_actual_mean_mm']:.3f} / {e['tre_actual_p95_mm']:.3f} | "
+            f"{e['tre_predicted_mean_mm']:.3f} |"
         )
     lines += ["", f"{n_rows} rows in {wall_s:.1f} s wall.", ""]
     return "\n".join(lines)
@@ -67,19 +72,40 @@ def figure(rows: list[dict], path: Path) -> None:
     data = [[r["error_true_mm"] for r in rows if (r["slice_mm"], r["link"]) == g] for g in groups]
     image = [[r["error_image_mm"] for r in rows if (r["slice_mm"], r["link"]) == g] for g in groups]
     pos = np.arange(len(groups))
-    ax.boxplot(data, positions=pos - 0.17, widths=0.3, patch_artist=True,
-               boxprops={"facecolor": "#9ecae1"}, medianprops={"color": "k"}, showfliers=False)
-    ax.boxplot(image, positions=pos + 0.17, widths=0.3, patch_artist=True,
-               boxprops={"facecolor": "#fdae6b"}, medianprops={"color": "k"}, showfliers=False)
+    ax.boxplot(
+        data,
+        positions=pos - 0.17,
+        widths=0.3,
+        patch_artist=True,
+        boxprops={"facecolor": "#9ecae1"},
+        medianprops={"color": "k"},
+        showfliers=False,
+    )
+    ax.boxplot(
+        image,
+        positions=pos + 0.17,
+        widths=0.3,
+        patch_artist=True,
+        boxprops={"facecolor": "#fdae6b"},
+        medianprops={"color": "k"},
+        showfliers=False,
+    )
     x0 = len(groups)
-    for i, (label, lo, hi) in enumerate(CLINICAL_MM):
+    for i, (_, lo, hi) in enumerate(CLINICAL_MM):
         x = x0 + i
         ax.plot([x, x], [lo, hi], color="#636363", lw=6 if hi > lo else 0, solid_capstyle="butt")
         ax.plot([x], [(lo + hi) / 2], "o", color="#636363")
     ax.set_xticks(list(pos) + [x0 + i for i in range(len(CLINICAL_MM))])
-    ax.set_xticklabels([f"{s:g} mm\n{l}" for s, l in groups] + [c[0].replace(" ", "\n", 1) for c in CLINICAL_MM], fontsize=7)
+    ax.set_xticklabels(
+        [f"{s:g} mm\n{name}" for s, name in groups]
+        + [c[0].replace(" ", "\n", 1) for c in CLINICAL_MM],
+        fontsize=7,
+    )
     ax.set_ylabel("3-D tip error at the target (mm)")
-    ax.set_title("needlebot CT targeting (blue: true, orange: in the confirmation scan) vs published robots", fontsize=8)
+    ax.set_title(
+        "needlebot CT targeting (blue: true, orange: in the confirmation scan) vs published robots",
+        fontsize=8,
+    )
     ax.grid(axis="y", alpha=0.3)
     fig.tight_layout()
     with atomic_path(path) as tmp:

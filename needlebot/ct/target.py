@@ -14,10 +14,19 @@ import numpy as np
 
 from needlebot.core.errors import UserError
 from needlebot.ct import rigid
-from needlebot.ct.confirm import NeedleParams, confirmation_grid, find_needle, needle_pose_lps, render_confirmation
+from needlebot.ct.confirm import (
+    NeedleParams,
+    confirmation_grid,
+    find_needle,
+    needle_pose_lps,
+    render_confirmation,
+)
 from needlebot.ct.phantom import PhantomParams, Scene
 from needlebot.ct.register import Registration
 from needlebot.link import LinkParams
+
+_PHANTOM = PhantomParams()
+_NEEDLE = NeedleParams()
 
 
 @dataclass(frozen=True)
@@ -35,7 +44,9 @@ def _lps(p: np.ndarray) -> str:
     return "(" + ", ".join(f"{v:.2f}" for v in p) + ")"
 
 
-def plan(reg: Registration, target_lps_mm: np.ndarray, entry_lps_mm: np.ndarray | None) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
+def plan(
+    reg: Registration, target_lps_mm: np.ndarray, entry_lps_mm: np.ndarray | None
+) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
     """Robot-frame target and entry (mm) of image points, and the planned joint position q (m).
 
     Raises:
@@ -102,8 +113,8 @@ def measure(
     tip_robot_m: np.ndarray,
     pivot_b_robot_m: np.ndarray,
     spacing_mm: tuple[float, float, float],
-    params: PhantomParams = PhantomParams(),
-    needle: NeedleParams = NeedleParams(),
+    params: PhantomParams = _PHANTOM,
+    needle: NeedleParams = _NEEDLE,
     seed: int = 0,
     out: Path | None = None,
 ) -> dict:
@@ -126,7 +137,9 @@ def measure(
 
         write_series(volume, out, description="needlebot confirmation", seed=seed)
     # the needle was inserted along the planned axis (robot -z side of block b), as planned
-    planned_axis = reg.to_lps(planned_tip_robot_mm) - reg.to_lps(np.array([*(pivot_b_robot_m[:2] * 1e3), 0.0]))
+    planned_axis = reg.to_lps(planned_tip_robot_mm) - reg.to_lps(
+        np.array([*(pivot_b_robot_m[:2] * 1e3), 0.0])
+    )
     found = find_needle(volume, planned_axis)
     if out is not None:
         from needlebot.ct.figures import confirm_png

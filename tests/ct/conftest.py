@@ -18,7 +18,9 @@ COARSE_MM = (1.5, 1.5, 2.0)
 NOISELESS = PhantomParams(noise_hu=0.0, mounting_sigma_mm=0.0)
 
 
-def grid_around(points_lps: np.ndarray, direction: np.ndarray, spacing_mm, margin_mm: float = 10.0) -> Grid:
+def grid_around(
+    points_lps: np.ndarray, direction: np.ndarray, spacing_mm, margin_mm: float = 10.0
+) -> Grid:
     """A grid of the given orientation covering ``points_lps`` (N, 3) plus a margin."""
     local = np.asarray(points_lps) @ direction  # coordinates along u, v, w
     lo = local.min(axis=0) - margin_mm
@@ -66,5 +68,7 @@ def small_volume():
     from needlebot.ct.grid import Volume
 
     rng = np.random.default_rng(0)
-    grid = Grid.make([10.0, -20.0, 5.0], rigid.rotation_xyz_deg([20.0, 0.0, 10.0]), (0.7, 0.8, 1.5), (12, 16, 20))
+    grid = Grid.make(
+        [10.0, -20.0, 5.0], rigid.rotation_xyz_deg([20.0, 0.0, 10.0]), (0.7, 0.8, 1.5), (12, 16, 20)
+    )
     return Volume(rng.uniform(-1024, 3071, grid.shape).astype(np.float32), grid)

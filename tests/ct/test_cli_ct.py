@@ -48,7 +48,10 @@ def test_register_refuses_a_series_that_is_not_ct(tmp_path, small_volume, capsys
 def test_register_refuses_a_scan_without_fiducials(tmp_path, small_volume, capsys):
     from needlebot.ct.grid import Volume
 
-    folder = write_series(Volume(np.full(small_volume.hu.shape, -1000.0, np.float32), small_volume.grid), tmp_path / "air")
+    folder = write_series(
+        Volume(np.full(small_volume.hu.shape, -1000.0, np.float32), small_volume.grid),
+        tmp_path / "air",
+    )
     assert main(["ct", "register", str(folder)]) == 2
     assert "at least 3" in _one_line_error(capsys)
 
@@ -61,19 +64,52 @@ def test_phantom_refuses_a_bad_spacing(tmp_path, capsys):
 def test_target_out_of_reach_names_the_image_point_and_the_limit(coarse_series, scene, capsys):
     far = scene.lesion_lps_mm + 40.0 * scene.robot_to_lps_mm[:3, 0]  # 40 mm along robot x
     arg = ",".join(f"{v:.3f}" for v in far)
-    assert main(["ct", "target", str(coarse_series / "ct"), f"--target-lps={arg}", "--controller", "pid"]) == 2
+    assert (
+        main(
+            [
+                "ct",
+                "target",
+                str(coarse_series / "ct"),
+                f"--target-lps={arg}",
+                "--controller",
+                "pid",
+            ]
+        )
+        == 2
+    )
     err = _one_line_error(capsys)
     assert "LPS" in err and "unreachable" in err and "travel" in err
 
 
 def test_target_with_truth_reports_the_error_budget(coarse_series, scene, tmp_path, capsys):
     arg = ",".join(f"{v:.4f}" for v in scene.lesion_lps_mm)
-    argv = ["ct", "target", str(coarse_series / "ct"), f"--target-lps={arg}", "--controller", "pid",
-            "--truth", str(coarse_series / "truth.json"), "--out", str(tmp_path / "run"), "--json"]
+    argv = [
+        "ct",
+        "target",
+        str(coarse_series / "ct"),
+        f"--target-lps={arg}",
+        "--controller",
+        "pid",
+        "--truth",
+        str(coarse_series / "truth.json"),
+        "--out",
+        str(tmp_path / "run"),
+        "--json",
+    ]
     assert main(argv) == 0
     out = json.loads(capsys.readouterr().out)
-    for key in ("robot_to_lps_mm", "fre_mm", "tre_predicted_mm", "fiducials", "target_lps_mm",
-                "tip_robot_m", "tip_lps_mm", "error_true_mm", "error_image_mm", "error_parts_mm"):
+    for key in (
+        "robot_to_lps_mm",
+        "fre_mm",
+        "tre_predicted_mm",
+        "fiducials",
+        "target_lps_mm",
+        "tip_robot_m",
+        "tip_lps_mm",
+        "error_true_mm",
+        "error_image_mm",
+        "error_parts_mm",
+    ):
         assert key in out
     assert set(out["error_parts_mm"]) == {"registration", "control", "imaging"}
     assert out["error_true_mm"] < 0.6

@@ -6,7 +6,12 @@ import numpy as np
 import pytest
 
 from needlebot.core.errors import RunError
-from needlebot.ct.confirm import confirmation_grid, find_needle, needle_pose_lps, render_confirmation
+from needlebot.ct.confirm import (
+    confirmation_grid,
+    find_needle,
+    needle_pose_lps,
+    render_confirmation,
+)
 from needlebot.ct.grid import Volume
 from needlebot.ct.phantom import PhantomParams, random_scene
 from needlebot.kinematics import Geometry

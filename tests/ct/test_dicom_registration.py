@@ -71,7 +71,10 @@ def _write_other_program(volume, folder) -> None:
         meta.TransferSyntaxUID = ImplicitVRLittleEndian
         ds = pydicom.Dataset()
         ds.file_meta = meta
-        ds.SOPClassUID, ds.SOPInstanceUID = meta.MediaStorageSOPClassUID, meta.MediaStorageSOPInstanceUID
+        ds.SOPClassUID, ds.SOPInstanceUID = (
+            meta.MediaStorageSOPClassUID,
+            meta.MediaStorageSOPInstanceUID,
+        )
         ds.Modality, ds.PatientID = "CT", "OTHER"
         ds.StudyInstanceUID, ds.SeriesInstanceUID = study, series
         ds.InstanceNumber = grid.shape[0] - k

@@ -23,8 +23,12 @@ def test_rigid_fit_recovers_a_transform_exactly():
 
 def test_fitzpatrick_matches_the_spec_figures():
     # SPEC §8: FLE 0.25 mm -> about 0.10 mm at the workspace centre; 0.5 mm -> 0.19 mm
-    assert fitzpatrick_tre(MARKERS_ROBOT_MM, WORKSPACE_CENTRE_MM, 0.25) == pytest.approx(0.10, abs=0.005)
-    assert fitzpatrick_tre(MARKERS_ROBOT_MM, WORKSPACE_CENTRE_MM, 0.5) == pytest.approx(0.19, abs=0.01)
+    assert fitzpatrick_tre(MARKERS_ROBOT_MM, WORKSPACE_CENTRE_MM, 0.25) == pytest.approx(
+        0.10, abs=0.005
+    )
+    assert fitzpatrick_tre(MARKERS_ROBOT_MM, WORKSPACE_CENTRE_MM, 0.5) == pytest.approx(
+        0.19, abs=0.01
+    )
 
 
 def test_fitzpatrick_predicts_monte_carlo_tre_and_fre_estimates_fle():
@@ -50,7 +54,7 @@ def test_match_finds_permuted_markers_among_spurious_blobs():
     found = np.vstack([img[order][:3], spurious[:1], img[order][3:], spurious[1:]])
     pairs = match_by_distances(found, MARKERS_ROBOT_MM)
     found_idx = [0, 1, 2, 4, 5, 6, 7]
-    assert {f: pairs[f] for f in found_idx} == dict(zip(found_idx, order.tolist()))
+    assert {f: pairs[f] for f in found_idx} == dict(zip(found_idx, order.tolist(), strict=True))
     assert 3 not in pairs and 8 not in pairs
 
 
