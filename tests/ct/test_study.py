@@ -15,7 +15,7 @@ REPO = Path(__file__).resolve().parents[2]
 
 
 def test_shipped_study_files_load_and_are_experiments():
-    for name in ("ct_targeting", "ct_registration"):
+    for name in ("ct_targeting", "ct_targeting_20", "ct_registration"):
         path = REPO / "experiments" / f"{name}.toml"
         assert is_study_file(path) and resources.file_kind(path) == "experiment"
         cfg = load_study(path)
