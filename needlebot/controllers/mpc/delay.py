@@ -103,6 +103,14 @@ class LinkMPC:
             self._cores[periods] = core
         return core
 
+    def prepare(self, delays_s: list[float]) -> None:
+        """Build the cores of these delays (s; rounded to periods within the learned range)
+        now, so that a switch to one of them in a real-time run costs no build."""
+        for d in delays_s:
+            periods = min(max(int(round(d / self._ts)), 0), self._max_periods)
+            if self._learn:
+                self._core(periods)
+
     def _switch(self, periods: int) -> None:
         """Hand the run over to the core of ``periods`` delay, with the old core's state."""
         old = self.core

@@ -1,0 +1,304 @@
+"""The controller process: a controller at Ts on its own wall clock, the robot over UDP.
+
+The controller's clock is the machine's monotonic clock. A session starts with HELLO (the
+robot resets its plant at rest at the reference's first row) and ``sync_warmup_s`` of clock
+exchanges; then at every control instant the controller sends an NTP-style SYNC_REQUEST, hands
+the newest measurement (its echoes turned into the controller's clock by the clock estimate,
+:class:`~needlebot.net.clock.ClockEstimator`) to the controller and sends the returned command
+or plan, its application time turned into the robot's clock. Times given to the controller are
+seconds from the first logged instant, as in the simulated loop (negative in the lead-in).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import select
+import socket
+import threading
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from needlebot.controllers.base import Controller, LinkEcho, Measurement, PlanningController
+from needlebot.errors import RunError
+from needlebot.link import ChannelParams
+from needlebot.net.clock import ClockEstimator
+from needlebot.net.controller_log import ControllerRecord
+from needlebot.net.guard import PacketGuard
+from needlebot.net.impair import Impairment
+from needlebot.net.udp import bind_udp, receive_all
+from needlebot.net.wire import (
+    Command,
+    Hello,
+    PacketType,
+    SyncReply,
+    WireError,
+    decode,
+    encode,
+)
+from needlebot.net.wire import Measurement as WireMeasurement
+
+
+@dataclass(frozen=True)
+class ControllerParams:
+    """One controller process.
+
+    Attributes:
+        robot: the robot's UDP address (host, port).
+        ts_s: control period (s).
+        duration_s: logged run length (s), after ``lead_in_s``.
+        lead_in_s: time (s) run before t = 0 with the reference held at its first row.
+        uplink: the impairment of the controller's outgoing datagrams.
+        seed: seed of the impairment.
+        sync_warmup_s: clock exchanges before the first control instant (s).
+        connect_timeout_s: give up when the robot has not answered a HELLO by then (s).
+        emergency_at_s: send an EMERGENCY stop at this run time (s), or None.
+        live_reference: every preview row is the current reference row.
+    """
+
+    robot: tuple[str, int]
+    ts_s: float = 0.01
+    duration_s: float = 2.0
+    lead_in_s: float = 0.0
+    uplink: ChannelParams = field(default_factory=ChannelParams)
+    seed: int = 0
+    sync_warmup_s: float = 0.5
+    connect_timeout_s: float = 5.0
+    emergency_at_s: float | None = None
+    live_reference: bool = False
+
+
+class NetController:
+    """Drive a robot process with ``controller`` along ``reference_m`` (N, 4) (m, one row per
+    Ts, held past its end); ``m_per_rad`` the lead screw's (m/rad), ``q0_m`` (4,) the start
+    (default: the first row)."""
+
+    def __init__(
+        self,
+        controller: Controller,
+        reference_m: np.ndarray,
+        params: ControllerParams,
+        m_per_rad: float,
+        q0_m: np.ndarray | None = None,
+    ) -> None:
+        self.ctrl = controller
+        self.m_per_rad = float(m_per_rad)
+        self.params = params
+        self.ts = params.ts_s
+        self.n_lead = int(round(params.lead_in_s / self.ts))
+        self.n = int(round(params.duration_s / self.ts)) + 1 + self.n_lead
+        self.preview = max(int(getattr(controller, "preview_steps", 1)), 1)
+        ref = np.asarray(reference_m, dtype=float)
+        total = self.n + self.preview
+        ref = np.vstack([np.repeat(ref[:1], self.n_lead, 0), ref])
+        if len(ref) < total:
+            ref = np.vstack([ref, np.repeat(ref[-1:], total - len(ref), 0)])
+        self.ref = ref
+        self.q0 = ref[0] if q0_m is None else np.asarray(q0_m, dtype=float)
+        self.sock = bind_udp("", 0)
+        self.robot = (socket.gethostbyname(params.robot[0]), int(params.robot[1]))
+        self.session = int.from_bytes(os.urandom(4), "big") or 1
+        self.out = Impairment(params.uplink, params.seed, time.monotonic())
+        self.clock = ClockEstimator()
+        self.guard = PacketGuard()
+        self.record = ControllerRecord(self.n - self.n_lead)
+        self.seq = {kind: 0 for kind in PacketType}
+        # the newest measurement: (arrival, seq, robot send time, body)
+        self.newest: tuple[float, int, float, WireMeasurement] | None = None
+        self.meas_seqs: set[int] = set()
+        self.origin = 0.0  # controller clock of t = 0
+        self.received = 0
+
+    # ------------------------------------------------------------------ wire
+    def _send(self, kind: PacketType, body: object = None) -> None:
+        now = time.monotonic()
+        data = encode(kind, self.session, self.seq[kind], now, body)  # type: ignore[arg-type]
+        self.seq[kind] += 1
+        self.out.send(self.sock, now, data, self.robot)
+
+    def _wait_until(self, t_s: float) -> None:
+        """Take datagrams and flush the impairment until the controller's clock reaches t_s."""
+        while True:
+            now = time.monotonic()
+            if now >= t_s:
+                self._drain()
+                self.out.flush(self.sock, now)
+                return
+            due = self.out.next_due_s()
+            wake = t_s if due is None else min(t_s, due)
+            ready, _, _ = select.select([self.sock], [], [], max(wake - now, 0.0))
+            if ready:
+                self._drain()
+            self.out.flush(self.sock, time.monotonic())
+
+    def _drain(self) -> None:
+        for data, addr, arrival in receive_all(self.sock):
+            self._handle(data, addr, arrival)
+
+    def _handle(self, data: bytes, addr: tuple[str, int], t: float) -> None:
+        self.received += 1
+        try:
+            header, body = decode(data)
+        except WireError as exc:
+            self.guard.drop(f"malformed_{exc.kind}")
+            return
+        if header.session != self.session or addr != self.robot:
+            self.guard.drop("foreign")
+            return
+        if header.type not in (PacketType.MEASUREMENT, PacketType.SYNC_REPLY):
+            self.guard.drop("foreign")
+            return
+        if not self.guard.accept(header):
+            return
+        if header.type == PacketType.SYNC_REPLY:
+            assert isinstance(body, SyncReply)
+            self.clock.add(body.t1_ctrl_s, body.t2_s, header.sent_s, t)
+            return
+        assert isinstance(body, WireMeasurement)
+        self.meas_seqs.add(header.seq)
+        self.record.received(self._tau(self.clock.to_controller(header.sent_s)), header.sent_s,
+                             body)  # fmt: skip
+        if self.newest is None or header.seq > self.newest[1]:
+            self.newest = (t, header.seq, header.sent_s, body)
+
+    def _tau(self, t_ctrl_s: float) -> float:
+        return t_ctrl_s - self.origin
+
+    def _echo(self) -> tuple[np.ndarray, LinkEcho] | None:
+        if self.newest is None:
+            return None
+        arrival, seq, sent, m = self.newest
+        to_c = self.clock.to_controller
+        tau = self._tau
+        echo = LinkEcho(
+            seq, tau(to_c(sent)), tau(arrival), m.cmd_seq, m.cmd_row,
+            tau(m.cmd_sent_ctrl_s), tau(to_c(m.cmd_applied_s)), m.rx_seq,
+            tau(m.rx_sent_ctrl_s), tau(to_c(m.rx_received_s)),
+        )  # fmt: skip
+        return m.encoders_m, echo
+
+    # ------------------------------------------------------------------ run
+    def _connect(self) -> None:
+        """HELLO until the robot streams, then the clock warm-up."""
+        deadline = time.monotonic() + self.params.connect_timeout_s
+        hello = Hello(self.q0, self.ts)
+        while self.newest is None:
+            if time.monotonic() > deadline:
+                host, port = self.params.robot
+                raise RunError(
+                    f"no robot answered at {host}:{port} within "
+                    f"{self.params.connect_timeout_s:g} s"
+                )
+            self._send(PacketType.HELLO, hello)
+            self._send(PacketType.SYNC_REQUEST)
+            self._wait_until(time.monotonic() + 0.05)
+        hold = Command(self.q0[None, :] / self.m_per_rad, self.ts, math.nan, 0.0)
+        uplink: dict[int, float] = {}
+        worker: threading.Thread | None = None
+        end = time.monotonic() + self.params.sync_warmup_s
+        while time.monotonic() < end or (worker is not None and worker.is_alive()):
+            self._send(PacketType.SYNC_REQUEST)
+            # commands that hold the start: the robot's echoes of them give the uplink delay
+            self._send(PacketType.COMMAND, hold._replace(offset_s=self.clock.offset_s(end)))
+            self._wait_until(time.monotonic() + self.ts)
+            m = self.newest[3] if self.newest is not None else None
+            if m is not None and m.rx_seq >= 0 and self.clock.ready:
+                uplink[m.rx_seq] = self.clock.to_controller(m.rx_received_s) - m.rx_sent_ctrl_s
+            if worker is None and time.monotonic() >= end:
+                worker = self._prepare(list(uplink.values()))
+        if worker is not None:
+            worker.join()
+
+    def _prepare(self, uplink_s: list[float]) -> threading.Thread | None:
+        """Let a controller that builds per-delay parts (``prepare(delays_s)``) build those of
+        the uplink delays seen in the warm-up, in a thread, while the warm-up goes on: built
+        later, mid-run, they would stall the control period."""
+        prepare = getattr(self.ctrl, "prepare", None)
+        if prepare is None or not uplink_s:
+            return None
+        lo, hi = float(np.min(uplink_s)), float(np.max(uplink_s))
+        delays = np.arange(math.floor(lo / self.ts), math.ceil(hi / self.ts) + 2) * self.ts
+        worker = threading.Thread(target=prepare, args=(delays.tolist(),), daemon=True)
+        worker.start()
+        return worker
+
+    def run(self) -> dict:
+        """The whole session; the run's figures (see :meth:`ControllerRecord.summary`)."""
+        stopped = None
+        try:
+            self._connect()
+            self.origin = time.monotonic() + self.ts + self.n_lead * self.ts
+            self._loop()
+        except KeyboardInterrupt:
+            stopped = "interrupted (SIGINT/SIGTERM)"
+        finally:
+            for _ in range(3):  # the robot holds after a BYE; three against loss
+                self._send(PacketType.BYE)
+            self.out.flush(self.sock, math.inf)
+            self.sock.close()
+        return self._summary(stopped)
+
+    def _loop(self) -> None:
+        ctrl, ts, n_lead = self.ctrl, self.ts, self.n_lead
+        planner = isinstance(ctrl, PlanningController)
+        emergency = self.params.emergency_at_s
+        for k in range(self.n):
+            tau_k = (k - n_lead) * ts
+            self._wait_until(self.origin + tau_k)
+            self._send(PacketType.SYNC_REQUEST)
+            got = self._echo()
+            assert got is not None
+            blocks, echo = got
+            meas = Measurement(tau_k, np.asarray(blocks, dtype=float).copy(), None, echo)
+            rows = (
+                np.repeat(self.ref[k : k + 1], self.preview, 0)
+                if self.params.live_reference
+                else self.ref[k : k + self.preview]
+            )
+            t0 = time.perf_counter()
+            if k == 0:
+                ctrl.reset(meas, self.q0 / self.m_per_rad)
+            u = np.asarray(ctrl.step(meas, rows), dtype=float).copy()
+            solve = time.perf_counter() - t0
+            if planner:
+                assert isinstance(ctrl, PlanningController)
+                plan = np.asarray(ctrl.plan_rad(), dtype=float)
+                delay = ctrl.apply_delay_s
+                apply_s = math.nan if delay is None else tau_k + float(delay)
+            else:
+                plan, apply_s = u[None, :], math.nan
+            if not np.isfinite(plan).all():
+                raise RunError(f"controller returned a non-finite command at t = {tau_k:.3f} s")
+            now = time.monotonic()
+            apply_robot = self.clock.to_robot(self.origin + apply_s)
+            self._send(PacketType.COMMAND, Command(plan, ts, apply_robot, self.clock.offset_s(now)))
+            if k >= n_lead:
+                self.record.instant(k - n_lead, tau_k, rows[0], u, blocks, solve, self.newest)
+            if emergency is not None and tau_k >= emergency:
+                self._send(PacketType.EMERGENCY)
+                emergency = None
+
+    def _summary(self, stopped: str | None) -> dict:
+        seqs = self.meas_seqs
+        gaps = (max(seqs) - min(seqs) + 1 - len(seqs)) if seqs else 0
+        out = {
+            "clock_offset_estimate_ms": self.clock.offset_s(time.monotonic()) * 1e3,
+            "clock_drift_estimate_ppm": self.clock.drift_ppm,
+            "clock_min_rtt_ms": self.clock.min_rtt_s * 1e3 if self.clock.ready else None,
+            "clock_exchanges": self.clock.samples,
+            "packets": {
+                "sent": self.out.sent,
+                "received": self.received,
+                "lost": gaps,
+                "malformed": sum(v for k, v in self.guard.dropped.items() if "malformed" in k),
+                "impairment_lost": self.out.lost,
+                "dropped": dict(self.guard.dropped),
+            },
+            "stopped_early": stopped,
+            "origin_monotonic_s": self.origin,
+        }
+        out.update(self.record.robot_status())
+        return out
+
