@@ -26,7 +26,7 @@ from needlebot.core.errors import RunError, UserError
 
 #: Subcommand modules, in the order ``needlebot --help`` lists them.
 COMMANDS: tuple[str, ...] = ("workspace", "render", "identify", "reach", "experiment", "bench")
-COMMANDS += ("tune", "igtl", "igtl-session")
+COMMANDS += ("tune", "igtl", "igtl-session", "robot", "controller")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -8,6 +8,7 @@ import dataclasses
 import json
 import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -86,6 +87,15 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         default=None,
         help="write every signal of the run (LoopLog) to this .npz",
     )
+    p.add_argument(
+        "--transport",
+        choices=("sim", "udp"),
+        default="sim",
+        help="sim: the simulated loop (default); udp: a robot process on the loopback, driven "
+        "over real UDP sockets in real time (docs/net.md)",
+    )
+    p.add_argument("--clock-offset-ms", default="0", help="udp: the robot's clock offset (ms)")
+    p.add_argument("--clock-drift-ppm", default="0", help="udp: the robot's clock drift (ppm)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=run)
     return p
@@ -169,9 +179,12 @@ def _targets(args: argparse.Namespace) -> tuple[tuple[float, float, float], tupl
     return parse_tip_mm(args.tip_mm), ()
 
 
-def run(args: argparse.Namespace) -> int:
+def reach_case(args: argparse.Namespace) -> tuple[Any, Any, Any, tuple[float, ...], LinkParams]:
+    """The experiment of a reach from its options, checked (the target reachable, the timing
+    whole physics steps), and its identified model when the controller needs one: (config,
+    case, model, entry point (mm) or (), link). With ``args.sines`` (``needlebot controller``)
+    the case tracks the paper's sines instead."""
     from needlebot.controllers import registry
-    from needlebot.experiment.assemble import run_case
     from needlebot.experiment.modelstore import ModelInputs, cached_model
     from needlebot.experiment.preflight import check_references, check_timing
     from needlebot.experiment.run import needs_model
@@ -185,27 +198,38 @@ def run(args: argparse.Namespace) -> int:
     from needlebot.loop import LoopParams
     from needlebot.plant import SensorParams
 
-    tip_mm, entry_mm = _targets(args)
+    sines = bool(getattr(args, "sines", False))
+    tip_mm: tuple[float, float, float] | None = None
+    entry_mm: tuple[float, ...] = ()
+    if not sines:
+        tip_mm, entry_mm = _targets(args)
     link = reach_link(args.link, args.delay_ms, args.jitter_ms, args.loss)
-    delay = link.uplink.delay_ms
     seed, duration, tol_mm, noise_um = _run_numbers(args)
-    settings = parse_settings(args.set)
+    settings = parse_settings(getattr(args, "set", None) or [])
+    lead_in = _number(getattr(args, "lead_in_s", None) or "-1", "--lead-in-s")
+    reference = (
+        ReferenceSpec(kind="tip-steps", targets_mm=(tip_mm,), entry_mm=entry_mm)
+        if tip_mm is not None
+        else ReferenceSpec(kind="paper-sines")
+    )
     # unknown names fail here, listing the known ones; then the settings, by the declared type
     registry.check_settings(args.controller, settings, source="--set", prefix="")
     cfg = ExperimentConfig(
         name="reach",
-        controllers=(ControllerSpec(label=args.controller, settings=settings),),
+        controllers=(
+            ControllerSpec(label=args.controller, settings=settings, lead_in_s=lead_in),
+        ),
         seed=seed,
         delays_ms=(0.0,),  # the delay is in the link, not told to the controller
         sensors=SensorParams(encoder_noise_m=noise_um * 1e-6),
         loop=LoopParams(duration_s=duration, link=link),
-        reference=ReferenceSpec(kind="tip-steps", targets_mm=(tip_mm,), entry_mm=entry_mm),
-        video=VideoSpec(enabled=args.video is not None, camera="needle"),
+        reference=reference,
+        video=VideoSpec(enabled=getattr(args, "video", None) is not None, camera="needle"),
         settle_tolerance_m=tol_mm * 1e-3,
     )
     # plan and check the timing first: an unreachable target or a delay that is not a whole
     # number of physics steps is reported before any identification or simulation
-    flag = "--target-mm" if entry_mm else "--tip-mm"
+    flag = "--target-mm" if entry_mm else "--tip-mm" if not sines else "--sines"
     try:
         check_references(cfg)
     except UserError as exc:
@@ -220,6 +244,23 @@ def run(args: argparse.Namespace) -> int:
         # every reach shares one cached model per plant and sensors (identified with seed 0)
         model = cached_model(dataclasses.replace(ModelInputs.of(cfg), seed=0), log=quiet)
     case = Case(args.controller, 0.0, tip_mm)
+    return cfg, case, model, entry_mm, link
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.transport == "udp" and getattr(args, "video", None) is not None:
+        raise UserError("--video needs --transport sim (the robot process renders nothing)")
+    cfg, case, model, entry_mm, link = reach_case(args)
+    if args.transport == "udp":
+        from needlebot.cli.reach_udp import run_udp
+
+        return run_udp(args, cfg, case, model)
+    from needlebot.experiment.assemble import run_case
+
+    tip_mm = case.target_mm
+    delay = link.uplink.delay_ms
+    seed, duration = cfg.seed, cfg.loop.duration_s
+    tol_mm = cfg.settle_tolerance_m * 1e3
     if args.video is not None:
         from needlebot.experiment.assemble import case_setup
         from needlebot.experiment.video import render_setup, write_frames

@@ -21,7 +21,7 @@ from collections import deque
 
 import numpy as np
 
-from needlebot.errors import UserError
+from needlebot.core.errors import UserError
 
 
 class ClockEstimator:
@@ -34,7 +34,7 @@ class ClockEstimator:
             the offset the fastest exchange's).
     """
 
-    def __init__(self, bin_s: float = 0.5, bins: int = 40, min_span_s: float = 2.0) -> None:
+    def __init__(self, bin_s: float = 1.0, bins: int = 60, min_span_s: float = 5.0) -> None:
         if not (math.isfinite(bin_s) and bin_s > 0):
             raise UserError(f"clock bin_s must be > 0 s, got {bin_s!r}")
         if int(bins) != bins or bins < 2:

@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from needlebot.controllers.base import Controller, LinkEcho, Measurement, PlanningController
-from needlebot.errors import RunError
+from needlebot.core.errors import RunError
 from needlebot.link import ChannelParams
 from needlebot.net.clock import ClockEstimator
 from needlebot.net.controller_log import ControllerRecord
@@ -109,6 +109,7 @@ class NetController:
         self.newest: tuple[float, int, float, WireMeasurement] | None = None
         self.meas_seqs: set[int] = set()
         self.origin = 0.0  # controller clock of t = 0
+        self.running = False
         self.received = 0
 
     # ------------------------------------------------------------------ wire
@@ -158,8 +159,9 @@ class NetController:
             return
         assert isinstance(body, WireMeasurement)
         self.meas_seqs.add(header.seq)
-        self.record.received(self._tau(self.clock.to_controller(header.sent_s)), header.sent_s,
-                             body)  # fmt: skip
+        if self.running:  # the warm-up's samples are not the run's
+            t_s = self._tau(self.clock.to_controller(header.sent_s))
+            self.record.received(t_s, header.sent_s, body)
         if self.newest is None or header.seq > self.newest[1]:
             self.newest = (t, header.seq, header.sent_s, body)
 
@@ -230,6 +232,7 @@ class NetController:
         try:
             self._connect()
             self.origin = time.monotonic() + self.ts + self.n_lead * self.ts
+            self.running = True
             self._loop()
         except KeyboardInterrupt:
             stopped = "interrupted (SIGINT/SIGTERM)"

@@ -8,13 +8,14 @@ from typing import Any
 
 import numpy as np
 
-from needlebot.atomic import savez
-from needlebot.loop_log import LoopLog
+from needlebot.core.atomic import savez
+from needlebot.loop.log import LoopLog
 from needlebot.net.wire import Measurement
 
 #: Columns of a received row: time (controller clock by the estimate, s from t = 0), robot
-#: send time (robot clock), blocks (4), tip (3), late steps, steps, watchdog holds, holding.
-_RX_COLUMNS = 14
+#: send time (robot clock), blocks (4), tip (3), late steps, steps, watchdog holds, holding
+#: (13 in all).
+_RX_COLUMNS = 13
 
 
 class ControllerRecord:
@@ -68,7 +69,7 @@ class ControllerRecord:
             self.last = m
 
     def rx_array(self) -> np.ndarray:
-        """(M, 14) every received row, in arrival order."""
+        """(M, 13) every received row, in arrival order."""
         return np.asarray(self.rx, dtype=float).reshape(-1, _RX_COLUMNS)
 
     def robot_status(self) -> dict[str, Any]:

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from needlebot.plant_params import PlantParams
+from needlebot.plant.params import PlantParams
 
 
 def hold_deceleration_rad_s2(params: PlantParams) -> float:

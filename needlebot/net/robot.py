@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from needlebot.errors import UserError
+from needlebot.core.errors import UserError
 from needlebot.link import ChannelParams, CommandPacket, Playout, PlayoutParams
 from needlebot.net.guard import PacketGuard
 from needlebot.net.hold import HoldRamp, hold_deceleration_rad_s2
@@ -44,7 +44,7 @@ from needlebot.net.wire import (
     encode,
 )
 from needlebot.plant import Plant
-from needlebot.plant_params import PlantParams, SensorParams
+from needlebot.plant.params import PlantParams, SensorParams
 
 
 class RobotClock:
@@ -287,6 +287,7 @@ class Robot:
         self.scheduler = _realtime_scheduling() if self.params.realtime else "SCHED_OTHER"
         gc.collect()
         gc.freeze()  # the set-up's objects out of the collector's way: shorter pauses
+        self.t0 = self.clock.now()  # the physics starts now (the set-up is not a late step)
         end = None if self.params.duration_s is None else self.clock.now() + self.params.duration_s
         try:
             while end is None or self.clock.now() < end:

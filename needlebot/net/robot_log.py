@@ -9,8 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
-from needlebot.atomic import savez
-from needlebot.loop_log import LoopLog
+from needlebot.core.atomic import savez
+from needlebot.loop.log import LoopLog
 
 
 class RobotRecord:
@@ -70,14 +70,14 @@ class RobotRecord:
         """The session's samples as a :class:`~needlebot.loop_log.LoopLog` ``.npz`` (the
         reference and the commands sent are the controller's: nan here), with the machine's
         monotonic time of each sample (``monotonic_s``) and the hold state (``holding``)."""
-        rows = np.asarray(self.rows, dtype=float).reshape(-1, 21)
+        rows = np.asarray(self.rows, dtype=float).reshape(-1, 18)
         n = len(rows)
         nan4 = np.full((n, 4), np.nan)
         log = LoopLog(
             t_s=rows[:, 0],
             reference_m=nan4,
             command_sent_rad=nan4,
-            command_applied_rad=rows[:, 17:21],
+            command_applied_rad=rows[:, 14:18],
             measured_m=rows[:, 3:7],
             blocks_m=rows[:, 7:11],
             tip_m=rows[:, 11:14],

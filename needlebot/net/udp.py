@@ -13,7 +13,7 @@ import socket
 import struct
 import time
 
-from needlebot.errors import UserError
+from needlebot.core.errors import UserError
 
 _SO_TIMESTAMPNS = getattr(socket, "SO_TIMESTAMPNS", 35)
 _TIMESPEC = struct.Struct("@qq")

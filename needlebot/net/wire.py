@@ -24,7 +24,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from needlebot.errors import NeedlebotError
+from needlebot.core.errors import NeedlebotError
 
 MAGIC = b"NDLB"
 VERSION = 1
