@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 from needlebot.cli.net_options import add_impairment_options, number, parse_address
@@ -64,7 +65,10 @@ def run(args: argparse.Namespace) -> int:
     uplink = outgoing_channel(args, "uplink")
     emergency = None if args.emergency_at_s is None else number(args.emergency_at_s, "--emergency-at-s")
     cfg, case, model, _, _ = reach_case(args)
-    out = run_session(cfg, case, model, robot, uplink, emergency, args.log)
+    def started() -> None:  # on stderr, so that --json's stdout stays one object
+        print("controller: running", file=sys.stderr, flush=True)
+
+    out = run_session(cfg, case, model, robot, uplink, emergency, args.log, started)
     if args.json:
         print(json.dumps(out))
     else:

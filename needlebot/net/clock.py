@@ -9,7 +9,8 @@ One exchange: the controller sends at t1 (its clock), the robot receives at t2 a
 so an exchange's offset is exact when the two ways are equally fast, and the error of one under
 jitter is at most half its round trip. Minimum-RTT filtering: the exchanges are put in bins of
 ``bin_s`` of controller time and each bin keeps its fastest exchange (the least queueing); the
-offset and the drift are the least-squares line through the last ``bins`` bins' offsets. What no
+offset and the drift are the least-squares line through the last ``bins`` completed bins'
+offsets, each weighed by the inverse of its round trip's excess over the fastest. What no
 exchange can see is a *constant* asymmetry of the two ways' minimum delays: it stays in the
 offset as half the difference (``docs/net.md``).
 """
@@ -22,6 +23,9 @@ from collections import deque
 import numpy as np
 
 from needlebot.core.errors import UserError
+
+#: Round-trip excess (s) at which a bin's weight in the fit halves.
+_RTT_FLOOR_S = 1e-3
 
 
 class ClockEstimator:
@@ -70,13 +74,17 @@ class ClockEstimator:
 
     def _refit(self) -> None:
         data = np.asarray(self._bins, dtype=float)
-        t, off = data[:, 2], data[:, 3]
+        if len(data) >= 3:
+            data = data[:-1]  # the newest bin is still filling: its pick may not be fast yet
+        t, off, rtt = data[:, 2], data[:, 3], data[:, 1]
         if len(data) < 2 or t[-1] - t[0] < self.min_span_s:
-            best = int(np.argmin(data[:, 1]))
+            best = int(np.argmin(rtt))
             self._fit = (float(t[best]), float(off[best]), 0.0)
             return
+        # a bin's offset is off by at most half its excess round trip: weigh it by that
+        weight = 1.0 / (rtt - rtt.min() + _RTT_FLOOR_S)
         t_ref = float(t[-1])
-        rate, intercept = np.polyfit(t - t_ref, off, 1)
+        rate, intercept = np.polyfit(t - t_ref, off, 1, w=weight)
         self._fit = (t_ref, float(intercept), float(rate))
 
     @property

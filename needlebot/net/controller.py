@@ -17,6 +17,7 @@ import select
 import socket
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -226,13 +227,16 @@ class NetController:
         worker.start()
         return worker
 
-    def run(self) -> dict:
-        """The whole session; the run's figures (see :meth:`ControllerRecord.summary`)."""
+    def run(self, on_start: Callable[[], None] | None = None) -> dict:
+        """The whole session (``on_start`` called when the control loop starts); the run's
+        figures."""
         stopped = None
         try:
             self._connect()
             self.origin = time.monotonic() + self.ts + self.n_lead * self.ts
             self.running = True
+            if on_start is not None:
+                on_start()
             self._loop()
         except KeyboardInterrupt:
             stopped = "interrupted (SIGINT/SIGTERM)"

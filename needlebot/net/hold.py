@@ -33,8 +33,9 @@ class HoldRamp:
         self._angle = np.asarray(angle_rad, dtype=float).copy()
         self._speed = np.asarray(speed_rad_s, dtype=float).copy()
         self._decel = float(decel_rad_s2)
-        if np.isinf(self._decel):
+        if np.isinf(self._decel):  # at once: no motion left to ramp down
             self._speed[:] = 0.0
+            self._decel = 1.0
         self._stop_s = np.abs(self._speed) / self._decel
         self.end_s = self.t0_s + float(self._stop_s.max(initial=0.0))
 

@@ -169,9 +169,13 @@ class Robot:
             return
         if header.type == PacketType.HELLO:
             assert isinstance(body, Hello)
-            if header.session != self.session or addr != self.peer:
-                self.sessions += 1
-                self._new_session(header.session, addr, body.q0_m, body.period_s, t)
+            if header.session == self.session and addr == self.peer:
+                return  # the session's own HELLO again
+            if self._streaming and self.hold_kind == 0 and t - self.last_command_s <= self.watchdog_s:
+                self.guard.drop("foreign")  # a live session is never taken over
+                return
+            self.sessions += 1
+            self._new_session(header.session, addr, body.q0_m, body.period_s, t)
             return
         if header.session != self.session or addr != self.peer or self.peer is None:
             self.guard.drop("foreign")

@@ -8,6 +8,7 @@ import os
 import signal
 import subprocess
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -31,6 +32,7 @@ def run_session(
     uplink: ChannelParams,
     emergency_at_s: float | None = None,
     log_path: Path | None = None,
+    on_start: Callable[[], None] | None = None,
 ) -> dict[str, Any]:
     """Run ``case`` of ``cfg`` against the robot at ``robot``; the figures (``docs/net.md``):
     the reach's target, tip and error (the physics tip the robot reported last), settling time,
@@ -49,7 +51,7 @@ def run_session(
         live_reference=loop.live_reference,
     )
     net = NetController(parts.controller, parts.reference_m, params, parts.m_per_rad, parts.q0_m)
-    out = net.run()
+    out = net.run(on_start)
     rec = net.record
     if log_path is not None:
         rec.save(log_path, 1e-3, case.label, net.origin)
@@ -85,7 +87,12 @@ def spawn_robot(extra: list[str], duration_s: float) -> tuple[subprocess.Popen, 
     ``duration_s``; the process and the address it bound (read from its first line)."""
     cmd = [sys.executable, "-m", "needlebot", "robot", "--listen", "127.0.0.1:0", "--json"]
     cmd += ["--duration-s", f"{duration_s:g}", *extra]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    env = dict(os.environ)
+    root = str(Path(__file__).resolve().parents[2])  # this needlebot, whatever the cwd
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH", "")) if p)
+    proc = subprocess.Popen(
+        cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env
+    )
     assert proc.stdout is not None
     line = proc.stdout.readline()
     if not line.startswith("listening "):
