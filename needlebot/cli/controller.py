@@ -23,6 +23,12 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--robot", required=True, metavar="HOST:PORT", help="the robot's address")
     add_case_options(p)
     p.add_argument("--emergency-at-s", default=None, help="send an EMERGENCY stop at this time")
+    p.add_argument(
+        "--clock-asymmetry-ms",
+        default="0",
+        help="the uplink's minimum one-way delay minus the downlink's (ms), when known: the "
+        "clock estimate cannot see it (docs/net.md)",
+    )
     p.set_defaults(func=run)
     return p
 
@@ -68,7 +74,8 @@ def run(args: argparse.Namespace) -> int:
     def started() -> None:  # on stderr, so that --json's stdout stays one object
         print("controller: running", file=sys.stderr, flush=True)
 
-    out = run_session(cfg, case, model, robot, uplink, emergency, args.log, started)
+    asym = number(args.clock_asymmetry_ms, "--clock-asymmetry-ms")
+    out = run_session(cfg, case, model, robot, uplink, emergency, args.log, started, asym)
     if args.json:
         print(json.dumps(out))
     else:

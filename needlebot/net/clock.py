@@ -12,7 +12,9 @@ jitter is at most half its round trip. Minimum-RTT filtering: the exchanges are 
 offset and the drift are the least-squares line through the last ``bins`` completed bins'
 offsets, each weighed by the inverse of its round trip's excess over the fastest. What no
 exchange can see is a *constant* asymmetry of the two ways' minimum delays: it stays in the
-offset as half the difference (``docs/net.md``).
+offset as half the difference, unless it is stated (``asymmetry_ms``, the uplink's minimum
+one-way delay minus the downlink's, a calibration as IEEE 1588's ``delayAsymmetry``;
+``docs/net.md``).
 """
 
 from __future__ import annotations
@@ -36,9 +38,19 @@ class ClockEstimator:
         bins: bins kept for the fit, >= 2.
         min_span_s: span of the bins (s) before a drift is fitted (before: the drift is 0 and
             the offset the fastest exchange's).
+        asymmetry_ms: the uplink's minimum one-way delay minus the downlink's (ms), when known.
     """
 
-    def __init__(self, bin_s: float = 1.0, bins: int = 60, min_span_s: float = 5.0) -> None:
+    def __init__(
+        self,
+        bin_s: float = 1.0,
+        bins: int = 60,
+        min_span_s: float = 5.0,
+        asymmetry_ms: float = 0.0,
+    ) -> None:
+        if not (math.isfinite(asymmetry_ms) and abs(asymmetry_ms) <= 2000.0):
+            raise UserError(f"clock asymmetry must be within +-2000 ms, got {asymmetry_ms!r}")
+        self._half_asym_s = 0.5 * asymmetry_ms * 1e-3
         if not (math.isfinite(bin_s) and bin_s > 0):
             raise UserError(f"clock bin_s must be > 0 s, got {bin_s!r}")
         if int(bins) != bins or bins < 2:
@@ -56,7 +68,7 @@ class ClockEstimator:
         rtt = (t4_s - t1_s) - (t3_s - t2_s)
         if not math.isfinite(rtt) or rtt < 0:
             return  # impossible timestamps: not an exchange
-        offset = 0.5 * ((t2_s - t1_s) + (t3_s - t4_s))
+        offset = 0.5 * ((t2_s - t1_s) + (t3_s - t4_s)) - self._half_asym_s
         t_mid = 0.5 * (t1_s + t4_s)
         index = math.floor(t_mid / self.bin_s)
         self.samples += 1

@@ -42,6 +42,11 @@ from needlebot.net.wire import (
 from needlebot.net.wire import Measurement as WireMeasurement
 
 
+#: Time (s) a control instant waits past the 95th percentile of the readings' arrival (the
+#: robot's grid may move by up to a physics step to meet the planned rows).
+_ALIGN_MARGIN_S = 1.5e-3
+
+
 @dataclass(frozen=True)
 class ControllerParams:
     """One controller process.
@@ -57,6 +62,8 @@ class ControllerParams:
         connect_timeout_s: give up when the robot has not answered a HELLO by then (s).
         emergency_at_s: send an EMERGENCY stop at this run time (s), or None.
         live_reference: every preview row is the current reference row.
+        clock_asymmetry_ms: the uplink's minimum one-way delay minus the downlink's (ms), when
+            known (a calibration: without it half of it stays in the clock offset estimate).
     """
 
     robot: tuple[str, int]
@@ -69,6 +76,7 @@ class ControllerParams:
     connect_timeout_s: float = 5.0
     emergency_at_s: float | None = None
     live_reference: bool = False
+    clock_asymmetry_ms: float = 0.0
 
 
 class NetController:
@@ -85,6 +93,8 @@ class NetController:
         q0_m: np.ndarray | None = None,
     ) -> None:
         self.ctrl = controller
+        if hasattr(controller, "background_builds"):
+            setattr(controller, "background_builds", True)  # no build may stall a period
         self.m_per_rad = float(m_per_rad)
         self.params = params
         self.ts = params.ts_s
@@ -102,7 +112,7 @@ class NetController:
         self.robot = (socket.gethostbyname(params.robot[0]), int(params.robot[1]))
         self.session = int.from_bytes(os.urandom(4), "big") or 1
         self.out = Impairment(params.uplink, params.seed, time.monotonic())
-        self.clock = ClockEstimator()
+        self.clock = ClockEstimator(asymmetry_ms=params.clock_asymmetry_ms)
         self.guard = PacketGuard()
         self.record = ControllerRecord(self.n - self.n_lead)
         self.seq = {kind: 0 for kind in PacketType}
@@ -111,6 +121,8 @@ class NetController:
         self.meas_seqs: set[int] = set()
         self.origin = 0.0  # controller clock of t = 0
         self.running = False
+        self.prepared: list[int] = []
+        self._downlink: list[float] = []  # the warm-up's reading ages (s)
         self.received = 0
 
     # ------------------------------------------------------------------ wire
@@ -207,12 +219,26 @@ class NetController:
             self._send(PacketType.COMMAND, hold._replace(offset_s=self.clock.offset_s(end)))
             self._wait_until(time.monotonic() + self.ts)
             m = self.newest[3] if self.newest is not None else None
+            if self.newest is not None and self.clock.ready:
+                arrival, _, sent, _ = self.newest
+                self._downlink.append(arrival - self.clock.to_controller(sent))
             if m is not None and m.rx_seq >= 0 and self.clock.ready:
                 uplink[m.rx_seq] = self.clock.to_controller(m.rx_received_s) - m.rx_sent_ctrl_s
             if worker is None and time.monotonic() >= end:
                 worker = self._prepare(list(uplink.values()))
         if worker is not None:
             worker.join()
+
+    def _aligned_origin(self, t_s: float) -> float:
+        """A time at or after ``t_s`` (controller clock) whose control instants fall just after
+        the robot's readings arrive (the robot samples on its own clock: without this, a
+        reading would be up to a period older than the instant that uses it)."""
+        if self.newest is None or not self._downlink:
+            return t_s
+        sample_s = self.clock.to_controller(self.newest[2])
+        lag = float(np.quantile(self._downlink, 0.95)) + _ALIGN_MARGIN_S
+        phase = (t_s - sample_s - lag) % self.ts
+        return t_s + (self.ts - phase if phase > 0 else 0.0)
 
     def _prepare(self, uplink_s: list[float]) -> threading.Thread | None:
         """Let a controller that builds per-delay parts (``prepare(delays_s)``) build those of
@@ -222,7 +248,10 @@ class NetController:
         if prepare is None or not uplink_s:
             return None
         lo, hi = float(np.min(uplink_s)), float(np.max(uplink_s))
-        delays = np.arange(math.floor(lo / self.ts), math.ceil(hi / self.ts) + 2) * self.ts
+        # a margin of two periods above: the run's own samples reach further than the warm-up's
+        periods = np.arange(math.floor(lo / self.ts), math.ceil(hi / self.ts) + 3)
+        self.prepared = [int(p) for p in periods]
+        delays = periods * self.ts
         worker = threading.Thread(target=prepare, args=(delays.tolist(),), daemon=True)
         worker.start()
         return worker
@@ -233,7 +262,7 @@ class NetController:
         stopped = None
         try:
             self._connect()
-            self.origin = time.monotonic() + self.ts + self.n_lead * self.ts
+            self.origin = self._aligned_origin(time.monotonic() + self.ts + self.n_lead * self.ts)
             self.running = True
             if on_start is not None:
                 on_start()
@@ -305,6 +334,7 @@ class NetController:
             },
             "stopped_early": stopped,
             "origin_monotonic_s": self.origin,
+            "prepared_delay_periods": self.prepared,
         }
         out.update(self.record.robot_status())
         return out

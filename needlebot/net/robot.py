@@ -47,6 +47,10 @@ from needlebot.plant import Plant
 from needlebot.plant.params import PlantParams, SensorParams
 
 
+#: Misalignment (s) of the physics grid with the planned rows that is left as it is.
+_PHASE_TOL_S = 0.1e-3
+
+
 class RobotClock:
     """The robot's clock (s): the machine's monotonic clock, ``offset_ms`` ahead and running
     ``drift_ppm`` fast from the moment it is made."""
@@ -207,6 +211,8 @@ class Robot:
         # the playout runs on the robot's clock: the sender's time by the sender's estimate
         packet = CommandPacket(header.seq, header.sent_s + off, body.rows_rad, body.period_s, apply_s)
         self.playout.receive(packet, t)
+        if apply_s is not None:
+            self._phase_to(apply_s)
         self._sent_ctrl[header.seq] = header.sent_s  # echoed back in the sender's own clock
         if len(self._sent_ctrl) > 256:
             for seq in sorted(self._sent_ctrl)[:128]:
@@ -215,6 +221,14 @@ class Robot:
         self.last_command_s = t
         if self.hold_kind == 1 and self.resume_after_seq < 0:
             self.resume_after_seq = header.seq
+
+    def _phase_to(self, t_s: float) -> None:
+        """Delay the physics grid by less than a step so that a step starts at ``t_s`` (robot
+        time): the planned rows then take effect on time, not up to a step late. The grid moves
+        only forward (no step is made late by it)."""
+        shift = (t_s - self.t0) % self.dt
+        if _PHASE_TOL_S < shift < self.dt - _PHASE_TOL_S:
+            self.t0 += shift
 
     def _send(self, kind: PacketType, seq: int, t: float, body: object) -> None:
         if self.peer is not None:

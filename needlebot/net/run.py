@@ -33,6 +33,7 @@ def run_session(
     emergency_at_s: float | None = None,
     log_path: Path | None = None,
     on_start: Callable[[], None] | None = None,
+    clock_asymmetry_ms: float = 0.0,
 ) -> dict[str, Any]:
     """Run ``case`` of ``cfg`` against the robot at ``robot``; the figures (``docs/net.md``):
     the reach's target, tip and error (the physics tip the robot reported last), settling time,
@@ -49,6 +50,7 @@ def run_session(
         seed=loop.seed,
         emergency_at_s=emergency_at_s,
         live_reference=loop.live_reference,
+        clock_asymmetry_ms=clock_asymmetry_ms,
     )
     net = NetController(parts.controller, parts.reference_m, params, parts.m_per_rad, parts.q0_m)
     out = net.run(on_start)
@@ -60,6 +62,7 @@ def run_session(
     tip = rec.last.tip_m if rec.last is not None else np.full(3, np.nan)
     out["tip_m"] = tip.tolist()
     out["controller"] = case.label
+    out["clock_asymmetry_ms"] = clock_asymmetry_ms
     out["duration_s"] = loop.duration_s
     stats = parts.controller.stats()
     out["delay_estimate_ms"] = stats.get("delay_model_ms")

@@ -27,6 +27,7 @@ correction; the delay is then not learned. The formulation is in ``docs/controll
 from __future__ import annotations
 
 import math
+import threading
 import time
 from collections import deque
 from dataclasses import replace
@@ -91,6 +92,10 @@ class LinkMPC:
         self._last_plan: np.ndarray | None = None
         self._plans = False
         self._switches = 0
+        #: build a missing core in a thread and switch once it is built (real-time runs; the
+        #: simulated loop builds it at once, so that a run does not depend on the wall clock)
+        self.background_builds = False
+        self._building: dict[int, threading.Thread] = {}
         self._last_u = np.zeros(4)
         self._times: list[float] = []
 
@@ -110,6 +115,17 @@ class LinkMPC:
             periods = min(max(int(round(d / self._ts)), 0), self._max_periods)
             if self._learn:
                 self._core(periods)
+
+    def _core_ready(self, periods: int) -> bool:
+        """Whether the core of ``periods`` is built; if not, build it in a thread (a real-time
+        run must not stall its control period for a build)."""
+        if periods in self._cores:
+            return True
+        if periods not in self._building:
+            worker = threading.Thread(target=self._core, args=(periods,), daemon=True)
+            self._building[periods] = worker
+            worker.start()
+        return False
 
     def _switch(self, periods: int) -> None:
         """Hand the run over to the core of ``periods`` delay, with the old core's state."""
@@ -222,6 +238,9 @@ class LinkMPC:
         steady = est.uplink_steady(0.5 * self._ts, _STEADY_SAMPLES)
         settled_down = est.settled() and up / self._ts <= self._periods - 1.5
         if periods > self._periods or steady or settled_down:
+            if self.background_builds and not self._core_ready(periods):
+                self._held_back = True  # switched with a later sample, once built
+                return
             self._switch(periods)
             self.apply_delay_s = periods * self._ts
         else:
