@@ -46,6 +46,11 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         help="comma-separated QP back ends (default: every installed one)",
     )
     p.add_argument("--no-render", action="store_true", help="skip the render-speed measurement")
+    p.add_argument(
+        "--no-net",
+        action="store_true",
+        help="skip the loopback round trip and the robot process's lateness",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     p.set_defaults(func=run)
     return p
@@ -71,8 +76,21 @@ def run(args: argparse.Namespace) -> int:
         print(msg, file=sys.stderr)
 
     result = run_bench(params, log=progress, render=not args.no_render)
+    if not args.no_net:
+        from needlebot.bench.net import loopback_figures
+
+        result["net"] = loopback_figures(log=progress)
     if args.json:
         print(json.dumps(result))
     else:
         print(format_report(result))
+        if "net" in result:
+            rtt, robot = result["net"]["round_trip_ms"], result["net"]["robot"]
+            print(
+                f"UDP loopback round trip {rtt['median']:.3f} ms median, {rtt['p99']:.3f} ms p99, "
+                f"{rtt['max']:.3f} ms max; robot process ({robot['scheduler']}): "
+                f"{robot['late_steps_fraction'] * 100:.3f} % of steps late by more than 1 ms, "
+                f"lateness median {robot['lateness_median_ms']:.3f} ms, p99 "
+                f"{robot['lateness_p99_ms']:.3f} ms, max {robot['lateness_max_ms']:.3f} ms"
+            )
     return 0

@@ -39,8 +39,9 @@ def add_case_options(p: argparse.ArgumentParser) -> None:
     where = p.add_mutually_exclusive_group(required=True)
     where.add_argument("--tip-mm", metavar="X,Y,Z", help="tip target (mm), world frame")
     where.add_argument("--target-mm", metavar="X,Y,Z", help="with --entry-mm: the line's target")
-    where.add_argument("--sines", action="store_true",
-                       help="track the paper's sine references (lead-in 0.5 s by default)")  # fmt: skip
+    where.add_argument(
+        "--sines", action="store_true", help="track the paper's sines (lead-in 0.5 s by default)"
+    )
     p.add_argument("--entry-mm", metavar="X,Y,Z", help="with --target-mm: the entry point (mm)")
     p.add_argument("--controller", default="mpc", help="controller name (the registry's)")
     p.add_argument("--duration-s", default=None, help="run time (s); 2, or 10 with --sines")
@@ -69,7 +70,9 @@ def run(args: argparse.Namespace) -> int:
     prepare(args)
     robot = parse_address(args.robot, "--robot")
     uplink = outgoing_channel(args, "uplink")
-    emergency = None if args.emergency_at_s is None else number(args.emergency_at_s, "--emergency-at-s")
+    emergency = (
+        None if args.emergency_at_s is None else number(args.emergency_at_s, "--emergency-at-s")
+    )
     cfg, case, model, _, _ = reach_case(args)
     def started() -> None:  # on stderr, so that --json's stdout stays one object
         print("controller: running", file=sys.stderr, flush=True)

@@ -5,20 +5,16 @@ from __future__ import annotations
 
 import argparse
 import json
+from typing import Any
 
 
-def run_udp(args: argparse.Namespace) -> int:
-    """The reach of ``args`` against a robot process started for it; ``reach``'s output with
-    the wire's, the clock's and the robot's figures."""
+def run_udp(args: argparse.Namespace, cfg: Any, case: Any, model: Any) -> int:
+    """The reach ``case`` of ``cfg`` (its options ``args``) against a robot process started
+    for it; ``reach``'s output with the wire's, the clock's and the robot's figures."""
     from needlebot.cli.net_options import number, outgoing_channel, print_session
-    from needlebot.cli.reach import reach_case
-    from needlebot.core.errors import UserError
     from needlebot.net.run import run_session, spawn_robot, stop_robot
 
-    if getattr(args, "video", None) is not None:
-        raise UserError("--video needs --transport sim (the robot process renders nothing)")
     uplink = outgoing_channel(args, "uplink")
-    cfg, case, model, _, _ = reach_case(args)
     extra = ["--seed", str(cfg.seed), "--noise-um", str(args.noise_um)]
     extra += ["--clock-offset-ms", str(number(args.clock_offset_ms, "--clock-offset-ms"))]
     extra += ["--clock-drift-ppm", str(number(args.clock_drift_ppm, "--clock-drift-ppm"))]

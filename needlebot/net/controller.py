@@ -29,6 +29,7 @@ from needlebot.net.clock import ClockEstimator
 from needlebot.net.controller_log import ControllerRecord
 from needlebot.net.guard import PacketGuard
 from needlebot.net.impair import Impairment
+from needlebot.net.realtime import enter_realtime
 from needlebot.net.udp import bind_udp, receive_all
 from needlebot.net.wire import (
     Command,
@@ -41,7 +42,8 @@ from needlebot.net.wire import (
 )
 from needlebot.net.wire import Measurement as WireMeasurement
 
-
+#: SCHED_FIFO priority of the controller process (below the robot's).
+CONTROLLER_PRIORITY = 10
 #: Time (s) a control instant waits past the 95th percentile of the readings' arrival (the
 #: robot's grid may move by up to a physics step to meet the planned rows).
 _ALIGN_MARGIN_S = 1.5e-3
@@ -64,6 +66,7 @@ class ControllerParams:
         live_reference: every preview row is the current reference row.
         clock_asymmetry_ms: the uplink's minimum one-way delay minus the downlink's (ms), when
             known (a calibration: without it half of it stays in the clock offset estimate).
+        realtime: ask for the SCHED_FIFO class (kept as it is when the system refuses).
     """
 
     robot: tuple[str, int]
@@ -77,6 +80,7 @@ class ControllerParams:
     emergency_at_s: float | None = None
     live_reference: bool = False
     clock_asymmetry_ms: float = 0.0
+    realtime: bool = True
 
 
 class NetController:
@@ -94,7 +98,7 @@ class NetController:
     ) -> None:
         self.ctrl = controller
         if hasattr(controller, "background_builds"):
-            setattr(controller, "background_builds", True)  # no build may stall a period
+            controller.background_builds = True  # no build may stall a period
         self.m_per_rad = float(m_per_rad)
         self.params = params
         self.ts = params.ts_s
@@ -122,6 +126,7 @@ class NetController:
         self.origin = 0.0  # controller clock of t = 0
         self.running = False
         self.prepared: list[int] = []
+        self.scheduler = "SCHED_OTHER"
         self._downlink: list[float] = []  # the warm-up's reading ages (s)
         self.received = 0
 
@@ -260,6 +265,7 @@ class NetController:
         """The whole session (``on_start`` called when the control loop starts); the run's
         figures."""
         stopped = None
+        self.scheduler = enter_realtime(CONTROLLER_PRIORITY, self.params.realtime)
         try:
             self._connect()
             self.origin = self._aligned_origin(time.monotonic() + self.ts + self.n_lead * self.ts)
@@ -334,6 +340,7 @@ class NetController:
             },
             "stopped_early": stopped,
             "origin_monotonic_s": self.origin,
+            "scheduler": self.scheduler,
             "prepared_delay_periods": self.prepared,
         }
         out.update(self.record.robot_status())

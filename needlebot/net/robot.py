@@ -15,9 +15,7 @@ one.
 
 from __future__ import annotations
 
-import gc
 import math
-import os
 import select
 import socket
 import time
@@ -30,6 +28,7 @@ from needlebot.link import ChannelParams, CommandPacket, Playout, PlayoutParams
 from needlebot.net.guard import PacketGuard
 from needlebot.net.hold import HoldRamp, hold_deceleration_rad_s2
 from needlebot.net.impair import Impairment
+from needlebot.net.realtime import enter_realtime
 from needlebot.net.robot_log import RobotRecord
 from needlebot.net.udp import bind_udp, receive_all
 from needlebot.net.wire import (
@@ -46,7 +45,8 @@ from needlebot.net.wire import (
 from needlebot.plant import Plant
 from needlebot.plant.params import PlantParams, SensorParams
 
-
+#: SCHED_FIFO priority of the robot process (above the controller's: the physics is paced).
+ROBOT_PRIORITY = 20
 #: Misalignment (s) of the physics grid with the planned rows that is left as it is.
 _PHASE_TOL_S = 0.1e-3
 
@@ -175,7 +175,8 @@ class Robot:
             assert isinstance(body, Hello)
             if header.session == self.session and addr == self.peer:
                 return  # the session's own HELLO again
-            if self._streaming and self.hold_kind == 0 and t - self.last_command_s <= self.watchdog_s:
+            live = self._streaming and self.hold_kind == 0
+            if live and t - self.last_command_s <= self.watchdog_s:
                 self.guard.drop("foreign")  # a live session is never taken over
                 return
             self.sessions += 1
@@ -209,7 +210,8 @@ class Robot:
         off = body.offset_s
         apply_s = None if math.isnan(body.apply_robot_s) else body.apply_robot_s
         # the playout runs on the robot's clock: the sender's time by the sender's estimate
-        packet = CommandPacket(header.seq, header.sent_s + off, body.rows_rad, body.period_s, apply_s)
+        sent = header.sent_s + off
+        packet = CommandPacket(header.seq, sent, body.rows_rad, body.period_s, apply_s)
         self.playout.receive(packet, t)
         if apply_s is not None:
             self._phase_to(apply_s)
@@ -302,9 +304,7 @@ class Robot:
 
     def run(self) -> dict:
         """Serve until SIGTERM (KeyboardInterrupt) or ``duration_s``; the summary."""
-        self.scheduler = _realtime_scheduling() if self.params.realtime else "SCHED_OTHER"
-        gc.collect()
-        gc.freeze()  # the set-up's objects out of the collector's way: shorter pauses
+        self.scheduler = enter_realtime(ROBOT_PRIORITY, self.params.realtime)
         self.t0 = self.clock.now()  # the physics starts now (the set-up is not a late step)
         end = None if self.params.duration_s is None else self.clock.now() + self.params.duration_s
         try:
@@ -335,6 +335,7 @@ class Robot:
             "address": f"{self.address[0]}:{self.address[1]}",
             "clock_offset_ms": self.params.clock_offset_ms,
             "clock_drift_ppm": self.params.clock_drift_ppm,
+            "clock_offset_at_stop_ms": (self.clock.now() - time.monotonic()) * 1e3,
             "sessions": self.sessions,
             "scheduler": getattr(self, "scheduler", "SCHED_OTHER"),
             "watchdog_holds": self.watchdog_holds,
@@ -350,12 +351,3 @@ class Robot:
         out.update(self.record.lateness_summary())
         return out
 
-
-def _realtime_scheduling() -> str:
-    """SCHED_FIFO at a middle priority for this process when the system allows it; the class
-    in force."""
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(20))
-        return "SCHED_FIFO"
-    except (AttributeError, OSError):
-        return "SCHED_OTHER"

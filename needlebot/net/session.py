@@ -7,10 +7,10 @@ from typing import NamedTuple
 
 import numpy as np
 
-from needlebot.identification.arx import PlantModel
 from needlebot.controllers.base import Controller
 from needlebot.experiment.assemble import build_controller, case_reference, case_setup, make_plant
 from needlebot.experiment.spec import Case, ExperimentConfig
+from needlebot.identification.arx import PlantModel
 from needlebot.loop import LoopParams
 
 

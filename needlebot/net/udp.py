@@ -38,7 +38,7 @@ def bind_udp(host: str, port: int) -> socket.socket:
 
 def receive_all(sock: socket.socket) -> list[tuple[bytes, tuple[str, int], float]]:
     """Every datagram waiting on ``sock``: (data, sender, arrival on the monotonic clock, s)."""
-    out = []
+    out: list[tuple[bytes, tuple[str, int], float]] = []
     offset = time.monotonic() - time.time()
     while True:
         try:

@@ -92,7 +92,7 @@ def _garbage(session_guess: int) -> list[bytes]:
     out = [rng.bytes(int(n)) for n in rng.integers(0, 300, 400)]
     valid = encode(PacketType.COMMAND, session_guess, 1, 0.0,
                    Command(np.full((2, 4), 5.0), 0.01, float("nan"), 0.0))  # fmt: skip
-    for i in range(60):
+    for _ in range(60):
         flipped = bytearray(valid)
         flipped[int(rng.integers(0, len(valid)))] ^= 1 << int(rng.integers(0, 8))
         out.append(bytes(flipped))
