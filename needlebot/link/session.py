@@ -9,6 +9,7 @@ import math
 import numpy as np
 
 from needlebot.link import Link, LinkEcho, LinkParams, Playout, PlayoutParams
+from needlebot.link.clocks import SimClock
 from needlebot.plant import Plant
 
 #: Tolerance (in physics steps) when an event time is turned into the step that carries it.
@@ -28,6 +29,8 @@ class LinkSession:
         stamp_at_steps: the robot stamps a command packet with the time of the physics step
             that takes it in (the paper's transport delay, counted in whole physics steps),
             instead of its arrival time on the link.
+        clock: the robot's own clock (:class:`~needlebot.link.clocks.SimClock`), or None: the
+            two ends share one.
     """
 
     def __init__(
@@ -39,8 +42,13 @@ class LinkSession:
         t0_s: float,
         u0_rad: np.ndarray,
         stamp_at_steps: bool = False,
+        clock: SimClock | None = None,
     ) -> None:
         self.link = Link(params, seed=seed)
+        self.clock = clock
+        self._last_step = 0
+        if clock is not None:
+            clock.attach(params, seed)
         self.robot = Playout(playout)
         self._dt = float(dt_s)
         self._t0 = float(t0_s)
@@ -61,6 +69,14 @@ class LinkSession:
         """The robot reads its encoders (4,) m at ``t_s`` and sends them with its echoes."""
         self.robot.command_at(t_s)  # brings the echoed row up to date
         packet = self.robot.measurement(self._meas_seq, t_s, encoders_m)
+        if self.clock is not None:  # the robot's stamps, as the controller's estimate reads them
+            self.clock.exchange(t_s)
+            e = self.clock.error_s(t_s)
+            packet = packet._replace(
+                sent_s=packet.sent_s + e,
+                cmd_applied_s=packet.cmd_applied_s + e,
+                rx_received_s=packet.rx_received_s + e,
+            )
         self._meas_seq += 1
         self.link.send_measurement(packet)
 
@@ -81,6 +97,8 @@ class LinkSession:
         self, t_s: float, seq: int, plan_rad: np.ndarray, period_s: float, apply_s: float | None
     ) -> None:
         """Send a command plan (k, 4) rad at ``t_s``."""
+        if self.clock is not None and apply_s is not None:
+            apply_s -= self.clock.error_s(t_s)  # the robot's clock is not the controller's
         self.link.send_command(t_s, seq, plan_rad, period_s, apply_s)
 
     def _events(self, plant: Plant, step: int) -> None:
@@ -130,14 +148,24 @@ class LinkSession:
                 chunk = end - step
             plant.step(chunk)
             step += chunk
+        self._last_step = step
         return step
 
     def stats(self) -> dict[str, float]:
-        """Packets sent and lost per direction."""
+        """Packets sent and lost per direction; with a robot clock, the estimate's figures at
+        the last sample (``clock_offset_estimate_ms``, ``clock_drift_estimate_ppm``,
+        ``clock_error_ms``: the estimate's error)."""
         up, down = self.link.uplink, self.link.downlink
-        return {
+        out = {
             "link_commands_sent": float(up.sent),
             "link_commands_lost": float(up.lost),
             "link_measurements_sent": float(down.sent),
             "link_measurements_lost": float(down.lost),
         }
+        clock = self.clock
+        if clock is not None:
+            t = self.time_of(self._last_step)
+            out["clock_offset_estimate_ms"] = clock.estimator.offset_s(t) * 1e3
+            out["clock_drift_estimate_ppm"] = clock.estimator.drift_ppm
+            out["clock_error_ms"] = clock.error_s(t) * 1e3
+        return out

@@ -27,6 +27,7 @@ from needlebot.controllers.base import Controller, Measurement, PlanningControll
 from needlebot.core.checks import whole_steps as _whole_steps
 from needlebot.core.errors import UserError
 from needlebot.link import ChannelParams, LinkEcho, LinkParams, PlayoutParams
+from needlebot.link.clocks import SimClock
 from needlebot.link.session import LinkSession
 from needlebot.loop.log import LoopError, LoopLog, StepRecord, empty_log
 from needlebot.loop.params import MAX_DELAY_MS, ImagingParams, LoopParams  # noqa: F401
@@ -164,6 +165,7 @@ class Loop:
             t_origin,
             u0,
             stamp_at_steps=params.link is None,
+            clock=_clock(params),
         )
         self._change_steps: list[int] = [0]
         self._change_values: list[np.ndarray] = [u0.copy()]
@@ -386,3 +388,10 @@ def _bad_command(controller: str, t_s: float, u: np.ndarray, limit_rad: float) -
         f"beyond {ABSURD_COMMAND_FACTOR:g} x the travel's largest command ({limit_rad:.6g} rad "
         "in all)"
     )
+
+
+def _clock(params: LoopParams) -> SimClock | None:
+    """The robot's own clock of a run, None when the two ends share one."""
+    if not (params.clock_offset_ms or params.clock_drift_ppm):
+        return None
+    return SimClock(params.clock_offset_ms, params.clock_drift_ppm, params.clock_asymmetry_ms)

@@ -58,6 +58,11 @@ class LoopParams:
             packet on arrival.
         live_reference: the reference is streamed live by an operator: every preview row the
             controller gets is the current reference row (no future knowledge).
+        clock_offset_ms, clock_drift_ppm: the robot's clock ahead of the controller's by this
+            much at t = 0 (ms) and fast by this rate (ppm); both 0: the two share one clock. Otherwise the controller estimates the robot's clock from NTP-style
+            exchanges over the link (``docs/net.md``) and the robot's echoes and application
+            times go through that estimate.
+        clock_asymmetry_ms: the link's asymmetry stated to that estimate (ms; ``docs/net.md``).
     """
 
     ts_s: float = field(default=0.01, metadata=bounds(0.0, 1.0, "s", low_open=True))
@@ -73,6 +78,9 @@ class LoopParams:
     link: LinkParams | None = None
     playout: PlayoutParams = field(default_factory=lambda: PlayoutParams(mode="playout"))
     live_reference: bool = False
+    clock_offset_ms: float = field(default=0.0, metadata=bounds(-1e6, 1e6, "ms"))
+    clock_drift_ppm: float = field(default=0.0, metadata=bounds(-1e4, 1e4, "ppm"))
+    clock_asymmetry_ms: float = field(default=0.0, metadata=bounds(-2000.0, 2000.0, "ms"))
 
     def __post_init__(self) -> None:
         check_fields(self, "loop")

@@ -27,7 +27,7 @@ import numpy as np
 from needlebot.core.errors import UserError
 
 #: Round-trip excess (s) at which a bin's weight in the fit halves.
-_RTT_FLOOR_S = 1e-3
+_RTT_FLOOR_S = 0.2e-3
 
 
 class ClockEstimator:

@@ -162,3 +162,37 @@ def test_live_reference_gives_no_future_rows(plant, live):
             np.testing.assert_array_equal(rows, np.tile(rows[0], (5, 1)))
     if not live:
         assert np.abs(ctrl.rows[10][4] - ctrl.rows[10][0]).max() > 1e-4
+
+
+def _symmetric(delay_ms: float, jitter_ms: float) -> LinkParams:
+    way = ChannelParams(delay_ms=delay_ms, jitter="uniform", jitter_ms=jitter_ms)
+    return LinkParams(uplink=way, downlink=way)
+
+
+def test_a_robot_clock_of_its_own_is_estimated_and_the_rows_still_apply_on_time(plant):
+    params = LoopParams(
+        duration_s=3.0, link=_symmetric(60.0, 10.0), clock_offset_ms=50.0, clock_drift_ppm=100.0
+    )
+    ctrl = Planner(plant.m_per_rad, apply_delay_s=0.3)
+    log = run_loop(plant, ctrl, hold(np.zeros(4), 10), params)
+    assert abs(log.stats["clock_error_ms"]) < 0.5
+    assert abs(log.stats["clock_offset_estimate_ms"] - (50.0 + 100e-6 * 3000.0)) < 0.5
+    # each row still takes effect at the physics step of its planned time (t_k + 300 ms)
+    steps = log.applied_change_step[1:][-100:]
+    late = (steps - 300) % 10
+    assert np.all((late == 0) | (late == 1) | (late == 9)), late
+
+
+def test_an_asymmetric_link_biases_the_estimate_by_half_unless_stated(plant):
+    link = LinkParams(
+        uplink=ChannelParams(delay_ms=200.0, jitter="uniform", jitter_ms=20.0),
+        downlink=ChannelParams(delay_ms=2.0),
+    )
+    ctrl = Planner(plant.m_per_rad, apply_delay_s=0.3)
+    ref = hold(np.zeros(4), 10)
+    biased = run_loop(plant, ctrl, ref, LoopParams(duration_s=2.0, link=link, clock_offset_ms=-20.0))
+    assert abs(biased.stats["clock_error_ms"] + (180.0 - 2.0) / 2) < 1.5
+    stated = LoopParams(duration_s=2.0, link=link, clock_offset_ms=-20.0, clock_asymmetry_ms=178.0)
+    assert abs(run_loop(plant, ctrl, ref, stated).stats["clock_error_ms"]) < 1.5
+    with pytest.raises(UserError, match="need a link"):
+        LoopParams(clock_offset_ms=5.0)
