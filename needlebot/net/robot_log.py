@@ -20,6 +20,7 @@ class RobotRecord:
         self._late = array("d")  # lateness (s) of every step, all sessions
         self.late_steps = 0
         self.steps = 0
+        self.worst = (0.0, 0)  # the latest step's lateness (s) and its index
         self.rx: tuple[int, float, float] = (-1, math.nan, math.nan)
         self.start_session(0.0)
 
@@ -33,6 +34,8 @@ class RobotRecord:
         """A chunk of ``n`` steps started ``first_s`` (s) after the first one's due time: the
         k-th of them (due k dt later) is late by ``first_s - k dt`` (at least 0)."""
         late = np.maximum(first_s - dt_s * np.arange(n), 0.0)
+        if first_s > self.worst[0]:
+            self.worst = (first_s, self.steps)
         self._late.extend(late.tolist())
         self.late_steps += int(np.count_nonzero(late > limit_s))
         self.steps += n
@@ -64,6 +67,7 @@ class RobotRecord:
             "lateness_median_ms": float(np.median(late)) * 1e3,
             "lateness_p99_ms": float(np.percentile(late, 99)) * 1e3,
             "lateness_max_ms": float(late.max()) * 1e3,
+            "lateness_max_step": self.worst[1],
         }
 
     def save(self, path: str | Path, dt_s: float) -> Path:

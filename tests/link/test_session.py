@@ -190,7 +190,8 @@ def test_an_asymmetric_link_biases_the_estimate_by_half_unless_stated(plant):
     )
     ctrl = Planner(plant.m_per_rad, apply_delay_s=0.3)
     ref = hold(np.zeros(4), 10)
-    biased = run_loop(plant, ctrl, ref, LoopParams(duration_s=2.0, link=link, clock_offset_ms=-20.0))
+    params = LoopParams(duration_s=2.0, link=link, clock_offset_ms=-20.0)
+    biased = run_loop(plant, ctrl, ref, params)
     assert abs(biased.stats["clock_error_ms"] + (180.0 - 2.0) / 2) < 1.5
     stated = LoopParams(duration_s=2.0, link=link, clock_offset_ms=-20.0, clock_asymmetry_ms=178.0)
     assert abs(run_loop(plant, ctrl, ref, stated).stats["clock_error_ms"]) < 1.5
