@@ -56,8 +56,15 @@ def loopback_figures(
             "max": float(np.max(rtt_ms)),
             "exchanges": len(rtts),
         },
-        "robot": {k: robot[k] for k in (
-            "steps", "late_steps_fraction", "lateness_median_ms", "lateness_p99_ms",
-            "lateness_max_ms", "scheduler",
-        )},  # fmt: skip
+        "robot": {
+            k: robot[k]
+            for k in (
+                "steps",
+                "late_steps_fraction",
+                "lateness_median_ms",
+                "lateness_p99_ms",
+                "lateness_max_ms",
+                "scheduler",
+            )
+        },  # fmt: skip
     }

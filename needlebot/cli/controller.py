@@ -74,6 +74,7 @@ def run(args: argparse.Namespace) -> int:
         None if args.emergency_at_s is None else number(args.emergency_at_s, "--emergency-at-s")
     )
     cfg, case, model, _, _ = reach_case(args)
+
     def started() -> None:  # on stderr, so that --json's stdout stays one object
         print("controller: running", file=sys.stderr, flush=True)
 

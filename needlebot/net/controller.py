@@ -208,8 +208,7 @@ class NetController:
             if time.monotonic() > deadline:
                 host, port = self.params.robot
                 raise RunError(
-                    f"no robot answered at {host}:{port} within "
-                    f"{self.params.connect_timeout_s:g} s"
+                    f"no robot answered at {host}:{port} within {self.params.connect_timeout_s:g} s"
                 )
             self._send(PacketType.HELLO, hello)
             self._send(PacketType.SYNC_REQUEST)
@@ -345,4 +344,3 @@ class NetController:
         }
         out.update(self.record.robot_status())
         return out
-

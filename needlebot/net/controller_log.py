@@ -61,8 +61,12 @@ class ControllerRecord:
         """A measurement taken at ``t_s`` (s from t = 0, by the clock estimate)."""
         self.rx.append(
             np.concatenate(
-                [[t_s, robot_sent_s], m.blocks_m, m.tip_m,
-                 [m.late_steps, m.steps, m.watchdog_holds, m.holding]]
+                [
+                    [t_s, robot_sent_s],
+                    m.blocks_m,
+                    m.tip_m,
+                    [m.late_steps, m.steps, m.watchdog_holds, m.holding],
+                ]
             )  # fmt: skip
         )
         if self.last is None or m.steps >= self.last.steps:

@@ -350,4 +350,3 @@ class Robot:
         }
         out.update(self.record.lateness_summary())
         return out
-

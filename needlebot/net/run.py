@@ -93,9 +93,7 @@ def spawn_robot(extra: list[str], duration_s: float) -> tuple[subprocess.Popen, 
     env = dict(os.environ)
     root = str(Path(__file__).resolve().parents[2])  # this needlebot, whatever the cwd
     env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH", "")) if p)
-    proc = subprocess.Popen(
-        cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env
-    )
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     assert proc.stdout is not None
     line = proc.stdout.readline()
     if not line.startswith("listening "):
@@ -119,4 +117,3 @@ def stop_robot(proc: subprocess.Popen, timeout_s: float = 10.0) -> dict[str, Any
         if line.startswith("{"):
             return dict(json.loads(line))
     raise RunError(f"the robot process gave no summary: {stderr.strip()[-300:]}")
-

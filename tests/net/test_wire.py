@@ -94,7 +94,7 @@ def test_malformed_datagrams_are_refused_by_kind():
     # a measurement body one byte short, checksummed as if right
     meas = encode(PacketType.MEASUREMENT, 1, 2, 3.0, _measurement())
     short = meas[: HEADER_BYTES - 4] + struct.pack("!I", len(meas) - HEADER_BYTES - 5)
-    short += meas[HEADER_BYTES : -5]
+    short += meas[HEADER_BYTES:-5]
     assert _kind(_recrc(short + b"\0\0\0\0")) == "length"
 
 
