@@ -23,6 +23,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--robot", required=True, metavar="HOST:PORT", help="the robot's address")
     add_case_options(p)
     p.add_argument("--emergency-at-s", default=None, help="send an EMERGENCY stop at this time")
+    p.add_argument("--no-realtime", action="store_true", help="do not ask for SCHED_FIFO")
     p.add_argument(
         "--clock-asymmetry-ms",
         default="0",
@@ -79,7 +80,9 @@ def run(args: argparse.Namespace) -> int:
         print("controller: running", file=sys.stderr, flush=True)
 
     asym = number(args.clock_asymmetry_ms, "--clock-asymmetry-ms")
-    out = run_session(cfg, case, model, robot, uplink, emergency, args.log, started, asym)
+    out = run_session(
+        cfg, case, model, robot, uplink, emergency, args.log, started, asym, not args.no_realtime
+    )
     if args.json:
         print(json.dumps(out))
     else:

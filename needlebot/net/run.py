@@ -34,6 +34,7 @@ def run_session(
     log_path: Path | None = None,
     on_start: Callable[[], None] | None = None,
     clock_asymmetry_ms: float = 0.0,
+    realtime: bool = True,
 ) -> dict[str, Any]:
     """Run ``case`` of ``cfg`` against the robot at ``robot``; the figures (``docs/net.md``):
     the reach's target, tip and error (the physics tip the robot reported last), settling time,
@@ -51,6 +52,7 @@ def run_session(
         emergency_at_s=emergency_at_s,
         live_reference=loop.live_reference,
         clock_asymmetry_ms=clock_asymmetry_ms,
+        realtime=realtime,
     )
     net = NetController(parts.controller, parts.reference_m, params, parts.m_per_rad, parts.q0_m)
     out = net.run(on_start)

@@ -195,5 +195,5 @@ def test_an_asymmetric_link_biases_the_estimate_by_half_unless_stated(plant):
     assert abs(biased.stats["clock_error_ms"] + (180.0 - 2.0) / 2) < 1.5
     stated = LoopParams(duration_s=2.0, link=link, clock_offset_ms=-20.0, clock_asymmetry_ms=178.0)
     assert abs(run_loop(plant, ctrl, ref, stated).stats["clock_error_ms"]) < 1.5
-    with pytest.raises(UserError, match="need a link"):
-        LoopParams(clock_offset_ms=5.0)
+    with pytest.raises(UserError, match="clock_drift_ppm"):
+        LoopParams(clock_drift_ppm=2e4)
