@@ -59,7 +59,8 @@ class LoopParams:
         live_reference: the reference is streamed live by an operator: every preview row the
             controller gets is the current reference row (no future knowledge).
         clock_offset_ms, clock_drift_ppm: the robot's clock ahead of the controller's by this
-            much at t = 0 (ms) and fast by this rate (ppm); both 0: the two share one clock. Otherwise the controller estimates the robot's clock from NTP-style
+            much at t = 0 (ms) and fast by this rate (ppm); both 0: the two share one clock.
+            Otherwise the controller estimates the robot's clock from NTP-style
             exchanges over the link (``docs/net.md``) and the robot's echoes and application
             times go through that estimate.
         clock_asymmetry_ms: the link's asymmetry stated to that estimate (ms; ``docs/net.md``).
