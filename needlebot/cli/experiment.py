@@ -33,6 +33,14 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         action="store_true",
         help="recompute every case even when a complete result exists",
     )
+    p.add_argument(
+        "--cluster",
+        default=None,
+        metavar="ADDRESS",
+        help="run the cases on a Dask cluster: a scheduler address (tcp://host:8786; every "
+        "worker needs this needlebot installed) or local[:N] (a LocalCluster of N worker "
+        "processes, default --jobs); default: the local process pool",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
     return p
@@ -43,6 +51,7 @@ def run(args: argparse.Namespace) -> int:
 
     from needlebot.core.errors import UserError
     from needlebot.core.resources import experiment_file
+    from needlebot.experiment.bound import bound_text
     from needlebot.experiment.run import run_experiment
     from needlebot.experiment.spec import load_experiment
 
@@ -57,6 +66,7 @@ def run(args: argparse.Namespace) -> int:
         jobs=args.jobs,
         resume=not args.no_resume,
         progress=not args.quiet,
+        cluster=args.cluster,
     )
     wall = time.perf_counter() - t0
     table = outcome.files.get("table1") or outcome.files.get("step_table")
@@ -69,6 +79,8 @@ def run(args: argparse.Namespace) -> int:
         f"runs {outcome.wall_time_s['runs_s']:.1f} s, "
         f"video {outcome.wall_time_s['video_s']:.1f} s)"
     )
+    if outcome.bound:
+        print(bound_text(outcome.bound, outcome.wall_time_s["runs_s"]))
     print(
         f"results: {outcome.out_dir}/ (results.json, results.csv, "
         f"{'table1.md, figures' if 'table1' in outcome.files else 'step_reach.md'})"

@@ -14,8 +14,9 @@ import os
 import sys
 import time
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -29,6 +30,7 @@ from needlebot.experiment.assemble import (
     make_plant,
     run_setup,
 )
+from needlebot.experiment.bound import bound, physics_only_rtf, simulated_s
 from needlebot.experiment.modelstore import identify
 from needlebot.experiment.preflight import validate
 from needlebot.experiment.pretune import tune
@@ -37,7 +39,8 @@ from needlebot.experiment.result import CaseResult
 from needlebot.experiment.spec import Case, ExperimentConfig, cases
 from needlebot.experiment.video import write_video
 from needlebot.identification.arx import PlantModel
-from needlebot.jobs.runner import ARRAYS_KEY, Job, run_jobs
+from needlebot.jobs.executors import check_cluster
+from needlebot.jobs.runner import ARRAYS_KEY, Job, run_jobs_report
 
 LOCK_FILE = ".needlebot.lock"
 IDENTIFICATION_DIR = "identification"
@@ -109,6 +112,7 @@ class ExperimentOutcome:
     cases: list[CaseResult]
     files: dict[str, Path]
     wall_time_s: dict[str, float]
+    bound: dict[str, Any] = field(default_factory=dict)
 
     @property
     def failed(self) -> list[CaseResult]:
@@ -133,27 +137,35 @@ def run_experiment(
     resume: bool = True,
     progress: bool = True,
     log: Log | None = None,
+    cluster: str | None = None,
 ) -> ExperimentOutcome:
-    """Validate, identify, tune, run every case in parallel, then write the report and video."""
+    """Validate, identify, tune, run every case in parallel (local processes, or on the Dask
+    cluster ``cluster``: see :mod:`needlebot.jobs.executors`), then write the report and
+    video."""
     say: Log = log or (lambda msg: print(msg, file=sys.stderr))
     out = output_dir(cfg, out_dir)
     if jobs is not None and not 0 <= jobs <= 256:
         raise UserError(f"--jobs = {jobs} must be in 0..256 (0 = every CPU)")
+    check_cluster(cluster)
     validate(cfg, out, video)
+    n_jobs = cfg.jobs if jobs is None else jobs
     with locked(out):
-        return _run(cfg, out, video, cfg.jobs if jobs is None else jobs, resume, progress, say)
+        return _run(cfg, out, video, _Runs(n_jobs, cluster, resume, progress), say)
 
 
-def _run(
-    cfg: ExperimentConfig,
-    out: Path,
-    video: bool,
-    n_jobs: int,
-    resume: bool,
-    progress: bool,
-    log: Log,
-) -> ExperimentOutcome:
+@dataclass(frozen=True)
+class _Runs:
+    """How the cases run: local processes (``n_jobs``) or a Dask ``cluster``; resumed or not."""
+
+    n_jobs: int
+    cluster: str | None
+    resume: bool
+    progress: bool
+
+
+def _run(cfg: ExperimentConfig, out: Path, video: bool, how: _Runs, log: Log) -> ExperimentOutcome:
     t0 = time.perf_counter()
+    n_jobs, resume = how.n_jobs, how.resume
     remove_report(out)
     atomic.remove_stale_temps(out)
     model, ident_summary = None, None
@@ -165,32 +177,58 @@ def _run(
     t_tune = time.perf_counter()
 
     all_cases = cases(cfg)
-    job_list = []
-    for case in all_cases:
-        setup = case_setup(cfg, case, model, tuned)
-        job_list.append(Job(case.key, setup, key_data=setup.key_data()))
-    stored = run_jobs(
-        job_list, _worker, out, n_jobs=n_jobs, resume=resume, progress=progress, desc=cfg.name
+    setups = [case_setup(cfg, case, model, tuned) for case in all_cases]
+    job_list = [
+        Job(c.key, s, key_data=s.key_data()) for c, s in zip(all_cases, setups, strict=True)
+    ]
+    rtf = physics_only_rtf(cfg)
+    t_probe = time.perf_counter()
+    report = run_jobs_report(
+        job_list,
+        _worker,
+        out,
+        n_jobs=n_jobs,
+        cluster=how.cluster,
+        resume=resume,
+        progress=how.progress,
+        desc=cfg.name,
     )
+    stored = report.results
     results = [
         CaseResult.from_record({k: v for k, v in r.items() if k != ARRAYS_KEY}) for r in stored
     ]
     arrays: list[dict[str, np.ndarray]] = [r.get(ARRAYS_KEY) or {} for r in stored]
     t_runs = time.perf_counter()
+    ran = set(report.ran)
+    sim = simulated_s(
+        [s for c, s in zip(all_cases, setups, strict=True) if c.key in ran],
+        [r.samples for c, r in zip(all_cases, results, strict=True) if c.key in ran],
+    )
+    figures = bound(sim, rtf, _physics_workers(report.n_workers, how.cluster), t_runs - t_probe)
     files = write_report(cfg, out, all_cases, results, arrays, ident_summary, tuned)
     t_report = time.perf_counter()
     wall = {
         "identification_s": t_ident - t0,
         "tuning_s": t_tune - t_ident,
-        "runs_s": t_runs - t_tune,
+        "probe_s": t_probe - t_tune,
+        "runs_s": t_runs - t_probe,
         "report_s": t_report - t_runs,
     }
     if video and cfg.video.enabled and cfg.video.cases:
         files["video"] = write_video(cfg, model, tuned, log=log, jobs=n_jobs, results=results)
     wall["video_s"] = time.perf_counter() - t_report
     wall["total_s"] = time.perf_counter() - t0
+    timing = {"wall_time_s": wall, **figures, "executor": report.executor}
     files["timing"] = atomic.write_json(
-        out / TIMING_JSON,
-        {"wall_time_s": wall, **timing_table(all_cases, results)},
+        out / TIMING_JSON, {**timing, **timing_table(all_cases, results)}
     )
-    return ExperimentOutcome(cfg, out, results, files, wall)
+    return ExperimentOutcome(cfg, out, results, files, wall, figures)
+
+
+def _physics_workers(n_workers: int, cluster: str | None) -> int:
+    """Workers that can step physics at once: on this machine (the pool, a LocalCluster) no
+    more than its CPUs; on a remote cluster its worker threads."""
+    if cluster is not None and not cluster.startswith("local"):
+        return n_workers
+    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    return max(1, min(n_workers, cpus or 1))

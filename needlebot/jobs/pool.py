@@ -59,6 +59,16 @@ def _set_parent_death_signal() -> None:
         pass
 
 
+def single_threaded_blas() -> Any:
+    """Limit this process's BLAS (numpy's and scipy's OpenBLAS) to one thread; returns the
+    limiter (its ``restore_original_limits()`` undoes it). N workers on N cores each spawning
+    BLAS threads for their small matrices mostly wait on each other; the results are the same
+    (one thread or several: the same bytes, checked on the shipped experiments)."""
+    from threadpoolctl import threadpool_limits
+
+    return threadpool_limits(limits=1, user_api="blas")
+
+
 def _init_child(parent_pid: int, plugin_names: Sequence[str] = ()) -> None:
     # Ctrl-C reaches the whole process group: only the parent reacts (it terminates us), so
     # that no half-run job is reported as failed. On SIGTERM, remove our temporary files.
@@ -67,6 +77,7 @@ def _init_child(parent_pid: int, plugin_names: Sequence[str] = ()) -> None:
     # With forkserver our OS parent is the fork server, which exits with the main process;
     # the watch thread covers the main process itself.
     _set_parent_death_signal()
+    single_threaded_blas()
     threading.Thread(target=_watch_parent, args=(parent_pid,), daemon=True).start()
     # the parent's plug-ins register controllers the jobs may name
     plugins.load_plugins(plugin_names)

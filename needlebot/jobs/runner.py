@@ -1,21 +1,17 @@
-"""Run many independent jobs reproducibly: parallel processes, atomic result files, resume.
+"""Run many independent jobs reproducibly: in parallel (local processes or a Dask cluster),
+each result written once, atomically, and resumed on a rerun.
 
 >>> jobs = [Job(f"mpc-{d}ms", RunConfig(delay_ms=d)) for d in (0, 50)]
 >>> results = run_jobs(jobs, simulate_one, Path("out"), n_jobs=2)
 
-Each job's result is written as ``out_dir/runs/<key>.json``::
+The workers only compute (:func:`~.records.compute`); this process writes each job's
+``out_dir/runs/<key>.json`` (and ``<key>.npz``, or ``<key>.error.json``) as its result comes
+back (:mod:`.records` gives the format), so the files are the same whichever executor
+(:mod:`.executors`) ran the job, and a run on one resumes a run on another. A stored file that
+cannot be read is recomputed with a warning naming it.
 
-    {"key": ..., "config_hash": stable_hash(key data), "config": key data,
-     "elapsed_s": wall time of the worker call (s), "arrays": [names] | null, "result": {...}}
-
-and the arrays the worker returns under :data:`ARRAYS_KEY` as ``<key>.npz``. The ``.json`` is
-written last (after the ``.npz``), so its presence marks a complete result. A failed job leaves
-``<key>.error.json`` instead. Every file goes through :mod:`~.core.atomic`, so an interrupted
-run leaves only complete files. A stored file that cannot be read is recomputed with a warning
-naming it.
-
-Worker processes die with their parent: each sets ``PR_SET_PDEATHSIG`` (Linux) and watches the
-parent's pid, so a killed parent leaves no worker writing.
+Local worker processes die with their parent: each sets ``PR_SET_PDEATHSIG`` (Linux) and
+watches the parent's pid.
 
 JSON convention: non-finite floats (NaN, +-inf) are written as ``null``; numpy scalars and arrays
 become numbers and lists; tuples lists; paths strings.
@@ -23,40 +19,38 @@ become numbers and lists; tuples lists; paths strings.
 
 from __future__ import annotations
 
-import contextlib
-import json
 import os
 import re
 import sys
 import time
-import traceback
-import zipfile
-from collections.abc import Callable, Mapping, Sequence
-from concurrent.futures import Future, as_completed
-from concurrent.futures.process import BrokenProcessPool
-from dataclasses import dataclass
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
-
-import numpy as np
 
 from needlebot.core import atomic
 from needlebot.core.config import stable_hash, to_plain
 from needlebot.core.errors import RunError
-from needlebot.jobs.pool import WorkerPool, check_picklable
+from needlebot.jobs.executors import Executor, InlineExecutor, open_executor
+from needlebot.jobs.pool import check_picklable
+from needlebot.jobs.records import (
+    ARRAYS_KEY,
+    Failure,
+    compute,
+    load_result,
+    one_line,
+    record_failure,
+    store,
+)
 
-#: Reserved result key: a mapping name -> array saved as ``<key>.npz`` rather than in the JSON.
-ARRAYS_KEY = "arrays"
+__all__ = ["ARRAYS_KEY", "Job", "JobsFailed", "JobsReport", "load_result", "run_jobs"]
+
 #: Folder under ``out_dir`` holding the per-job files.
 RUNS_DIR = "runs"
 #: Job keys: a letter or digit first (temporary files start with a dot), then ``[A-Za-z0-9._-]``.
 _KEY_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*\Z")
-#: Longest one-line error message kept in :class:`JobsFailed` (characters).
-_MAX_MESSAGE = 300
 #: Failed jobs named in the one-line :class:`JobsFailed` message.
 _MAX_LISTED = 3
-#: Array names numpy's ``savez`` reserves for its own arguments.
-_SAVEZ_RESERVED = frozenset({"file", "allow_pickle"})
 
 
 @dataclass(frozen=True)
@@ -109,168 +103,74 @@ class JobsFailed(RunError):
         )
 
 
-# --------------------------------------------------------------------------------------------
-# Result files
-# --------------------------------------------------------------------------------------------
+@dataclass
+class JobsReport:
+    """What :func:`run_jobs_report` did.
 
-
-def result_path(runs_dir: Path, key: str) -> Path:
-    return Path(runs_dir) / f"{key}.json"
-
-
-def arrays_path(runs_dir: Path, key: str) -> Path:
-    return Path(runs_dir) / f"{key}.npz"
-
-
-def error_path(runs_dir: Path, key: str) -> Path:
-    return Path(runs_dir) / f"{key}.error.json"
-
-
-def _warn(path: Path, exc: BaseException) -> None:
-    print(
-        f"warning: cannot read {path} ({type(exc).__name__}: {exc}); computing it again",
-        file=sys.stderr,
-    )
-
-
-def load_result(
-    runs_dir: str | Path, key: str, config_hash: str | None = None, *, warn: bool = False
-) -> dict | None:
-    """The stored result of job ``key`` (arrays under :data:`ARRAYS_KEY`), or None.
-
-    None when there is no complete result file, it is unreadable (``warn``: a warning names the
-    damaged file), its arrays are missing, or (when ``config_hash`` is given) it was computed
-    for another payload.
+    Attributes:
+        results: one dict per job, in job order, as stored (see :func:`run_jobs`).
+        ran: the keys of the jobs computed in this call (the others were resumed).
+        executor: where they ran (e.g. ``"2 local processes"``).
+        n_workers: calls that could run at once.
+        elapsed_s: wall time of the call (s).
     """
-    runs_dir = Path(runs_dir)
-    path = result_path(runs_dir, key)
-    try:
-        record = json.loads(path.read_text(encoding="utf-8"))
-        if not isinstance(record, dict) or not isinstance(record.get("result"), dict):
-            raise ValueError("not a result record")
-    except FileNotFoundError:
-        return None
-    except (OSError, ValueError) as exc:
-        if warn:
-            _warn(path, exc)
-        return None
-    if config_hash is not None and record.get("config_hash") != config_hash:
-        return None
-    result = dict(record["result"])
-    names = record.get("arrays")
-    if names:
-        npz_path = arrays_path(runs_dir, key)
-        try:
-            with np.load(npz_path, allow_pickle=False) as npz:
-                stored = {name: npz[name] for name in names}
-        except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile) as exc:
-            if warn:
-                _warn(npz_path, exc)
-            return None
-        result[ARRAYS_KEY] = stored
-    return result
+
+    results: list[dict]
+    ran: list[str] = field(default_factory=list)
+    executor: str = ""
+    n_workers: int = 1
+    elapsed_s: float = 0.0
 
 
-def _unlink(path: Path) -> None:
-    with contextlib.suppress(FileNotFoundError):
-        path.unlink()
+def run_jobs(jobs: Sequence[Job], worker: Callable[[Job], dict], out_dir: str | Path, **kw: Any):
+    """Run ``worker(job)`` for every job, writing each result to ``out_dir/runs/``; the results
+    (:attr:`JobsReport.results`). Keywords as :func:`run_jobs_report`."""
+    return run_jobs_report(jobs, worker, out_dir, **kw).results
 
 
-def _one_line(exc: BaseException) -> str:
-    text = str(exc).strip().splitlines()
-    message = f"{type(exc).__name__}: {text[0] if text else ''}".rstrip(": ")
-    return message if len(message) <= _MAX_MESSAGE else message[: _MAX_MESSAGE - 3] + "..."
+def _check_jobs(jobs: list[Job], n_jobs: int) -> None:
+    for job in jobs:
+        if not isinstance(job, Job):
+            raise ValueError(f"jobs must be Job instances, got {type(job).__name__}")
+    seen: set[str] = set()
+    duplicates = sorted({j.key for j in jobs if j.key in seen or seen.add(j.key)})  # type: ignore[func-returns-value]
+    if duplicates:
+        raise ValueError(f"duplicate job keys: {', '.join(duplicates)}")
+    if isinstance(n_jobs, bool) or not isinstance(n_jobs, int) or n_jobs < 0:
+        raise ValueError(f"n_jobs must be an integer >= 0 (0 = all CPUs), got {n_jobs!r}")
 
 
-def _execute(
-    worker: Callable[[Any], dict], job: Job, runs_dir: Path, config_hash: str
-) -> tuple[str, str | None]:
-    """Run one job and write its files; returns ("ok", None) or ("error", one-line message)."""
-    start = time.perf_counter()
-    try:
-        result = worker(job)
-        if not isinstance(result, Mapping):
-            raise TypeError(f"worker returned {type(result).__name__}, expected a dict")
-        result = dict(result)
-        arrays = result.pop(ARRAYS_KEY, None)
-        names = None
-        if arrays is not None:
-            if not isinstance(arrays, Mapping):
-                raise TypeError(f"result[{ARRAYS_KEY!r}] must be a dict of name -> array")
-            bad = [n for n in arrays if not isinstance(n, str) or n in _SAVEZ_RESERVED]
-            if bad:
-                raise ValueError(f"invalid array names {bad!r}")
-            names = list(arrays)
-            atomic.savez(arrays_path(runs_dir, job.key), **arrays)
-        else:
-            _unlink(arrays_path(runs_dir, job.key))
-        record = {
-            "key": job.key,
-            "config_hash": config_hash,
-            "config": job.plain_key_data(),
-            "elapsed_s": time.perf_counter() - start,
-            "arrays": names,
-            "result": result,
-        }
-        atomic.write_json(result_path(runs_dir, job.key), record)
-        _unlink(error_path(runs_dir, job.key))
-        return "ok", None
-    except Exception as exc:  # noqa: BLE001 — a failing job must not lose the others
-        _record_failure(runs_dir, job.key, config_hash, exc, time.perf_counter() - start)
-        return "error", _one_line(exc)
-
-
-def _record_failure(
-    runs_dir: Path, key: str, config_hash: str, exc: BaseException, elapsed_s: float = 0.0
-) -> None:
-    """Replace any stale result of ``key`` by ``<key>.error.json``."""
-    _unlink(result_path(runs_dir, key))
-    _unlink(arrays_path(runs_dir, key))
-    atomic.write_json(
-        error_path(runs_dir, key),
-        {
-            "key": key,
-            "config_hash": config_hash,
-            "type": type(exc).__name__,
-            "message": str(exc),
-            "traceback": "".join(traceback.format_exception(exc)),
-            "elapsed_s": elapsed_s,
-        },
-    )
-
-
-# --------------------------------------------------------------------------------------------
-# The runner
-# --------------------------------------------------------------------------------------------
-
-
-def run_jobs(
+def run_jobs_report(
     jobs: Sequence[Job],
     worker: Callable[[Job], dict],
     out_dir: str | Path,
     *,
     n_jobs: int = 1,
+    cluster: str | None = None,
     resume: bool = True,
     progress: bool = True,
     desc: str = "",
-) -> list[dict]:
+) -> JobsReport:
     """Run ``worker(job)`` for every job, writing each result to ``out_dir/runs/``.
 
     Args:
         jobs: the jobs; keys must be unique.
-        worker: a module-level function (it is pickled to the worker processes) taking a
-            :class:`Job` and returning a JSON-able dict, optionally with numpy arrays under
+        worker: a module-level function (it is pickled to the workers) taking a :class:`Job`
+            and returning a JSON-able dict, optionally with numpy arrays under
             :data:`ARRAYS_KEY`.
         out_dir: output folder (created).
-        n_jobs: worker processes; 1 runs inline in this process, 0 uses every CPU.
+        n_jobs: local worker processes; 1 runs inline in this process, 0 uses every CPU.
+        cluster: run on Dask instead: ``"local[:N]"`` or a scheduler address
+            (:mod:`.executors`); None: the local pool.
         resume: skip jobs whose result file exists for the same key data.
         progress: show a progress bar on stderr (only when stderr is a terminal). A one-line
-            summary (run / resumed / failed counts, wall time) is printed to stderr always.
+            summary (run / resumed / failed counts, where, wall time) is printed to stderr
+            always.
         desc: label for the progress bar and the summary line.
 
     Returns:
-        One dict per job, in job order, as stored (read back from the files, so fresh and
-        resumed results are identical; NaN comes back as None).
+        The report; its ``results`` hold one dict per job, in job order, as stored (read back
+        from the files, so fresh and resumed results are identical; NaN comes back as None).
 
     Raises:
         JobsFailed: some jobs raised (after all other results were written).
@@ -278,17 +178,28 @@ def run_jobs(
             files stay.
     """
     jobs = list(jobs)
-    n_jobs = _check_jobs(jobs, n_jobs)
+    _check_jobs(jobs, n_jobs)
+    if n_jobs == 0:
+        n_jobs = os.cpu_count() or 1
+
     runs_dir = Path(out_dir) / RUNS_DIR
     runs_dir.mkdir(parents=True, exist_ok=True)
     atomic.remove_stale_temps(runs_dir)
-    hashes = _key_hashes(jobs)
+    plain, hashes = {}, {}
+    for job in jobs:
+        try:
+            plain[job.key] = job.plain_key_data()
+            hashes[job.key] = stable_hash(plain[job.key])
+        except TypeError as exc:
+            raise ValueError(f"job {job.key!r}: key data must be plain config data: {exc}") from exc
+
     todo = [
         j for j in jobs if not (resume and load_result(runs_dir, j.key, hashes[j.key], warn=True))
     ]
     n_resumed = len(jobs) - len(todo)
     failures: dict[str, str] = {}
     start = time.perf_counter()
+
     from tqdm import tqdm
 
     bar = tqdm(
@@ -300,63 +211,13 @@ def run_jobs(
         disable=not (progress and sys.stderr.isatty()),
         leave=False,
     )
-    try:
-        if n_jobs == 1 or len(todo) <= 1:
-            for job in todo:
-                status, message = _execute(worker, job, runs_dir, hashes[job.key])
-                if status == "error":
-                    failures[job.key] = message or ""
-                bar.update(1)
-        elif todo:
-            _run_pool(todo, worker, runs_dir, hashes, min(n_jobs, len(todo)), failures, bar)
-    finally:
-        bar.close()
-    results = _read_results(jobs, runs_dir, hashes, failures)
-    elapsed = time.perf_counter() - start
-    n_failed = len(failures)
-    label = f"{desc}: " if desc else ""
-    print(
-        f"{label}{len(jobs)} jobs: {len(todo) - n_failed} run, {n_resumed} resumed, "
-        f"{n_failed} failed in {elapsed:.1f} s ({runs_dir})",
-        file=sys.stderr,
-    )
-    if failures:
-        ordered = {j.key: failures[j.key] for j in jobs if j.key in failures}
-        raise JobsFailed(ordered, results, runs_dir)
-    return results  # type: ignore[return-value]
+    executor = open_executor(n_jobs, len(todo), cluster)
+    if not isinstance(executor, InlineExecutor):
+        check_picklable(worker)
+    with bar, executor:
+        where, n_workers = executor.label, executor.n_workers
+        _run_all(executor, worker, todo, runs_dir, plain, hashes, failures, bar)
 
-
-def _check_jobs(jobs: list[Job], n_jobs: int) -> int:
-    """Refuse non-Jobs, shared keys and a bad ``n_jobs``; the workers to use (0: every CPU)."""
-    for job in jobs:
-        if not isinstance(job, Job):
-            raise ValueError(f"jobs must be Job instances, got {type(job).__name__}")
-    seen: set[str] = set()
-    duplicates = sorted({j.key for j in jobs if j.key in seen or seen.add(j.key)})  # type: ignore[func-returns-value]
-    if duplicates:
-        raise ValueError(f"duplicate job keys: {', '.join(duplicates)}")
-    if isinstance(n_jobs, bool) or not isinstance(n_jobs, int) or n_jobs < 0:
-        raise ValueError(f"n_jobs must be an integer >= 0 (0 = all CPUs), got {n_jobs!r}")
-    if n_jobs == 0:
-        n_jobs = os.cpu_count() or 1
-    return n_jobs
-
-
-def _key_hashes(jobs: list[Job]) -> dict[str, str]:
-    """Job key -> hash of its key data (what a stored result must match to be resumed)."""
-    hashes: dict[str, str] = {}
-    for job in jobs:
-        try:
-            hashes[job.key] = stable_hash(job.plain_key_data())
-        except TypeError as exc:
-            raise ValueError(f"job {job.key!r}: key data must be plain config data: {exc}") from exc
-    return hashes
-
-
-def _read_results(
-    jobs: list[Job], runs_dir: Path, hashes: dict[str, str], failures: dict[str, str]
-) -> list[dict | None]:
-    """Every job's stored result in job order (None: failed; a missing file joins ``failures``)."""
     results: list[dict | None] = []
     for job in jobs:
         if job.key in failures:
@@ -366,34 +227,43 @@ def _read_results(
         if loaded is None:  # written moments ago: only an outside deletion gets here
             failures[job.key] = "result file missing after the job completed"
         results.append(loaded)
-    return results
+
+    elapsed = time.perf_counter() - start
+    n_failed = len(failures)
+    label = f"{desc}: " if desc else ""
+    print(
+        f"{label}{len(jobs)} jobs: {len(todo) - n_failed} run, {n_resumed} resumed, "
+        f"{n_failed} failed in {elapsed:.1f} s on {where} ({runs_dir})",
+        file=sys.stderr,
+    )
+    if failures:
+        ordered = {j.key: failures[j.key] for j in jobs if j.key in failures}
+        raise JobsFailed(ordered, results, runs_dir)
+    ran = [j.key for j in todo]
+    return JobsReport(results, ran, where, n_workers, elapsed)  # type: ignore[arg-type]
 
 
-def _run_pool(
-    todo: list[Job],
+def _run_all(
+    executor: Executor,
     worker: Callable[[Job], dict],
+    todo: list[Job],
     runs_dir: Path,
+    plain: dict[str, Any],
     hashes: dict[str, str],
-    n_workers: int,
     failures: dict[str, str],
     bar: Any,
 ) -> None:
-    check_picklable(worker)
-    with WorkerPool(n_workers) as pool:
-        futures: dict[Future, Job] = {}
-        for job in todo:
-            futures[pool.submit(_execute, worker, job, runs_dir, hashes[job.key])] = job
-        for future in as_completed(futures):
-            job = futures[future]
-            try:
-                status, message = future.result()
-            except BrokenProcessPool as exc:
-                # a worker process died (segfault, out of memory, killed): not a Python error
-                status, message = "error", f"worker process died abruptly ({exc})"
-                _record_failure(runs_dir, job.key, hashes[job.key], exc)
-            except Exception as exc:  # noqa: BLE001 — e.g. the payload could not be pickled
-                status, message = "error", _one_line(exc)
-                _record_failure(runs_dir, job.key, hashes[job.key], exc)
-            if status == "error":
-                failures[job.key] = message or ""
-            bar.update(1)
+    """Compute ``todo`` on ``executor`` and write each job's files as its outcome arrives."""
+    calls = [(worker, job) for job in todo]
+    for i, outcome, error in executor.run(compute, calls, [j.key for j in todo]):
+        job = todo[i]
+        if error is not None:  # the executor could not run it (a worker died, ...)
+            record_failure(runs_dir, job.key, hashes[job.key], Failure.of(error))
+            failures[job.key] = one_line(error)
+        else:
+            message = store(runs_dir, outcome, hashes[job.key], plain[job.key])
+            if message is not None:
+                failures[job.key] = message
+        bar.update(1)
+        if not bar.disable:
+            bar.set_postfix_str(executor.status(), refresh=False)
