@@ -20,6 +20,7 @@ import time
 import warnings
 from collections import deque
 from collections.abc import Callable, Sequence
+from typing import cast
 
 import numpy as np
 
@@ -208,9 +209,10 @@ class Loop:
         u = u.copy()  # the controller may reuse its array
         session = self.session
         if self._sends_plans:
-            assert isinstance(self.controller, PlanningController)
-            plan = np.asarray(self.controller.plan_rad(), dtype=float)
-            delay = self.controller.apply_delay_s
+            # checked once in __init__: a runtime Protocol's isinstance costs more than a step
+            planner = cast(PlanningController, self.controller)
+            plan = np.asarray(planner.plan_rad(), dtype=float)
+            delay = planner.apply_delay_s
             apply_s = None if delay is None else t_k + float(delay)
         else:
             plan, apply_s = u[None, :], None
