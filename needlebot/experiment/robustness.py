@@ -12,7 +12,13 @@ from needlebot.core import atomic
 from needlebot.experiment.paper import lead_in_s
 from needlebot.experiment.result import CaseResult
 from needlebot.experiment.spec import ExperimentConfig
-from needlebot.experiment.summary import TIP_SETTLING, YA_STD, groups
+from needlebot.experiment.summary import (
+    BOOTSTRAP_RESAMPLES,
+    CI_LEVEL,
+    TIP_SETTLING,
+    YA_STD,
+    groups,
+)
 from needlebot.experiment.words import delay_model_text
 
 ROBUSTNESS_MD = "robustness.md"
@@ -21,6 +27,15 @@ ROBUSTNESS_FIG = "robustness_ya_std.png"
 
 def _f(x: Any, spec: str = ".4f") -> str:
     return "—" if x is None else format(x, spec)
+
+
+def _ci(row: dict[str, Any], name: str, q: int, spec: str = ".4f") -> str:
+    """``"p [low, high]"`` of percentile ``q`` of figure ``name`` in a summary row."""
+    value = row.get(f"{name}_p{q}")
+    low, high = row.get(f"{name}_p{q}_ci_low"), row.get(f"{name}_p{q}_ci_high")
+    if low is None or high is None:
+        return _f(value, spec)
+    return f"{_f(value, spec)} [{_f(low, spec)}, {_f(high, spec)}]"
 
 
 def robustness_markdown(cfg: ExperimentConfig, summary: list[dict[str, Any]]) -> str:
@@ -54,7 +69,8 @@ def robustness_markdown(cfg: ExperimentConfig, summary: list[dict[str, Any]]) ->
         f"{varied}.",
         lead_text,
         f"y_a error std: the std (N - 1) of the y_a error per run (cm), {window}; median, p95, "
-        "max over the runs.",
+        f"p99, max over the runs; [low, high]: the {CI_LEVEL:.0%} bootstrap confidence interval "
+        f"of the percentile ({BOOTSTRAP_RESAMPLES} resamples of the runs).",
         "Delay in the prediction: none, told, or learned from the link's echoes starting from "
         "the controller's initial guess.",
     ]
@@ -64,21 +80,26 @@ def robustness_markdown(cfg: ExperimentConfig, summary: list[dict[str, Any]]) ->
             "sines stop (the reference held still; the tip is still settling then, so this is "
             "the tail of the transient, not a static error), mm; p95 over the runs."
         )
-    settling = "| settling tip error p95 (mm) " if hold > 0 else ""
+    settling = "| settling tip error p95 (mm) | p99 (mm) " if hold > 0 else ""
     lines += [
         "",
         "| controller | scenario | lead-in (s) | delay in the prediction | n "
-        f"| y_a std median (cm) | p95 (cm) | max (cm) {settling}| failed |",
-        "|---|---|---|---|---|---|---|---|" + ("---|" if hold > 0 else "") + "---|",
+        f"| y_a std median (cm) | p95 (cm) | p99 (cm) | max (cm) {settling}| failed |",
+        "|---|---|---|---|---|---|---|---|---|" + ("---|---|" if hold > 0 else "") + "---|",
     ]
     for r in summary:
         scenario = r["scenario"] or f"constant {r['delay_ms']:g} ms"
         spec = cfg.controller(r["controller"])
-        tip = f"| {_f(r.get(f'{TIP_SETTLING}_p95'), '.3f')} " if hold > 0 else ""
+        tip = (
+            f"| {_ci(r, TIP_SETTLING, 95, '.3f')} | {_ci(r, TIP_SETTLING, 99, '.3f')} "
+            if hold > 0
+            else ""
+        )
         lines.append(
             f"| {r['controller']} | {scenario} | {lead_in_s(cfg, r['controller']):g} "
             f"| {delay_model_text(spec)} | {r['n']} | {_f(r[f'{YA_STD}_median'])} "
-            f"| {_f(r[f'{YA_STD}_p95'])} | {_f(r[f'{YA_STD}_max'])} {tip}| {r['failed']} |"
+            f"| {_ci(r, YA_STD, 95)} | {_ci(r, YA_STD, 99)} | {_f(r[f'{YA_STD}_max'])} {tip}"
+            f"| {r['failed']} |"
         )
     return "\n".join(lines) + "\n"
 
