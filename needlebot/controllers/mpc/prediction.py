@@ -79,8 +79,38 @@ def condensed_prediction(
     return psi, theta
 
 
+#: Per process, the axes built so far by what determines them: a sweep's worker builds the
+#: same delay cores case after case (the model is identified once per experiment). The cached
+#: arrays are read-only, so that a core can never change another's.
+_AXES: dict[tuple, AxisPrediction] = {}
+_AXES_MAX = 512
+
+
 def build_axis(arx: ARXModel, delay_s: float, ts_s: float, s: MPCSettings) -> AxisPrediction:
-    """The per-axis prediction matrices for settings ``s`` (delay 0 unless compensated)."""
+    """The per-axis prediction matrices for settings ``s`` (delay 0 unless compensated); built
+    once per process for each model axis, delay, period and horizon (arrays read-only)."""
+    key = (
+        arx.a.tobytes(),
+        arx.b.tobytes(),
+        int(arx.nk),
+        float(delay_s if s.delay_compensation != "off" else 0.0),
+        float(ts_s),
+        s.np_steps,
+        s.nc_steps,
+        s.input_tail,
+    )
+    axis = _AXES.get(key)
+    if axis is None:
+        axis = _build_axis(arx, delay_s, ts_s, s)
+        for name in ("A", "B", "C", "psi", "theta", "theta_tail"):
+            getattr(axis, name).flags.writeable = False
+        if len(_AXES) >= _AXES_MAX:
+            _AXES.clear()
+        _AXES[key] = axis
+    return axis
+
+
+def _build_axis(arx: ARXModel, delay_s: float, ts_s: float, s: MPCSettings) -> AxisPrediction:
     a, b, nk = effective_arx(arx, delay_s if s.delay_compensation != "off" else 0.0, ts_s)
     A, B, C = realisation(a, b, nk)
     # Every move up to Δu(k+Np-1): the first Nc are the decision variables, the rest the tail.
