@@ -19,8 +19,9 @@ from pathlib import Path
 from typing import Any
 
 from needlebot.core.errors import RunError, UserError
-from needlebot.jobs.executors import Completion
 
+#: One completed call, as :data:`needlebot.jobs.executors.Completion`.
+Completion = tuple[int, Any, BaseException | None]
 #: Seconds to wait for the scheduler to answer, and for a first worker to join it.
 CONNECT_TIMEOUT_S = 20.0
 WORKER_WAIT_S = 60.0

@@ -122,7 +122,9 @@ class JobsReport:
     elapsed_s: float = 0.0
 
 
-def run_jobs(jobs: Sequence[Job], worker: Callable[[Job], dict], out_dir: str | Path, **kw: Any):
+def run_jobs(
+    jobs: Sequence[Job], worker: Callable[[Job], dict], out_dir: str | Path, **kw: Any
+) -> list[dict]:
     """Run ``worker(job)`` for every job, writing each result to ``out_dir/runs/``; the results
     (:attr:`JobsReport.results`). Keywords as :func:`run_jobs_report`."""
     return run_jobs_report(jobs, worker, out_dir, **kw).results
