@@ -8,6 +8,11 @@ with exit status 2, a ``RunError`` (a run that could not go on, no headless GL b
 line with exit status 1; anything else is a bug and stays a traceback. ``NEEDLEBOT_DEBUG=1``
 shows the traceback for every error. SIGTERM is handled as Ctrl-C (exit status 130 after the
 workers are stopped).
+
+``MUJOCO_GL`` is checked before anything imports MuJoCo (:mod:`needlebot.core.glenv`): a
+command module may define ``renders(args) -> bool``; a command that renders refuses a value it
+cannot render with, one that does not ignores it with a warning. Command modules import only the
+standard library at their top, so ``needlebot --help`` starts at once.
 """
 
 from __future__ import annotations
@@ -18,7 +23,7 @@ import os
 import signal
 import sys
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, NoReturn
 
 from needlebot.core.errors import RunError, UserError
 
@@ -27,8 +32,16 @@ COMMANDS: tuple[str, ...] = ("workspace", "render", "identify", "reach", "experi
 COMMANDS += ("tune", "igtl", "igtl-session")
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """An argument parser whose errors are one line on stderr (exit status 2), pointing to
+    ``--help`` for the usage."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="needlebot",
         description="MuJoCo testbed for a 4-DOF parallel biopsy-needle robot.",
     )
@@ -44,12 +57,20 @@ def _terminate_as_interrupt(signum: int, frame: Any) -> None:
     raise KeyboardInterrupt
 
 
+def _check_gl(args: argparse.Namespace) -> None:
+    from needlebot.core.glenv import prepare_gl_env
+
+    renders = getattr(sys.modules.get(f"needlebot.cli.{args.command}"), "renders", None)
+    prepare_gl_env(bool(renders(args)) if renders is not None else False)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     debug = bool(os.environ.get("NEEDLEBOT_DEBUG"))
     previous = signal.signal(signal.SIGTERM, _terminate_as_interrupt)
     try:
+        _check_gl(args)
         return int(args.func(args) or 0)
     except UserError as exc:
         if debug:

@@ -8,13 +8,18 @@ import argparse
 import json
 import sys
 
-from needlebot.core.errors import UserError
+#: BenchParams' defaults, repeated here so that the parser imports nothing heavy (a test checks
+#: that they agree).
+DEFAULT_STEPS = 1201
+DEFAULT_NAIVE_STEPS = 300
+
+
+def renders(args: argparse.Namespace) -> bool:
+    """The bench renders unless ``--no-render``."""
+    return not args.no_render
 
 
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
-    from needlebot.bench.suite import BenchParams
-
-    d = BenchParams()
     p = sub.add_parser(
         "bench",
         help="time the MPC step per QP back end, the naive approach, and the real-time factor",
@@ -28,14 +33,14 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument(
         "--steps",
         type=int,
-        default=d.steps,
+        default=DEFAULT_STEPS,
         metavar="N",
         help="timed MPC steps per back end (default %(default)s)",
     )
     p.add_argument(
         "--naive-steps",
         type=int,
-        default=d.naive_steps,
+        default=DEFAULT_NAIVE_STEPS,
         metavar="N",
         help="timed steps of the naive approach, at most --steps (default %(default)s)",
     )
@@ -54,6 +59,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 def run(args: argparse.Namespace) -> int:
     from needlebot.bench.suite import BenchParams, format_report, run_bench
     from needlebot.controllers.qp import available_backends
+    from needlebot.core.errors import UserError
 
     backends = tuple(b.strip() for b in args.backends.split(",") if b.strip())
     unknown = [b for b in backends if b not in available_backends()]

@@ -10,21 +10,25 @@ import json
 import math
 import time
 from dataclasses import replace
-from pathlib import Path
 
-import numpy as np
+from typing import TYPE_CHECKING
 
-from needlebot.core.errors import UserError
-from needlebot.experiment.modelstore import MODEL_FILE, SUMMARY_FILE
-from needlebot.experiment.preflight import check_writable
-from needlebot.identification.excitation import SIGNAL_KINDS
-from needlebot.identification.figures import FIGURE_FILES
-from needlebot.identification.pipeline import IdentificationParams, IdentificationResult
+if TYPE_CHECKING:
+    import numpy as np
+
+    from needlebot.identification.pipeline import IdentificationResult
 
 #: Longest identification experiment (s).
 MAX_DURATION_S = 3600.0
+#: Shortest one (s): a shorter record leaves too few estimation samples for the order search.
+MIN_DURATION_S = 5.0
 
 DEFAULT_OUT = "results/identify"
+#: The excitation kinds and IdentificationParams' defaults, repeated here so that the parser
+#: imports nothing heavy (a test checks that they agree with the identification's).
+SIGNAL_KINDS: tuple[str, ...] = ("prbs", "multisine", "sine")
+DEFAULT_SIGNAL = "prbs"
+DEFAULT_DURATION_S = 40.0
 
 
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -37,13 +41,13 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument(
         "--signal",
         choices=SIGNAL_KINDS,
-        default=IdentificationParams.signal,
+        default=DEFAULT_SIGNAL,
         help="excitation signal (default %(default)s)",
     )
     p.add_argument(
         "--duration",
         type=float,
-        default=IdentificationParams.duration_s,
+        default=DEFAULT_DURATION_S,
         metavar="S",
         help="experiment length in s (default %(default)s)",
     )
@@ -57,6 +61,8 @@ def _fmt(values: np.ndarray, scale: float = 1.0) -> str:
 
 
 def _print_report(result: IdentificationResult, files: dict[str, str], wall_s: float) -> None:
+    import numpy as np
+
     p = result.params
     n_val = result.data.n_samples - result.split
     print(
@@ -93,14 +99,21 @@ def _print_report(result: IdentificationResult, files: dict[str, str], wall_s: f
 
 
 def run(args: argparse.Namespace) -> int:
-    from needlebot.experiment.modelstore import ModelInputs, identify
+    from needlebot.core.errors import UserError
+    from needlebot.core.outputs import check_output_dir
 
-    if not (math.isfinite(args.duration) and 0 < args.duration <= MAX_DURATION_S):
-        raise UserError(f"--duration must be in (0, {MAX_DURATION_S:g}] s, got {args.duration:g}")
+    if not (math.isfinite(args.duration) and MIN_DURATION_S <= args.duration <= MAX_DURATION_S):
+        raise UserError(
+            f"--duration must be in [{MIN_DURATION_S:g}, {MAX_DURATION_S:g}] s (a shorter "
+            f"record has too few samples for the ARX order search), got {args.duration:g}"
+        )
     if args.seed < 0:
         raise UserError(f"--seed must be a non-negative integer, got {args.seed}")
-    if str(args.out).strip() == "":
-        raise UserError('--out "" names no folder')
+    out = check_output_dir(args.out, "--out")
+    from needlebot.experiment.modelstore import MODEL_FILE, SUMMARY_FILE, ModelInputs, identify
+    from needlebot.identification.figures import FIGURE_FILES
+    from needlebot.identification.pipeline import IdentificationParams
+
     t0 = time.perf_counter()
     try:
         params = replace(
@@ -108,8 +121,6 @@ def run(args: argparse.Namespace) -> int:
         )
     except ValueError as exc:
         raise UserError(f"--duration/--signal: {exc}") from None
-    out = Path(args.out)
-    check_writable(out, "--out")
     # the excitation seed is offset by the plant seed: seed 0 + --seed, as the noise
     inputs = ModelInputs(identification=params, seed=args.seed)
     _, _, result = identify(inputs, out, resume=False, log=lambda msg: None)

@@ -8,11 +8,12 @@ import dataclasses
 import json
 import math
 from pathlib import Path
-
-import numpy as np
+from typing import TYPE_CHECKING, Any
 
 from needlebot.core.errors import UserError
-from needlebot.link import LinkParams
+
+if TYPE_CHECKING:
+    from needlebot.link import LinkParams
 
 #: Longest simulated reach (s).
 MAX_DURATION_S = 600.0
@@ -110,21 +111,30 @@ def parse_tip_mm(text: str, flag: str = "--tip-mm") -> tuple[float, float, float
     return values  # type: ignore[return-value]
 
 
-def run(args: argparse.Namespace) -> int:
-    from needlebot.controllers import registry
-    from needlebot.experiment.assemble import run_case
-    from needlebot.experiment.modelstore import ModelInputs, cached_model
-    from needlebot.experiment.preflight import check_references, check_timing
-    from needlebot.experiment.run import needs_model
-    from needlebot.experiment.spec import (
-        Case,
-        ControllerSpec,
-        ExperimentConfig,
-        ReferenceSpec,
-        VideoSpec,
-    )
-    from needlebot.loop import LoopParams
-    from needlebot.plant import SensorParams
+def renders(args: argparse.Namespace) -> bool:
+    """A reach renders only with ``--video``."""
+    return args.video is not None
+
+
+@dataclasses.dataclass(frozen=True)
+class ReachInputs:
+    """The command line of a reach, checked (mm, ms, s, um as the flags)."""
+
+    tip_mm: tuple[float, float, float]
+    entry_mm: tuple[float, ...]
+    seed: int
+    duration_s: float
+    tolerance_mm: float
+    noise_um: float
+
+    @property
+    def flag(self) -> str:
+        return "--target-mm" if self.entry_mm else "--tip-mm"
+
+
+def parse_inputs(args: argparse.Namespace) -> ReachInputs:
+    """Every number and output path of the command line, checked before any work."""
+    from needlebot.core.outputs import check_output_file
 
     if args.target_mm is not None:
         if args.entry_mm is None:
@@ -135,8 +145,6 @@ def run(args: argparse.Namespace) -> int:
         if args.entry_mm is not None:
             raise UserError("--entry-mm goes with --target-mm, not with --tip-mm")
         tip_mm, entry_mm = parse_tip_mm(args.tip_mm), ()
-    link = reach_link(args.link, args.delay_ms, args.jitter_ms, args.loss)
-    delay = link.uplink.delay_ms
     seed = int(_number(args.seed, "--seed", integer=True))
     if seed < 0:
         raise UserError(f"--seed must be a non-negative integer, got {args.seed}")
@@ -149,35 +157,24 @@ def run(args: argparse.Namespace) -> int:
     noise_um = _number(args.noise_um, "--noise-um")
     if noise_um < 0:
         raise UserError(f"--noise-um must be >= 0, got {args.noise_um}")
-    registry.info(args.controller)  # unknown names fail here, listing the known ones
-    cfg = ExperimentConfig(
-        name="reach",
-        controllers=(ControllerSpec(label=args.controller),),
-        seed=seed,
-        delays_ms=(0.0,),  # the delay is in the link, not told to the controller
-        sensors=SensorParams(encoder_noise_m=noise_um * 1e-6),
-        loop=LoopParams(duration_s=duration, link=link),
-        reference=ReferenceSpec(kind="tip-steps", targets_mm=(tip_mm,), entry_mm=entry_mm),
-        video=VideoSpec(enabled=args.video is not None, camera="needle"),
-        settle_tolerance_m=tol_mm * 1e-3,
-    )
-    # plan and check the timing first: an unreachable target or a delay that is not a whole
-    # number of physics steps is reported before any identification or simulation
-    flag = "--target-mm" if entry_mm else "--tip-mm"
-    try:
-        check_references(cfg)
-    except UserError as exc:
-        raise UserError(f"{flag}: {str(exc).split(': ', 1)[-1]}") from None
-    try:
-        check_timing(cfg)
-    except UserError as exc:
-        raise UserError(f"--delay-ms = {args.delay_ms}: {exc}") from None
-    model = None
-    if needs_model(cfg):
-        quiet = (lambda msg: None) if args.json else print
-        # every reach shares one cached model per plant and sensors (identified with seed 0)
-        model = cached_model(dataclasses.replace(ModelInputs.of(cfg), seed=0), log=quiet)
-    case = Case(args.controller, 0.0, tip_mm)
+    if args.log is not None:
+        check_output_file(args.log, "--log", (".npz",))
+    if args.video is not None:
+        check_output_file(args.video, "--video", (".mp4",))
+    return ReachInputs(tip_mm, entry_mm, seed, duration, tol_mm, noise_um)
+
+
+def run(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from needlebot.experiment.assemble import case_reference, run_case
+    from needlebot.experiment.spec import Case
+
+    inputs = parse_inputs(args)
+    link = reach_link(args.link, args.delay_ms, args.jitter_ms, args.loss)
+    cfg = _reach_config(args, inputs, link)
+    model = _model(cfg, quiet=args.json)
+    case = Case(args.controller, 0.0, inputs.tip_mm)
     if args.video is not None:
         from needlebot.experiment.assemble import case_setup
         from needlebot.experiment.video import render_setup, write_frames
@@ -188,15 +185,14 @@ def run(args: argparse.Namespace) -> int:
         summary, log = run_case(cfg, case, model)
     if args.log is not None:
         log.save_npz(args.log)
-    from needlebot.experiment.assemble import case_reference
-
-    target = case_reference(cfg, tip_mm)[2]  # on an entry line: where the line puts the tip
+    target = case_reference(cfg, inputs.tip_mm)[2]  # on an entry line: where the line puts the tip
     assert target is not None
     tip = log.tip_m[-1]
+    entry_mm = inputs.entry_mm
     out = {
         "target_m": target.tolist(),
         "entry_m": (np.asarray(entry_mm) * 1e-3).tolist() if entry_mm else None,
-        "line_target_m": (np.asarray(tip_mm) * 1e-3).tolist() if entry_mm else None,
+        "line_target_m": (np.asarray(inputs.tip_mm) * 1e-3).tolist() if entry_mm else None,
         "tip_m": tip.tolist(),
         "error_m": float(np.linalg.norm(tip - target)),
         "q_m": log.blocks_m[-1].tolist(),
@@ -204,11 +200,15 @@ def run(args: argparse.Namespace) -> int:
         "settle_time_s": _none_if_nan(summary.metrics.get("settle_time_s")),
         "overshoot_pct": summary.metrics.get("overshoot_pct"),
         "controller": args.controller,
-        "delay_ms": delay,
+        "delay_ms": link.uplink.delay_ms,
         "link": _link_figures(args.link, link, log.stats),
         "delay_estimate_ms": log.stats.get("delay_model_ms"),
-        "duration_s": duration,
-        "seed": seed,
+        # the model delay is learned only from commands that arrived and were measured
+        "delay_measured": any(
+            f"delay_{d}_estimate_ms" in log.stats for d in ("uplink", "command")
+        ),
+        "duration_s": inputs.duration_s,
+        "seed": inputs.seed,
         "stopped_early": summary.error,
         "controller_stats": {
             **{k: v for k, v in summary.controller_stats.items() if not k.startswith("link_")},
@@ -223,31 +223,96 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(out))
     else:
-        settle = out["settle_time_s"]
-        print(f"target  ({', '.join(f'{v * 1e3:.3f}' for v in target)}) mm")
-        print(
-            f"tip     ({', '.join(f'{v * 1e3:.3f}' for v in tip)}) mm after {duration:g} s "
-            f"with {args.controller}, delay {delay:g} ms"
-        )
-        print(
-            f"error   {out['error_m'] * 1e3:.4f} mm; settled within {tol_mm:g} mm "
-            + (f"at {settle:.3f} s" if settle is not None else "never")
-        )
-        print(
-            f"blocks  ({', '.join(f'{v * 1e3:.3f}' for v in out['q_m'])}) mm (x_a, y_a, x_b, y_b)"
-        )
-        link_out = out["link"]
-        learned = out["delay_estimate_ms"]
-        print(
-            f"link    {link_out.get('commands_lost', 0):g} of "
-            f"{link_out.get('commands_sent', 0):g} command packets lost"
-            + (f"; the controller learned a {learned:g} ms delay" if learned is not None else "")
-        )
-        if out["stopped_early"]:
-            print(f"note: the run stopped early: {out['stopped_early']}")
-        if args.video is not None:
-            print(f"video   {args.video}")
+        _print_report(out, inputs, args)
     return 0 if not out["stopped_early"] else 1
+
+
+def _reach_config(args: argparse.Namespace, inputs: ReachInputs, link: LinkParams) -> Any:
+    """The one-case experiment of a reach, its references and timing checked (an unreachable
+    target or a delay that is not a whole number of physics steps fails before any work)."""
+    from needlebot.controllers import registry
+    from needlebot.experiment.preflight import check_references, check_timing
+    from needlebot.experiment.spec import (
+        ControllerSpec,
+        ExperimentConfig,
+        ReferenceSpec,
+        VideoSpec,
+    )
+    from needlebot.loop import LoopParams
+    from needlebot.plant import SensorParams
+
+    registry.info(args.controller)  # unknown names fail here, listing the known ones
+    cfg = ExperimentConfig(
+        name="reach",
+        controllers=(ControllerSpec(label=args.controller),),
+        seed=inputs.seed,
+        delays_ms=(0.0,),  # the delay is in the link, not told to the controller
+        sensors=SensorParams(encoder_noise_m=inputs.noise_um * 1e-6),
+        loop=LoopParams(duration_s=inputs.duration_s, link=link),
+        reference=ReferenceSpec(
+            kind="tip-steps", targets_mm=(inputs.tip_mm,), entry_mm=inputs.entry_mm
+        ),
+        video=VideoSpec(enabled=args.video is not None, camera="needle"),
+        settle_tolerance_m=inputs.tolerance_mm * 1e-3,
+    )
+    try:
+        check_references(cfg)
+    except UserError as exc:
+        raise UserError(f"{inputs.flag}: {str(exc).split(': ', 1)[-1]}") from None
+    try:
+        check_timing(cfg)
+    except UserError as exc:
+        raise UserError(f"--delay-ms = {args.delay_ms}: {exc}") from None
+    return cfg
+
+
+def _model(cfg: Any, quiet: bool) -> Any:
+    """The cached identified model when the controller needs one (else None)."""
+    from needlebot.experiment.modelstore import ModelInputs, cached_model
+    from needlebot.experiment.run import needs_model
+
+    if not needs_model(cfg):
+        return None
+    log = (lambda msg: None) if quiet else print
+    # every reach shares one cached model per plant and sensors (identified with seed 0)
+    return cached_model(dataclasses.replace(ModelInputs.of(cfg), seed=0), log=log)
+
+
+def _print_report(out: dict[str, Any], inputs: ReachInputs, args: argparse.Namespace) -> None:
+    settle = out["settle_time_s"]
+    target, tip = out["target_m"], out["tip_m"]
+    print(f"target  ({', '.join(f'{v * 1e3:.3f}' for v in target)}) mm")
+    print(
+        f"tip     ({', '.join(f'{v * 1e3:.3f}' for v in tip)}) mm after {inputs.duration_s:g} s "
+        f"with {args.controller}, delay {out['delay_ms']:g} ms"
+    )
+    print(
+        f"error   {out['error_m'] * 1e3:.4f} mm; settled within {inputs.tolerance_mm:g} mm "
+        + (f"at {settle:.3f} s" if settle is not None else "never")
+    )
+    print(f"blocks  ({', '.join(f'{v * 1e3:.3f}' for v in out['q_m'])}) mm (x_a, y_a, x_b, y_b)")
+    link_out = out["link"]
+    print(
+        f"link    {link_out.get('commands_lost', 0):g} of "
+        f"{link_out.get('commands_sent', 0):g} command packets lost"
+        + _delay_note(out["delay_estimate_ms"], out["delay_measured"])
+    )
+    if out["stopped_early"]:
+        print(f"note: the run stopped early: {out['stopped_early']}")
+    if args.video is not None:
+        print(f"video   {args.video}")
+
+
+def _delay_note(model_ms: float | None, measured: bool) -> str:
+    """What the controller's delay model is: learned from the link, or still its start."""
+    if model_ms is None:
+        return ""
+    if measured:
+        return f"; the controller learned a {model_ms:g} ms delay"
+    return (
+        f"; the controller measured no delay (too few commands acknowledged) and "
+        f"predicted with its starting {model_ms:g} ms"
+    )
 
 
 def reach_link(

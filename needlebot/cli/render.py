@@ -14,26 +14,33 @@ import argparse
 import math
 import time
 from dataclasses import dataclass
+from collections.abc import Callable
 from pathlib import Path
-
-import numpy as np
+from typing import TYPE_CHECKING
 
 from needlebot.core.errors import UserError
-from needlebot.kinematics import Geometry
-from needlebot.render import (
-    CaseView,
-    Layout,
-    Recorder,
-    RenderSettings,
-    VideoSettings,
-    VideoWriter,
-    compose_frame,
-    write_png,
-)
+
+if TYPE_CHECKING:
+    import numpy as np
+
+    from needlebot.kinematics import Geometry
 
 #: Default length of the sweep (s) and its control period (s).
 DEFAULT_DURATION_S = 6.0
 TS_S = 0.01
+#: Longest sweep (s): its frames and log are held in memory.
+MAX_DURATION_S = 600.0
+#: Largest frame side (px): a frame is width x height x 3 bytes, and GL render buffers are
+#: limited (commonly to 8192 or 16384 px).
+MAX_SIDE_PX = 4096
+#: RenderSettings' and VideoSettings' defaults, repeated here so that the parser imports nothing
+#: heavy (a test checks that they agree).
+DEFAULT_WIDTH_PX = 640
+DEFAULT_HEIGHT_PX = 480
+DEFAULT_CAMERA = ""
+DEFAULT_FPS = 30.0
+#: Highest frame rate accepted (frames per simulated second).
+MAX_FPS = 240.0
 #: Length of the tip's trail in the inset (s).
 TRAIL_S = 1.0
 
@@ -60,6 +67,8 @@ class SweepPath:
 
 def sweep_targets(path: SweepPath, t_s: np.ndarray, geometry: Geometry) -> np.ndarray:
     """Tip targets (N, 3) (m) at times ``t_s`` (N,) (s) running from 0 to the sweep's end."""
+    import numpy as np
+
     s = np.asarray(t_s, float) / float(t_s[-1])
     radius = path.radius_m * np.sin(np.pi * s)
     azimuth = 2.0 * np.pi * path.turns * s
@@ -77,6 +86,8 @@ def plan_sweep(
         UserError: a non-positive duration or period.
         UnreachableError: a target of the path is out of reach (the message names the limit).
     """
+    import numpy as np
+
     for name, value in (("duration_s", duration_s), ("ts_s", ts_s)):
         if not (math.isfinite(value) and value > 0):
             raise UserError(f"{name} must be a positive number of seconds, got {value!r}")
@@ -87,20 +98,29 @@ def plan_sweep(
 
 def _even_positive(text: str) -> int:
     value = int(text)
-    if value <= 0 or value % 2:
-        raise argparse.ArgumentTypeError(f"must be a positive even number of pixels, got {value}")
+    if value <= 0 or value % 2 or value > MAX_SIDE_PX:
+        raise argparse.ArgumentTypeError(
+            f"must be an even number of pixels in 2..{MAX_SIDE_PX}, got {value}"
+        )
     return value
 
 
-def _positive(text: str) -> float:
-    value = float(text)
-    if not math.isfinite(value) or value <= 0:
-        raise argparse.ArgumentTypeError(f"must be a positive number, got {text}")
-    return value
+def _bounded(limit: float, unit: str) -> Callable[[str], float]:
+    def parse(text: str) -> float:
+        value = float(text)
+        if not math.isfinite(value) or not 0 < value <= limit:
+            raise argparse.ArgumentTypeError(f"must be in (0, {limit:g}] {unit}, got {text}")
+        return value
+
+    return parse
+
+
+def renders(args: argparse.Namespace) -> bool:
+    """The render command always renders."""
+    return True
 
 
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
-    defaults_r, defaults_v = RenderSettings(), VideoSettings()
     p = sub.add_parser(
         "render",
         help="render a scripted sweep of the workspace to MP4 and PNG (headless)",
@@ -120,31 +140,31 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--duration-s",
-        type=_positive,
+        type=_bounded(MAX_DURATION_S, "s"),
         default=DEFAULT_DURATION_S,
         help="length of the sweep in s (default: %(default)s)",
     )
     p.add_argument(
         "--fps",
-        type=_positive,
-        default=defaults_v.fps,
+        type=_bounded(MAX_FPS, "frames/s"),
+        default=DEFAULT_FPS,
         help="video frames per second (default: %(default)s)",
     )
     p.add_argument(
         "--width",
         type=_even_positive,
-        default=defaults_r.width,
+        default=DEFAULT_WIDTH_PX,
         help="main view width in px, even (default: %(default)s)",
     )
     p.add_argument(
         "--height",
         type=_even_positive,
-        default=defaults_r.height,
+        default=DEFAULT_HEIGHT_PX,
         help="main view height in px, even (default: %(default)s)",
     )
     p.add_argument(
         "--camera",
-        default=defaults_r.camera,
+        default=DEFAULT_CAMERA,
         help="camera of the model to render from; 'free' for the free camera "
         "(default: the model's first camera)",
     )
@@ -154,6 +174,8 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 
 def _caption(t_s: float, tip_m: np.ndarray, target_m: np.ndarray) -> list[str]:
+    import numpy as np
+
     err_mm = float(np.linalg.norm(tip_m - target_m)) * 1e3
     tip_mm = ", ".join(f"{v * 1e3:+7.2f}" for v in tip_m)
     return [
@@ -168,15 +190,30 @@ def _even(value: int) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
+    from needlebot.core.outputs import check_output_file
+
+    out = check_output_file(args.out, "--out", (".mp4",))
+    png = Path(args.png) if args.png is not None else out.with_suffix(".png")
+    check_output_file(png, "--png", (".png",))
+
+    import numpy as np
+
     from needlebot.controllers.base import ControlContext
     from needlebot.controllers.registry import create
+    from needlebot.kinematics import Geometry
     from needlebot.loop import LoopParams, run_loop
     from needlebot.plant import Plant
+    from needlebot.render import (
+        CaseView,
+        Layout,
+        Recorder,
+        RenderSettings,
+        VideoSettings,
+        VideoWriter,
+        compose_frame,
+        write_png,
+    )
 
-    out = Path(args.out)
-    if out.suffix.lower() != ".mp4":
-        raise UserError(f"--out must be an .mp4 file, got {str(out)!r}")
-    png = Path(args.png) if args.png is not None else out.with_suffix(".png")
     geometry = Geometry()
     t, tips, q_plan = plan_sweep(SweepPath(), geometry, args.duration_s)
     loop = LoopParams(ts_s=TS_S, duration_s=float(t[-1]), seed=args.seed)

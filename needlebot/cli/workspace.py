@@ -8,8 +8,11 @@ import math
 from pathlib import Path
 
 from needlebot.core.errors import UserError
-from needlebot.kinematics import Geometry
-from needlebot.workspace import MAX_SAMPLES, MIN_SAMPLES, plot_workspace, sample_workspace
+
+#: needlebot.workspace's sample limits, repeated here so that the parser imports nothing heavy
+#: (a test checks that they agree).
+MIN_SAMPLES = 16
+MAX_SAMPLES = 2_000_000
 
 
 def _samples(text: str) -> int:
@@ -26,16 +29,22 @@ def _samples(text: str) -> int:
 
 
 def _png_path(text: str) -> Path:
-    """``--out``: the PNG file to write; a folder or a name without .png is refused."""
-    path = Path(text)
-    if path.is_dir():
-        raise UserError(
-            f"--out is the PNG file to write, got the folder {text!r}; "
-            f"e.g. {path / 'workspace.png'}"
-        )
-    if path.suffix.lower() != ".png":
-        raise UserError(f"--out is the PNG file to write and must end in .png, got {text!r}")
-    return path
+    """``--out``: the PNG file to write; a folder, a name without .png or a folder where nothing
+    can be written is refused."""
+    from needlebot.core.outputs import check_output_file
+
+    return check_output_file(text, "--out", (".png",))
+
+
+def _seed(text: str) -> int:
+    """``--seed``: numpy's generator takes a non-negative integer."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise UserError(f"--seed must be a non-negative integer, got {text!r}") from None
+    if value < 0:
+        raise UserError(f"--seed must be a non-negative integer, got {value}")
+    return value
 
 
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -45,7 +54,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         default="20000",
         help=f"joint samples, {MIN_SAMPLES}..{MAX_SAMPLES:,} (default %(default)s)",
     )
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", default="0", help="seed of the joint samples, >= 0 (default 0)")
     p.add_argument(
         "--out",
         default="renders/workspace.png",
@@ -58,7 +67,11 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> int:
     n_samples, out = _samples(str(args.samples)), _png_path(str(args.out))
-    ws = sample_workspace(Geometry(), n_samples=n_samples, seed=args.seed)
+    seed = _seed(str(args.seed))
+    from needlebot.kinematics import Geometry
+    from needlebot.workspace import plot_workspace, sample_workspace
+
+    ws = sample_workspace(Geometry(), n_samples=n_samples, seed=seed)
     png = plot_workspace(ws, out)
     lo, hi = ws.bounds_m * 1e3
     if args.json:
