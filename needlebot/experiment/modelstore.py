@@ -13,12 +13,18 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import sys
+import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from needlebot.core import atomic
+from needlebot.core.errors import UserError
+from needlebot.core.outputs import check_output_dir
 from needlebot.core.config import stable_hash, to_dict
 from needlebot.experiment.spec import ExperimentConfig
 from needlebot.identification.arx import PlantModel
@@ -96,13 +102,46 @@ def cache_dir(key: str) -> Path:
     return cache_root() / "models" / key[:16]
 
 
-def _warn(log: Log, path: Path, exc: BaseException) -> None:
-    log(f"warning: cannot read {path} ({type(exc).__name__}: {exc}); identifying again")
+#: A stored axis whose static gain is off the plant's lead-screw ratio by more than this factor
+#: is not a model of this plant (a damaged or edited file).
+MAX_GAIN_FACTOR = 10.0
 
 
-def load_stored(folder: Path, key: str, log: Log) -> tuple[PlantModel, dict] | None:
+def warn(msg: str) -> None:
+    """A warning: on stderr, so that stdout keeps only the command's results."""
+    print(msg, file=sys.stderr)
+
+
+def _warn(path: Path, exc: BaseException) -> None:
+    warn(f"warning: cannot use {path} ({type(exc).__name__}: {exc}); identifying again")
+
+
+def model_problem(model: PlantModel, m_per_rad: float | None = None) -> str | None:
+    """Why a stored ``model`` cannot drive a controller (an unstable pole, a gain far from the
+    plant's ``m_per_rad``, m/rad), or None when it can."""
+    if len(model.axes) != 4:
+        return f"{len(model.axes)} axes, not 4"
+    for i, ax in enumerate(model.axes):
+        poles = np.roots(np.concatenate([[1.0], ax.a])) if ax.na else np.zeros(0)
+        if poles.size and np.max(np.abs(poles)) >= 1.0:
+            return f"axis {i}: unstable pole |z| = {np.max(np.abs(poles)):.3g} >= 1"
+        gain = ax.static_gain
+        if m_per_rad is not None and not (
+            np.isfinite(gain) and 1 / MAX_GAIN_FACTOR <= gain / m_per_rad <= MAX_GAIN_FACTOR
+        ):
+            return (
+                f"axis {i}: static gain {gain:.3g} m/rad is not within a factor "
+                f"{MAX_GAIN_FACTOR:g} of the plant's {m_per_rad:.3g} m/rad"
+            )
+    return None
+
+
+def load_stored(
+    folder: Path, key: str, log: Log, m_per_rad: float | None = None
+) -> tuple[PlantModel, dict] | None:
     """The stored (model, summary) in ``folder`` for ``key``, or None (absent, other key, or
-    damaged: then a warning names the file)."""
+    damaged or unusable, see :func:`model_problem`: then a warning on stderr names the file).
+    ``m_per_rad``: the plant's lead-screw ratio (m/rad) the model's gains are checked against."""
     summary_path = folder / SUMMARY_FILE
     model_path = folder / MODEL_FILE
     if not summary_path.exists():
@@ -112,14 +151,18 @@ def load_stored(folder: Path, key: str, log: Log) -> tuple[PlantModel, dict] | N
         if not isinstance(stored, dict) or not isinstance(stored.get("summary"), dict):
             raise ValueError("not an identification record")
     except (OSError, ValueError) as exc:
-        _warn(log, summary_path, exc)
+        _warn(summary_path, exc)
         return None
     if stored.get("key") != key:
         return None
     try:
         model = PlantModel.from_dict(json.loads(model_path.read_text(encoding="utf-8")))
     except (OSError, ValueError, KeyError, TypeError) as exc:
-        _warn(log, model_path, exc)
+        _warn(model_path, exc)
+        return None
+    problem = model_problem(model, m_per_rad)
+    if problem is not None:
+        _warn(model_path, ValueError(f"not a usable model: {problem}"))
         return None
     return model, stored["summary"]
 
@@ -151,7 +194,7 @@ def identify(
     folder = Path(folder)
     key = inputs.key()
     if resume:
-        stored = load_stored(folder, key, log)
+        stored = load_stored(folder, key, log, inputs.plant.m_per_rad)
         if stored is not None:
             log("identification: reusing the model identified before (same plant and settings)")
             return stored[0], stored[1], None
@@ -173,6 +216,20 @@ def identify(
 
 def cached_model(cfg: ExperimentConfig | ModelInputs, log: Log = print) -> PlantModel:
     """The identified model of ``cfg``'s plant, identified once and then reused from the user
-    cache, keyed by everything the identification depends on."""
-    model, _, _ = identify(cfg, cache_dir(identification_key(cfg)), log=log)
+    cache, keyed by everything the identification depends on. A cache that cannot be written
+    (a file in the way, a read-only folder) is skipped with a warning on stderr."""
+    folder = cache_dir(identification_key(cfg))
+    try:
+        check_output_dir(folder, f"the model cache (${CACHE_ENV})")
+    except UserError as exc:
+        inputs = ModelInputs.of(cfg)
+        if folder.is_dir():  # a read-only cache may still hold the model
+            stored = load_stored(folder, inputs.key(), log, inputs.plant.m_per_rad)
+            if stored is not None:
+                return stored[0]
+        warn(f"warning: {exc}; identifying without a cache")
+        with tempfile.TemporaryDirectory(prefix="needlebot-model-") as tmp:
+            model, _, _ = identify(cfg, Path(tmp), resume=False, log=log)
+        return model
+    model, _, _ = identify(cfg, folder, log=log)
     return model
