@@ -43,6 +43,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> int:
     from needlebot.core.atomic import jsonable
+    from needlebot.core.outputs import check_output_dir
     from needlebot.core.resources import tuning_file
     from needlebot.tuning.definition import load_definition
     from needlebot.tuning.tune import TuneOptions, check_options, tune
@@ -58,6 +59,7 @@ def run(args: argparse.Namespace) -> int:
     check_options(opts)
     defn = load_definition(tuning_file(args.file))
     out = args.out if args.out is not None else Path("results") / defn.name
+    check_output_dir(out, "--out")
     summary = tune(defn, dataclasses.replace(opts, out_dir=out))
     if args.json:
         print(json.dumps(jsonable(summary), indent=2))

@@ -58,7 +58,9 @@ def _set_parent_death_signal() -> None:
         pass
 
 
-def _init_child(parent_pid: int) -> None:
+def _init_child(
+    parent_pid: int, initializer: Callable[..., Any] | None = None, initargs: tuple = ()
+) -> None:
     # Ctrl-C reaches the whole process group: only the parent reacts (it terminates us), so
     # that no half-run job is reported as failed. On SIGTERM, remove our temporary files.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -67,6 +69,8 @@ def _init_child(parent_pid: int) -> None:
     # the watch thread covers the main process itself.
     _set_parent_death_signal()
     threading.Thread(target=_watch_parent, args=(parent_pid,), daemon=True).start()
+    if initializer is not None:
+        initializer(*initargs)
 
 
 def _mp_context() -> multiprocessing.context.BaseContext:
@@ -76,20 +80,33 @@ def _mp_context() -> multiprocessing.context.BaseContext:
     return multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
 
 
+def shared_context() -> multiprocessing.context.BaseContext:
+    """The context :class:`WorkerPool` starts its workers with: make the ``Value`` and
+    ``Queue`` objects passed in its ``initargs`` from it."""
+    return _mp_context()
+
+
 class WorkerPool:
     """The one process pool: :class:`ProcessPoolExecutor` with workers that die with their
     parent, and a stop that ends running work at once (on Ctrl-C or SIGTERM).
 
-    Use as a context manager; ``submit`` as the executor's.
+    Use as a context manager; ``submit`` as the executor's. ``initializer(*initargs)`` runs in
+    each worker after its own set-up; objects shared with the workers (a ``Value``, a
+    ``Queue``) go through ``initargs`` and are made from :func:`shared_context`.
     """
 
-    def __init__(self, n_workers: int) -> None:
+    def __init__(
+        self,
+        n_workers: int,
+        initializer: Callable[..., Any] | None = None,
+        initargs: tuple = (),
+    ) -> None:
         self._before = set(multiprocessing.active_children())
         self._executor = ProcessPoolExecutor(
             max_workers=n_workers,
             mp_context=_mp_context(),
             initializer=_init_child,
-            initargs=(os.getpid(),),
+            initargs=(os.getpid(), initializer, initargs),
         )
 
     def submit(self, fn: Callable[..., Any], *args: Any) -> Future:

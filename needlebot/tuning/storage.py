@@ -8,7 +8,10 @@ heartbeat, so a trial whose worker was killed is marked failed instead of stayin
 
 from __future__ import annotations
 
+import json
+import os
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -22,6 +25,8 @@ from needlebot.core.errors import UserError
 JOURNAL_NAME = "study.journal"
 #: Tries at opening an RDB whose tables other workers may be creating at the same moment.
 _CREATE_ATTEMPTS = 5
+#: Longest study name (characters); Optuna's RDB column holds 512, a journal any.
+MAX_STUDY_NAME = 128
 
 
 @dataclass(frozen=True)
@@ -54,7 +59,78 @@ def storage_spec(url: str | None, out_dir: Path, heartbeat_s: int) -> StorageSpe
             f"--storage {url!r} is not a database URL (e.g. postgresql://user@host:5432/db); "
             "leave --storage out for the journal file in --out"
         )
+    if _in_memory_sqlite(url):
+        raise UserError(
+            f"--storage {url!r} is an in-memory SQLite database, which neither the worker "
+            "processes nor the summary after the trials can see; give a file, e.g. "
+            "sqlite:///results/study.db, or leave --storage out for the journal file"
+        )
     return StorageSpec(url, None, heartbeat_s)
+
+
+def _in_memory_sqlite(url: str) -> bool:
+    scheme, _, rest = url.partition("://")
+    if not scheme.lower().startswith("sqlite"):
+        return False
+    database = rest.split("?", 1)[0].lstrip("/")
+    return database in ("", ":memory:") or "mode=memory" in rest
+
+
+def check_study_name(name: str) -> None:
+    """A study name: 1..MAX_STUDY_NAME printable characters on one line.
+
+    Raises:
+        UserError: empty, too long, or with a control character (e.g. a newline).
+    """
+    if not name.strip():
+        raise UserError("--study names no study (empty)")
+    if len(name) > MAX_STUDY_NAME:
+        raise UserError(f"--study is {len(name)} characters long; at most {MAX_STUDY_NAME}")
+    bad = next((c for c in name if not c.isprintable()), None)
+    if bad is not None:
+        raise UserError(f"--study must be one line of printable characters, got {bad!r} in it")
+
+
+def repair_journal(path: Path, warn: Callable[[str], None]) -> None:
+    """Check the journal file ``path`` before a run, as Optuna's own reader would read it; a
+    last line cut off by a killed writer (no newline at its end) is dropped, with a warning.
+
+    Raises:
+        UserError: a complete line that is not a journal record (garbage, random bytes); the
+            message names the file and the line.
+    """
+    if not path.exists():
+        return
+    from optuna.storages.journal import JournalFileSymlinkLock
+
+    lock = JournalFileSymlinkLock(str(path))
+    lock.acquire()
+    try:
+        with open(path, "rb") as fh:
+            data = fh.read()
+        offset = 0
+        for number, line in enumerate(data.splitlines(keepends=True), start=1):
+            if not line.endswith(b"\n"):
+                with open(path, "r+b") as fh:
+                    fh.truncate(offset)
+                    os.fsync(fh.fileno())
+                warn(
+                    f"warning: {path}: dropped its last line {number} ({len(line)} bytes, cut "
+                    "off by an interrupted write); the study resumes without it"
+                )
+                return
+            try:
+                record = json.loads(line)
+            except ValueError:  # JSONDecodeError and UnicodeDecodeError
+                record = None
+            if not isinstance(record, dict) or "op_code" not in record:
+                raise UserError(
+                    f"{path}: line {number} is not an Optuna journal record; the journal is "
+                    "damaged: move it away to start a new study, or give another --out"
+                )
+            offset += len(line)
+    finally:
+        lock.release()
 
 
 def display_url(url: str) -> str:

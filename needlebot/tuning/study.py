@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import importlib.util
-import multiprocessing as mp
+import logging
 import queue
 import sys
 import traceback
@@ -29,6 +29,7 @@ from needlebot.controllers.registry import SearchParam
 from needlebot.core.config import stable_hash
 from needlebot.core.errors import RunError, UserError
 from needlebot.identification.arx import PlantModel
+from needlebot.jobs.pool import WorkerPool, shared_context
 from needlebot.tuning.definition import Search, TuningDefinition
 from needlebot.tuning.objective import (
     CaseFailedError,
@@ -122,10 +123,36 @@ def make_pruner(search: Search) -> optuna.pruners.BasePruner:
     return optuna.pruners.NopPruner()
 
 
+class _NoInterruptTraceback(logging.Filter):
+    """Drop Optuna's "Trial N failed ... KeyboardInterrupt" record and its traceback: an
+    interrupt is reported by the command line in one line."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self._interrupted: set[str] = set()
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        text = record.getMessage()
+        trial = " ".join(text.split(" ", 2)[:2])  # "Trial N"
+        exc = record.exc_info[0] if record.exc_info else None
+        if (exc is not None and issubclass(exc, KeyboardInterrupt)) or "KeyboardInterrupt" in text:
+            self._interrupted.add(trial)
+            return False
+        # the second line Optuna logs for the same failed trial
+        return not (trial in self._interrupted and "failed with value" in text)
+
+
+_INTERRUPT_FILTER = _NoInterruptTraceback()
+
+
 def quiet_optuna() -> None:
-    """No per-trial log lines and no experimental-feature warnings (the bar shows progress)."""
+    """No per-trial log lines and no experimental-feature warnings (the bar shows progress), and
+    no traceback of an interrupted trial."""
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
+    optimize_logger = logging.getLogger("optuna.study._optimize")
+    if _INTERRUPT_FILTER not in optimize_logger.filters:
+        optimize_logger.addFilter(_INTERRUPT_FILTER)
 
 
 def prepare(
@@ -260,13 +287,18 @@ class _SharedBudget:
             return True
 
 
-def _process_main(
-    prepared: Prepared, index: int, budget: Any, events: Any
-) -> None:  # pragma: no cover - runs in a spawned process; covered by the multi-worker tests
+#: The shared budget and event queue of a pool worker (set by :func:`_init_pool_worker`).
+_SHARED: dict[str, Any] = {}
+
+
+def _init_pool_worker(budget: Any, events: Any) -> None:  # pragma: no cover - in a worker
+    _SHARED["budget"], _SHARED["events"] = budget, events
+
+
+def _pool_worker(prepared: Prepared, index: int) -> None:  # pragma: no cover - in a worker
+    events = _SHARED["events"]
     try:
-        run_worker(prepared, index, _SharedBudget(budget).claim, events.put)
-    except KeyboardInterrupt:  # the parent was interrupted too and reports it
-        return
+        run_worker(prepared, index, _SharedBudget(_SHARED["budget"]).claim, events.put)
     except BaseException:
         events.put(("crash", index, traceback.format_exc()))
         raise
@@ -279,8 +311,10 @@ def run_trials(
     report: Callable[[TrialEvent], None],
 ) -> None:
     """Run ``trials`` new trials with ``workers`` workers (at most one per trial): this process
-    is worker 0, the others are spawned processes; each runs its own first trial, then all draw
-    from one budget, so exactly ``trials`` trials start and every worker runs one at least."""
+    is worker 0, the others run in the one worker pool (:class:`~needlebot.jobs.pool.WorkerPool`:
+    they die with this process, and are stopped on Ctrl-C or SIGTERM); each runs its own first
+    trial, then all draw from one budget, so exactly ``trials`` trials start and every worker
+    runs one at least."""
     workers = min(workers, trials)
     if workers == 1:
         left = [trials]
@@ -291,13 +325,9 @@ def run_trials(
 
         run_worker(prepared, 0, claim, report)
         return
-    ctx = mp.get_context("spawn")
+    ctx = shared_context()
     budget = ctx.Value("i", trials - workers)  # each worker's first trial is its own
     events = ctx.Queue()
-    procs = [
-        ctx.Process(target=_process_main, args=(prepared, i, budget, events), daemon=True)
-        for i in range(1, workers)
-    ]
     crash: list[str] = []
 
     def drain(block: bool) -> None:
@@ -315,24 +345,18 @@ def run_trials(
         report(event)
         drain(block=False)
 
-    try:
-        for p in procs:
-            p.start()
+    with WorkerPool(workers - 1, _init_pool_worker, (budget, events)) as pool:
+        futures = [pool.submit(_pool_worker, prepared, i) for i in range(1, workers)]
         run_worker(prepared, 0, _SharedBudget(budget).claim, report_own)
-        while any(p.is_alive() for p in procs):
+        while not all(f.done() for f in futures):
             drain(block=True)
         drain(block=False)
-    finally:
-        for p in procs:
-            if p.is_alive():  # only after an exception in this process
-                p.terminate()
-            p.join()
     if crash:
         print(crash[0], file=sys.stderr)
         raise RunError(crash[0].rstrip().splitlines()[-1] + " (traceback above)")
-    bad = [p.exitcode for p in procs if p.exitcode != 0]
+    bad = [f.exception() for f in futures if f.exception() is not None]
     if bad:
-        raise RunError(f"a worker process ended with exit status {bad[0]}")
+        raise RunError(f"a tuning worker process ended early: {bad[0]}")
 
 
 def load(prepared: Prepared) -> optuna.Study:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import os
 import sys
 import time
 from collections.abc import Callable
@@ -15,7 +16,7 @@ from needlebot.core.errors import UserError
 from needlebot.identification.arx import PlantModel
 from needlebot.tuning.definition import TuningDefinition
 from needlebot.tuning.outputs import study_summary, write_outputs, write_plots
-from needlebot.tuning.storage import storage_spec
+from needlebot.tuning.storage import check_study_name, repair_journal, storage_spec
 from needlebot.tuning.study import TrialEvent, load, prepare, run_trials
 
 
@@ -43,12 +44,33 @@ class TuneOptions:
     up_to: bool = False
 
 
+#: Most trials one run adds.
+MAX_TRIALS = 100_000
+
+
+#: Most local worker processes per CPU (a trial keeps one CPU busy; more only share it).
+WORKERS_PER_CPU = 4
+
+
+def max_workers() -> int:
+    """Most local worker processes: :data:`WORKERS_PER_CPU` per CPU of this machine."""
+    return WORKERS_PER_CPU * max(1, os.cpu_count() or 1)
+
+
 def check_options(opts: TuneOptions) -> None:
-    """Fail on a bad count before anything runs."""
-    if opts.trials is not None and opts.trials < 1:
-        raise UserError(f"--trials must be >= 1, got {opts.trials}")
-    if opts.workers < 1:
-        raise UserError(f"--workers must be >= 1, got {opts.workers}")
+    """Fail on a bad count, storage or study name before anything runs."""
+    if opts.trials is not None and not 1 <= opts.trials <= MAX_TRIALS:
+        raise UserError(f"--trials must be in 1..{MAX_TRIALS}, got {opts.trials}")
+    if not 1 <= opts.workers <= max_workers():
+        raise UserError(
+            f"--workers must be in 1..{max_workers()} ({WORKERS_PER_CPU} per CPU of this "
+            "machine), "
+            f"got {opts.workers}"
+        )
+    if opts.study_name is not None:
+        check_study_name(opts.study_name)
+    if opts.storage_url is not None:
+        storage_spec(opts.storage_url, opts.out_dir, 1)
 
 
 def tune(
@@ -63,6 +85,9 @@ def tune(
     log = log or (lambda msg: print(msg, file=sys.stderr))
     check_options(opts)
     spec = storage_spec(opts.storage_url, opts.out_dir, defn.search.heartbeat_s)
+    check_study_name(opts.study_name or defn.name)
+    if spec.journal_path is not None:
+        repair_journal(spec.journal_path, log)
     t0 = time.perf_counter()
     prepared, baseline = prepare(defn, spec, opts.study_name, log, model)
     t_prepared = time.perf_counter()
