@@ -82,6 +82,16 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise
         print(f"needlebot {args.command}: error: {exc}", file=sys.stderr)
         return 1
+    except OSError as exc:
+        from needlebot.core.outputs import disk_full, disk_full_message
+
+        if debug or not disk_full(exc):
+            raise
+        from needlebot.core.atomic import remove_pending_temps
+
+        remove_pending_temps()
+        print(f"needlebot {args.command}: error: {disk_full_message(exc)}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         from needlebot.core.atomic import remove_pending_temps
 

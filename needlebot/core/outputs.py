@@ -16,6 +16,24 @@ from pathlib import Path
 from needlebot.core.errors import UserError
 
 
+#: errno values of a full disk or an exceeded quota.
+DISK_FULL_ERRNOS = (errno.ENOSPC, errno.EDQUOT)
+
+
+def disk_full(exc: BaseException) -> bool:
+    """Whether ``exc`` is a write that failed because the disk (or quota) is full."""
+    return isinstance(exc, OSError) and exc.errno in DISK_FULL_ERRNOS
+
+
+def disk_full_message(exc: OSError) -> str:
+    """One line for a full disk: what could not be written and that a rerun resumes."""
+    where = f" writing {exc.filename}" if exc.filename else ""
+    return (
+        f"the disk is full ({exc.strerror or 'no space left'}{where}); free some space and run "
+        "the same command again: the finished work is kept and the run resumes"
+    )
+
+
 def _nearest_existing(path: Path) -> Path:
     p = Path(os.path.abspath(path))
     while not os.path.lexists(p) and p != p.parent:
@@ -97,4 +115,11 @@ def check_input_file(path: str | os.PathLike[str], what: str) -> Path:
     return path
 
 
-__all__ = ["check_input_file", "check_output_dir", "check_output_file"]
+__all__ = [
+    "DISK_FULL_ERRNOS",
+    "check_input_file",
+    "check_output_dir",
+    "check_output_file",
+    "disk_full",
+    "disk_full_message",
+]

@@ -51,9 +51,13 @@ def file_kind(path: Path) -> Kind:
     ``[controller]``, ``[protocol]``, ``[space]`` or ``[search]`` table, ``"experiment"`` with
     a ``[[controllers]]`` list, else ``"unknown"`` (also unreadable or invalid TOML: its loader
     reports what is wrong)."""
+    from needlebot.core.tomllines import MAX_FILE_BYTES
+
     try:
+        if path.stat().st_size > MAX_FILE_BYTES:
+            return "unknown"  # its loader names the limit
         data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError, RecursionError):
         return "unknown"
     if any(isinstance(data.get(t), dict) for t in TUNING_TABLES):
         return "tuning"
@@ -82,6 +86,8 @@ def _find(name_or_path: str | Path, what: str) -> Path:
         return path
     if path.is_dir():
         raise UserError(f"{what} file {path} is a folder, not a TOML file")
+    if path.exists():  # a FIFO, socket or device: reading it could block or never end
+        raise UserError(f"{what} file {path} is not a regular file (a FIFO, socket or device)")
     if len(path.parts) == 1 and path.suffix in ("", ".toml"):
         shipped = _data_dir("experiments") / (path.stem + ".toml")
         if shipped.is_file():

@@ -116,6 +116,10 @@ def lookup_line(lines: Mapping[str, int] | None, key: str) -> int | None:
     return None
 
 
+#: Largest experiment or tuning file (bytes): a real one is a few kB.
+MAX_FILE_BYTES = 1 << 20
+
+
 def load_toml(path: str | Path) -> TomlDocument:
     """Read and parse a TOML file, indexing the line of every key.
 
@@ -124,16 +128,55 @@ def load_toml(path: str | Path) -> TomlDocument:
     """
     source = str(path)
     try:
+        size = Path(path).stat().st_size
+        if size > MAX_FILE_BYTES:
+            raise ConfigError(
+                source,
+                "",
+                None,
+                f"the file is {size / 2**20:.1f} MiB; a definition is at most "
+                f"{MAX_FILE_BYTES // 2**20} MiB (a real one is a few kB)",
+            )
         text = Path(path).read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:
         raise ConfigError(source, "", None, f"cannot read file: {exc}") from exc
     try:
         data = tomllib.loads(text)
+        deep = _too_deep(data)
+        if deep is not None:
+            raise ConfigError(
+                source, deep, None, f"{deep}: arrays or tables nested deeper than {MAX_DEPTH} levels"
+            )
+        lines = index_lines(text)
     except tomllib.TOMLDecodeError as exc:
         m = re.search(r"\(at line (\d+), column \d+\)", str(exc))
         line = int(m.group(1)) if m else None
         raise ConfigError(source, "", line, f"invalid TOML: {exc}") from exc
-    return TomlDocument(path=source, data=data, lines=index_lines(text))
+    except RecursionError:
+        raise ConfigError(
+            source, "", None, f"arrays or tables nested deeper than {MAX_DEPTH} levels"
+        ) from None
+    return TomlDocument(path=source, data=data, lines=lines)
+
+
+#: Deepest nesting of arrays and tables an experiment file may have (none needs more than a
+#: few levels; Python's parsers recurse once per level).
+MAX_DEPTH = 32
+
+
+def _too_deep(data: Any) -> str | None:
+    """The dotted key of the first value nested deeper than :data:`MAX_DEPTH`, or None
+    (iterative, so any depth is measured without recursing)."""
+    stack: list[tuple[Any, str, int]] = [(data, "", 0)]
+    while stack:
+        value, key, depth = stack.pop()
+        if depth > MAX_DEPTH:
+            return key or "(top)"
+        if isinstance(value, dict):
+            stack.extend((v, key_path(key, k), depth + 1) for k, v in value.items())
+        elif isinstance(value, list):
+            stack.extend((v, key, depth + 1) for v in value)
+    return None
 
 
 def index_lines(text: str) -> dict[str, int]:

@@ -4,7 +4,6 @@ key, the value and the limit."""
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
@@ -12,6 +11,7 @@ import numpy as np
 from needlebot.controllers import registry
 from needlebot.core.config import build
 from needlebot.core.errors import UserError
+from needlebot.core.outputs import check_output_dir
 from needlebot.experiment.assemble import case_reference, plan_target
 from needlebot.experiment.caseloop import case_loop
 from needlebot.experiment.pretune import tunable_info
@@ -78,14 +78,32 @@ def check_controllers(cfg: ExperimentConfig) -> None:
     for spec in cfg.controllers:
         info = registry.info(spec.registry_name)
         if info.settings_type is not None:
-            build(
+            settings: object = build(
                 info.settings_type,
                 spec.settings,
                 source=f"controller {spec.label!r}",
                 prefix="settings",
             )
+            check_backend(settings, spec.label)
         if spec.tune:
             tunable_info(spec)
+
+
+def check_backend(settings: object, label: str) -> None:
+    """A controller's QP back end (a ``backend`` setting) is installed here: an unknown one
+    would otherwise fail only when the first case builds its solver, after the identification."""
+    name = getattr(settings, "backend", None)
+    if not isinstance(name, str):
+        return
+    from needlebot.controllers.qp import available_backends
+    from needlebot.controllers.qp.qpsolvers_backend import qpsolvers_available
+
+    known = available_backends()
+    if name not in known and name not in qpsolvers_available():
+        raise UserError(
+            f"controller {label!r}: settings.backend = {name!r} is not an installed QP back "
+            f"end (installed: {', '.join(known)})"
+        )
 
 
 def check_video(cfg: ExperimentConfig, writing: bool) -> None:
@@ -110,14 +128,9 @@ def check_video(cfg: ExperimentConfig, writing: bool) -> None:
 
 
 def check_writable(folder: Path, what: str) -> None:
-    """``folder`` exists as a writable folder or can be created (no file in the way)."""
-    p = Path(os.path.abspath(folder))
-    while not p.exists():
-        p = p.parent
-    if not p.is_dir():
-        raise UserError(f"{what}: {folder} cannot be created: {p} is a file")
-    if not os.access(p, os.W_OK | os.X_OK):
-        raise UserError(f"{what}: {folder} is not writable ({p} does not allow writing)")
+    """``folder`` exists as a writable folder or can be created (no file in the way, not on a
+    read-only filesystem): :func:`needlebot.core.outputs.check_output_dir`."""
+    check_output_dir(folder, what)
 
 
 def check_mismatch(cfg: ExperimentConfig) -> None:

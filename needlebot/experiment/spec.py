@@ -10,6 +10,8 @@ refuses ``command_delay_ms`` and ``seed``.
 
 from __future__ import annotations
 
+import collections
+
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -308,15 +310,19 @@ class ExperimentConfig:
         self._check_conditions()
         self._check_hold()
         self.mismatch.check(self.plant)
-        n = len(cases(self))
+        n = case_count(self)
         if n > MAX_CASES:
             raise UserError(f"the experiment has {n} cases, beyond the {MAX_CASES} limit")
 
     def _check_seeds(self) -> None:
+        if len(self.seeds) > MAX_CASES:
+            raise SpecError(
+                "seeds", f"seeds has {len(self.seeds)} entries, beyond the {MAX_CASES} case limit"
+            )
         for s in self.seeds:
             if s < 0:
                 raise SpecError("seeds", f"seeds: {s} must be a non-negative integer")
-        dup = sorted({s for s in self.seeds if self.seeds.count(s) > 1})
+        dup = sorted(s for s, n in collections.Counter(self.seeds).items() if n > 1)
         if dup:
             raise SpecError("seeds", f"seeds repeats {', '.join(map(str, dup))}")
 
@@ -455,6 +461,18 @@ def load_experiment(path: str | Path) -> ExperimentConfig:
             prefix = f"controllers[{i}].settings"
             build(settings_type, spec.settings, source=doc.path, lines=doc.lines, prefix=prefix)
     return cfg
+
+
+def case_count(cfg: ExperimentConfig) -> int:
+    """How many cases :func:`cases` gives, counted without listing them."""
+    per_target = len(cfg.reference.targets_mm) if cfg.reference.kind == "tip-steps" else 1
+    per_seed = len(cfg.seeds) or 1
+    total = 0
+    for spec in cfg.controllers:
+        delays = cfg.delays_ms if spec.delays_ms is None else spec.delays_ms
+        names = cfg.scenarios if spec.scenarios is None else spec.scenarios
+        total += (len(delays) + len(names)) * per_target * per_seed
+    return total
 
 
 def cases(cfg: ExperimentConfig) -> list[Case]:

@@ -43,6 +43,7 @@ import numpy as np
 from needlebot.core import atomic
 from needlebot.core.config import stable_hash, to_plain
 from needlebot.core.errors import RunError
+from needlebot.core.outputs import disk_full
 from needlebot.jobs.pool import WorkerPool, check_picklable
 
 #: Reserved result key: a mapping name -> array saved as ``<key>.npz`` rather than in the JSON.
@@ -215,6 +216,11 @@ def _execute(
         atomic.write_json(result_path(runs_dir, job.key), record)
         _unlink(error_path(runs_dir, job.key))
         return "ok", None
+    except OSError as exc:
+        if disk_full(exc):  # not the job's failure: the whole run stops, a rerun resumes
+            raise
+        _record_failure(runs_dir, job.key, config_hash, exc, time.perf_counter() - start)
+        return "error", _one_line(exc)
     except Exception as exc:  # noqa: BLE001 — a failing job must not lose the others
         _record_failure(runs_dir, job.key, config_hash, exc, time.perf_counter() - start)
         return "error", _one_line(exc)
@@ -375,6 +381,11 @@ def _run_pool(
             except BrokenProcessPool as exc:
                 # a worker process died (segfault, out of memory, killed): not a Python error
                 status, message = "error", f"worker process died abruptly ({exc})"
+                _record_failure(runs_dir, job.key, hashes[job.key], exc)
+            except OSError as exc:
+                if disk_full(exc):
+                    raise
+                status, message = "error", _one_line(exc)
                 _record_failure(runs_dir, job.key, hashes[job.key], exc)
             except Exception as exc:  # noqa: BLE001 — e.g. the payload could not be pickled
                 status, message = "error", _one_line(exc)
