@@ -165,12 +165,12 @@ def parse_inputs(args: argparse.Namespace) -> ReachInputs:
 
 
 def run(args: argparse.Namespace) -> int:
+    inputs = parse_inputs(args)  # before the heavy imports: bad input fails at once
     import numpy as np
 
     from needlebot.experiment.assemble import case_reference, run_case
     from needlebot.experiment.spec import Case
 
-    inputs = parse_inputs(args)
     link = reach_link(args.link, args.delay_ms, args.jitter_ms, args.loss)
     cfg = _reach_config(args, inputs, link)
     model = _model(cfg, quiet=args.json)
