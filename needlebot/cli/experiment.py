@@ -38,17 +38,24 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     return p
 
 
+def renders(args: argparse.Namespace) -> bool:
+    """An experiment renders its video unless ``--no-video`` (the file may turn it off too)."""
+    return not args.no_video
+
+
 def run(args: argparse.Namespace) -> int:
     import time
 
     from needlebot.core.errors import UserError
     from needlebot.core.resources import experiment_file
-    from needlebot.experiment.run import run_experiment
-    from needlebot.experiment.spec import load_experiment
 
     if args.jobs is not None and not 0 <= args.jobs <= 256:
         raise UserError(f"--jobs must be in 0..256 (0 = every CPU), got {args.jobs}")
-    cfg = load_experiment(experiment_file(args.file))
+    path = experiment_file(args.file)  # before the heavy imports: a bad path fails at once
+    from needlebot.experiment.run import run_experiment
+    from needlebot.experiment.spec import load_experiment
+
+    cfg = load_experiment(path)
     t0 = time.perf_counter()
     outcome = run_experiment(
         cfg,

@@ -153,8 +153,11 @@ def load_toml(path: str | Path) -> TomlDocument:
         line = int(m.group(1)) if m else None
         raise ConfigError(source, "", line, f"invalid TOML: {exc}") from exc
     except RecursionError:
+        line = next(
+            (i for i, t in enumerate(text.splitlines(), 1) if t.count("[") > MAX_DEPTH), None
+        )
         raise ConfigError(
-            source, "", None, f"arrays or tables nested deeper than {MAX_DEPTH} levels"
+            source, "", line, f"arrays or tables nested deeper than {MAX_DEPTH} levels"
         ) from None
     return TomlDocument(path=source, data=data, lines=lines)
 
