@@ -42,11 +42,9 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> int:
-    from needlebot.core.atomic import jsonable
     from needlebot.core.outputs import check_output_dir
     from needlebot.core.resources import tuning_file
-    from needlebot.tuning.definition import load_definition
-    from needlebot.tuning.tune import TuneOptions, check_options, tune
+    from needlebot.tuning.options import TuneOptions, check_options
 
     opts = TuneOptions(
         out_dir=Path("."),
@@ -56,8 +54,13 @@ def run(args: argparse.Namespace) -> int:
         study_name=args.study,
         progress=not args.quiet,
     )
-    check_options(opts)
-    defn = load_definition(tuning_file(args.file))
+    check_options(opts)  # before the heavy imports: a bad count or name fails at once
+    path = tuning_file(args.file)
+    from needlebot.core.atomic import jsonable
+    from needlebot.tuning.definition import load_definition
+    from needlebot.tuning.tune import tune
+
+    defn = load_definition(path)
     out = args.out if args.out is not None else Path("results") / defn.name
     check_output_dir(out, "--out")
     summary = tune(defn, dataclasses.replace(opts, out_dir=out))

@@ -20,13 +20,12 @@ import optuna
 import optuna.storages.journal
 
 from needlebot.core.errors import UserError
+from needlebot.tuning.options import in_memory_sqlite
 
 #: The default storage's file in the output folder.
 JOURNAL_NAME = "study.journal"
 #: Tries at opening an RDB whose tables other workers may be creating at the same moment.
 _CREATE_ATTEMPTS = 5
-#: Longest study name (characters); Optuna's RDB column holds 512, a journal any.
-MAX_STUDY_NAME = 128
 
 
 @dataclass(frozen=True)
@@ -59,36 +58,13 @@ def storage_spec(url: str | None, out_dir: Path, heartbeat_s: int) -> StorageSpe
             f"--storage {url!r} is not a database URL (e.g. postgresql://user@host:5432/db); "
             "leave --storage out for the journal file in --out"
         )
-    if _in_memory_sqlite(url):
+    if in_memory_sqlite(url):
         raise UserError(
             f"--storage {url!r} is an in-memory SQLite database, which neither the worker "
             "processes nor the summary after the trials can see; give a file, e.g. "
             "sqlite:///results/study.db, or leave --storage out for the journal file"
         )
     return StorageSpec(url, None, heartbeat_s)
-
-
-def _in_memory_sqlite(url: str) -> bool:
-    scheme, _, rest = url.partition("://")
-    if not scheme.lower().startswith("sqlite"):
-        return False
-    database = rest.split("?", 1)[0].lstrip("/")
-    return database in ("", ":memory:") or "mode=memory" in rest
-
-
-def check_study_name(name: str) -> None:
-    """A study name: 1..MAX_STUDY_NAME printable characters on one line.
-
-    Raises:
-        UserError: empty, too long, or with a control character (e.g. a newline).
-    """
-    if not name.strip():
-        raise UserError("--study names no study (empty)")
-    if len(name) > MAX_STUDY_NAME:
-        raise UserError(f"--study is {len(name)} characters long; at most {MAX_STUDY_NAME}")
-    bad = next((c for c in name if not c.isprintable()), None)
-    if bad is not None:
-        raise UserError(f"--study must be one line of printable characters, got {bad!r} in it")
 
 
 def repair_journal(path: Path, warn: Callable[[str], None]) -> None:

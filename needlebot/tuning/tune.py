@@ -3,74 +3,21 @@
 from __future__ import annotations
 
 import math
-import os
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from needlebot.core.atomic import remove_stale_temps
-from needlebot.core.errors import UserError
 from needlebot.identification.arx import PlantModel
 from needlebot.tuning.definition import TuningDefinition
 from needlebot.tuning.outputs import study_summary, write_outputs, write_plots
-from needlebot.tuning.storage import check_study_name, repair_journal, storage_spec
+from needlebot.tuning.options import TuneOptions, check_options, check_study_name
+from needlebot.tuning.storage import repair_journal, storage_spec
 from needlebot.tuning.study import TrialEvent, load, prepare, run_trials
 
-
-@dataclass(frozen=True)
-class TuneOptions:
-    """A run's command-line choices.
-
-    Attributes:
-        out_dir: output folder (the default storage's journal lives there).
-        trials: new trials to add (None: the definition's ``trials``).
-        workers: local worker processes (>= 1).
-        storage_url: an RDB URL, or None for the journal file in ``out_dir``.
-        study_name: the study's name (None: the definition's ``name``).
-        progress: show a progress bar on stderr.
-        up_to: ``trials`` is the study's total of finished trials to reach (a rerun after an
-            interruption runs only the missing ones), not the number of trials to add.
-    """
-
-    out_dir: Path
-    trials: int | None = None
-    workers: int = 1
-    storage_url: str | None = None
-    study_name: str | None = None
-    progress: bool = True
-    up_to: bool = False
-
-
-#: Most trials one run adds.
-MAX_TRIALS = 100_000
-
-
-#: Most local worker processes per CPU (a trial keeps one CPU busy; more only share it).
-WORKERS_PER_CPU = 4
-
-
-def max_workers() -> int:
-    """Most local worker processes: :data:`WORKERS_PER_CPU` per CPU of this machine."""
-    return WORKERS_PER_CPU * max(1, os.cpu_count() or 1)
-
-
-def check_options(opts: TuneOptions) -> None:
-    """Fail on a bad count, storage or study name before anything runs."""
-    if opts.trials is not None and not 1 <= opts.trials <= MAX_TRIALS:
-        raise UserError(f"--trials must be in 1..{MAX_TRIALS}, got {opts.trials}")
-    if not 1 <= opts.workers <= max_workers():
-        raise UserError(
-            f"--workers must be in 1..{max_workers()} ({WORKERS_PER_CPU} per CPU of this "
-            "machine), "
-            f"got {opts.workers}"
-        )
-    if opts.study_name is not None:
-        check_study_name(opts.study_name)
-    if opts.storage_url is not None:
-        storage_spec(opts.storage_url, opts.out_dir, 1)
+__all__ = ["TuneOptions", "check_options", "tune"]
 
 
 def tune(

@@ -1,0 +1,92 @@
+"""A tuning run's command-line choices and their checks (standard library only, so that the
+command line refuses a bad count, storage or study name before importing Optuna)."""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+from needlebot.core.errors import UserError
+
+#: Longest study name (characters); Optuna's RDB column holds 512, a journal any.
+MAX_STUDY_NAME = 128
+
+
+@dataclass(frozen=True)
+class TuneOptions:
+    """A run's command-line choices.
+
+    Attributes:
+        out_dir: output folder (the default storage's journal lives there).
+        trials: new trials to add (None: the definition's ``trials``).
+        workers: local worker processes (>= 1).
+        storage_url: an RDB URL, or None for the journal file in ``out_dir``.
+        study_name: the study's name (None: the definition's ``name``).
+        progress: show a progress bar on stderr.
+        up_to: ``trials`` is the study's total of finished trials to reach (a rerun after an
+            interruption runs only the missing ones), not the number of trials to add.
+    """
+
+    out_dir: Path
+    trials: int | None = None
+    workers: int = 1
+    storage_url: str | None = None
+    study_name: str | None = None
+    progress: bool = True
+    up_to: bool = False
+
+
+#: Most trials one run adds.
+MAX_TRIALS = 100_000
+
+#: Most local worker processes per CPU (a trial keeps one CPU busy; more only share it).
+WORKERS_PER_CPU = 4
+
+
+def max_workers() -> int:
+    """Most local worker processes: :data:`WORKERS_PER_CPU` per CPU of this machine."""
+    return WORKERS_PER_CPU * max(1, os.cpu_count() or 1)
+
+
+def check_options(opts: TuneOptions) -> None:
+    """Fail on a bad count, storage or study name before anything runs."""
+    if opts.trials is not None and not 1 <= opts.trials <= MAX_TRIALS:
+        raise UserError(f"--trials must be in 1..{MAX_TRIALS}, got {opts.trials}")
+    if not 1 <= opts.workers <= max_workers():
+        raise UserError(
+            f"--workers must be in 1..{max_workers()} ({WORKERS_PER_CPU} per CPU of this "
+            f"machine), got {opts.workers}"
+        )
+    if opts.study_name is not None:
+        check_study_name(opts.study_name)
+    if opts.storage_url is not None and in_memory_sqlite(opts.storage_url):
+        raise UserError(
+            f"--storage {opts.storage_url!r} is an in-memory SQLite database, which neither the "
+            "worker processes nor the summary after the trials can see; give a file, e.g. "
+            "sqlite:///results/study.db, or leave --storage out for the journal file"
+        )
+
+
+def in_memory_sqlite(url: str) -> bool:
+    """Whether ``url`` is an SQLite database in memory (no file: each process has its own)."""
+    scheme, _, rest = url.partition("://")
+    if not scheme.lower().startswith("sqlite"):
+        return False
+    database = rest.split("?", 1)[0].lstrip("/")
+    return database in ("", ":memory:") or "mode=memory" in rest
+
+
+def check_study_name(name: str) -> None:
+    """A study name: 1..MAX_STUDY_NAME printable characters on one line.
+
+    Raises:
+        UserError: empty, too long, or with a control character (e.g. a newline).
+    """
+    if not name.strip():
+        raise UserError("--study names no study (empty)")
+    if len(name) > MAX_STUDY_NAME:
+        raise UserError(f"--study is {len(name)} characters long; at most {MAX_STUDY_NAME}")
+    bad = next((c for c in name if not c.isprintable()), None)
+    if bad is not None:
+        raise UserError(f"--study must be one line of printable characters, got {bad!r} in it")
