@@ -14,10 +14,12 @@ TARGET_REALTIME_FACTOR = 50.0
 TARGET_MPC_VS_PHYSICS = 0.7
 #: Frames per second of the default look at 640 x 480.
 TARGET_RENDER_FPS = 60.0
+#: Wall time of ``needlebot --help`` as a new process (s, median).
+TARGET_CLI_START_S = 0.3
 
 
 def targets(result: dict[str, Any]) -> dict[str, dict[str, Any]]:
-    """The issue's four targets, each {"met", "value", "target"}, for the default back end."""
+    """The targets, each {"met", "value", "target"}, for the default back end."""
     b = result["default_backend"]
     m = result["mpc_step_us"][b]
     speedup = result["speedup_vs_naive"][b]
@@ -56,6 +58,11 @@ def targets(result: dict[str, Any]) -> dict[str, dict[str, Any]]:
             "met": fps is not None and fps >= TARGET_RENDER_FPS,
             "value": fps,
             "target": f">= {TARGET_RENDER_FPS:g}",
+        },
+        "cli_start_s": {
+            "met": result["cli_start_s"] < TARGET_CLI_START_S,
+            "value": result["cli_start_s"],
+            "target": f"< {TARGET_CLI_START_S:g}",
         },
     }
 
@@ -128,6 +135,12 @@ def format_report(result: dict[str, Any]) -> str:
             f"renderer ({rd['backend']}): {rd['fps']:.1f} fps (median frame; "
             f"{rd['fps_mean']:.1f} over all {rd['frames']} frames, {rd['fps_cpu']:.1f} per CPU s)"
         )
+    cs = result["cli_start"]
+    lines.append(
+        f"command line start (needlebot --help as a new process, {cs['runs']} runs): median "
+        f"{cs['median_s']:.3f} s wall (min {cs['min_s']:.3f}, max {cs['max_s']:.3f}), "
+        f"{cs['cpu_median_s']:.3f} s CPU"
+    )
     lines.append(f"targets ({b}):")
     for name, t in result["targets"].items():
         value = "n/a" if t["value"] is None else f"{t['value']:10.2f}"

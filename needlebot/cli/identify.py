@@ -10,7 +10,6 @@ import json
 import math
 import time
 from dataclasses import replace
-
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:

@@ -204,9 +204,7 @@ def run(args: argparse.Namespace) -> int:
         "link": _link_figures(args.link, link, log.stats),
         "delay_estimate_ms": log.stats.get("delay_model_ms"),
         # the model delay is learned only from commands that arrived and were measured
-        "delay_measured": any(
-            f"delay_{d}_estimate_ms" in log.stats for d in ("uplink", "command")
-        ),
+        "delay_measured": any(f"delay_{d}_estimate_ms" in log.stats for d in ("uplink", "command")),
         "duration_s": inputs.duration_s,
         "seed": inputs.seed,
         "stopped_early": summary.error,

@@ -60,7 +60,9 @@ def prepare_gl_env(renders: bool, warn: Callable[[str], None] = _warn) -> None:
             f"MUJOCO_GL={value!r} is not an OpenGL back end; use egl or osmesa (headless), "
             "glx with a display, or leave it unset to choose automatically"
         )
-    if value in _NEED_DISPLAY and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+    if value in _NEED_DISPLAY and not (
+        os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
+    ):
         raise UserError(
             f"MUJOCO_GL={value} needs a display and DISPLAY is not set; use MUJOCO_GL=egl or "
             "osmesa for headless rendering, or leave it unset"

@@ -15,7 +15,6 @@ from pathlib import Path
 
 from needlebot.core.errors import UserError
 
-
 #: errno values of a full disk or an exceeded quota.
 DISK_FULL_ERRNOS = (errno.ENOSPC, errno.EDQUOT)
 
@@ -88,7 +87,9 @@ def check_output_file(
     path = Path(path)
     example = "out" + (suffixes[0] if suffixes else "")
     if path.is_dir() or text.endswith(os.sep):
-        raise UserError(f"{what} is the file to write, got the folder {text!r}; e.g. {path / example}")
+        raise UserError(
+            f"{what} is the file to write, got the folder {text!r}; e.g. {path / example}"
+        )
     if os.path.lexists(path):
         mode = os.stat(path).st_mode if path.exists() else 0
         if path.exists() and not stat.S_ISREG(mode):

@@ -144,9 +144,8 @@ def load_toml(path: str | Path) -> TomlDocument:
         data = tomllib.loads(text)
         deep = _too_deep(data)
         if deep is not None:
-            raise ConfigError(
-                source, deep, None, f"{deep}: arrays or tables nested deeper than {MAX_DEPTH} levels"
-            )
+            message = f"{deep}: arrays or tables nested deeper than {MAX_DEPTH} levels"
+            raise ConfigError(source, deep, None, message)
         lines = index_lines(text)
     except tomllib.TOMLDecodeError as exc:
         m = re.search(r"\(at line (\d+), column \d+\)", str(exc))

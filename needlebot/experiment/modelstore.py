@@ -23,9 +23,9 @@ from typing import Any
 import numpy as np
 
 from needlebot.core import atomic
+from needlebot.core.config import stable_hash, to_dict
 from needlebot.core.errors import UserError
 from needlebot.core.outputs import check_output_dir
-from needlebot.core.config import stable_hash, to_dict
 from needlebot.experiment.spec import ExperimentConfig
 from needlebot.identification.arx import PlantModel
 from needlebot.identification.figures import save_figures

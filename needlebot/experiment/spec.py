@@ -11,7 +11,6 @@ refuses ``command_delay_ms`` and ``seed``.
 from __future__ import annotations
 
 import collections
-
 import math
 from dataclasses import dataclass, field
 from pathlib import Path

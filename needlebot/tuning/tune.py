@@ -6,14 +6,13 @@ import math
 import sys
 import time
 from collections.abc import Callable
-from pathlib import Path
 from typing import Any
 
 from needlebot.core.atomic import remove_stale_temps
 from needlebot.identification.arx import PlantModel
 from needlebot.tuning.definition import TuningDefinition
-from needlebot.tuning.outputs import study_summary, write_outputs, write_plots
 from needlebot.tuning.options import TuneOptions, check_options, check_study_name
+from needlebot.tuning.outputs import study_summary, write_outputs, write_plots
 from needlebot.tuning.storage import repair_journal, storage_spec
 from needlebot.tuning.study import TrialEvent, load, prepare, run_trials
 

@@ -36,6 +36,7 @@ TINY = bench.BenchParams(
     realtime_repeats=1,
     qp_heavy_max_motor_speed_rad_s=50.0,
     backends=("daqp", "osqp", "qpsolvers:does-not-exist"),
+    cli_start_runs=2,
 )
 
 
@@ -98,7 +99,10 @@ def test_targets_judge_the_figures(result):
         "realtime_factor_mpc",
         "mpc_vs_physics_only_cpu",
         "render_fps",
+        "cli_start_s",
     }
+    for start_s, met in ((0.31, False), (0.29, True)):
+        assert bench_report.targets(dict(result, cli_start_s=start_s))["cli_start_s"]["met"] is met
     assert t["render_fps"] == {"met": False, "value": None, "target": ">= 60"}  # not rendered
     for ratio, met in ((0.69, False), (0.71, True)):
         fake = dict(result, realtime_details={**result["realtime_details"]})
@@ -165,3 +169,12 @@ def test_the_realtime_rounds_run_on_one_cpu_and_the_affinity_comes_back(result):
         assert os.sched_getaffinity(0) == {cpu}
     assert os.sched_getaffinity(0) == before
     assert result["realtime_details"]["physics_only"]["pinned_cpu"] in before
+
+
+def test_the_command_line_start_is_measured(result):
+    cs = result["cli_start"]
+    assert cs["runs"] == 2 and result["cli_start_s"] == cs["median_s"]
+    assert 0 < cs["min_s"] <= cs["median_s"] <= cs["max_s"] < 30.0
+    assert 0 < cs["cpu_median_s"]
+    assert result["targets"]["cli_start_s"]["value"] == cs["median_s"]
+    assert "command line start" in bench.format_report(result)

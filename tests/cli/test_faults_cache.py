@@ -116,8 +116,14 @@ def test_reach_with_a_cache_that_is_a_file_runs_and_warns_on_stderr(tmp_path):
     blocker = tmp_path / "cache-file"
     blocker.write_text("x")
     proc = cli(
-        "reach", "--tip-mm=2,0,-50", "--duration-s", "0.1", "--json",
-        cwd=tmp_path, env={CACHE_ENV: str(blocker)}, timeout_s=300,
+        "reach",
+        "--tip-mm=2,0,-50",
+        "--duration-s",
+        "0.1",
+        "--json",
+        cwd=tmp_path,
+        env={CACHE_ENV: str(blocker)},
+        timeout_s=300,
     )
     assert proc.returncode == 0, proc.stderr
     assert "Traceback" not in proc.stderr

@@ -8,7 +8,7 @@ import json
 
 import pytest
 
-from tests.cli.conftest import cli, fill, one_line_error
+from tests.cli.conftest import cli, fill
 
 SMALL = """
 name = "small"

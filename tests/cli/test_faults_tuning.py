@@ -57,20 +57,29 @@ def _definition(tmp_path: Path, duration_s: float = 0.2) -> Path:
         (["--study", "a\nb"], ["--study must be one line", "'\\n'"]),
         (["--study", "x" * 600], ["--study is 600 characters long", "128"]),
     ],
-    ids=["workers-10000", "workers-0", "trials-0", "trials-1e9", "sqlite-mem", "sqlite-memory",
-         "study-empty", "study-newline", "study-600"],
+    ids=[
+        "workers-10000",
+        "workers-0",
+        "trials-0",
+        "trials-1e9",
+        "sqlite-mem",
+        "sqlite-memory",
+        "study-empty",
+        "study-newline",
+        "study-600",
+    ],
 )
 def test_bad_options_fail_before_anything(extra, needles, tmp_path):
     out = tmp_path / "out"
-    proc = cli("tune", str(_definition(tmp_path)), "--out", str(out), "--quiet", *extra, cwd=tmp_path)
+    proc = cli(
+        "tune", str(_definition(tmp_path)), "--out", str(out), "--quiet", *extra, cwd=tmp_path
+    )
     one_line_error(proc, 2, *needles)
     assert not out.exists()
 
 
 def _journal_with_a_study(path: Path) -> None:
-    storage = optuna.storages.JournalStorage(
-        optuna.storages.journal.JournalFileBackend(str(path))
-    )
+    storage = optuna.storages.JournalStorage(optuna.storages.journal.JournalFileBackend(str(path)))
     study = optuna.create_study(study_name="tiny", storage=storage)
     study.optimize(lambda t: t.suggest_float("x", 0, 1), n_trials=2)
 
@@ -111,8 +120,19 @@ def test_a_damaged_journal_is_one_line_naming_the_file(damage, tmp_path):
 def _start_tune(tmp_path: Path, *extra: str) -> subprocess.Popen:
     definition = _definition(tmp_path, duration_s=3.0)
     return subprocess.Popen(
-        [sys.executable, "-m", "needlebot", "tune", str(definition), "--out",
-         str(tmp_path / "out"), "--quiet", "--trials", "50", *extra],
+        [
+            sys.executable,
+            "-m",
+            "needlebot",
+            "tune",
+            str(definition),
+            "--out",
+            str(tmp_path / "out"),
+            "--quiet",
+            "--trials",
+            "50",
+            *extra,
+        ],
         cwd=tmp_path,
         env={**os.environ, "PYTHONPATH": str(REPO)},
         stdout=subprocess.PIPE,
