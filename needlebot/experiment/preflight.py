@@ -20,6 +20,8 @@ from needlebot.experiment.video import video_cases, video_path
 
 #: Most samples of one run (duration / Ts): the log of a longer run would not fit in memory.
 MAX_SAMPLES = 1_000_000
+#: Longest identification experiment (s), as ``needlebot identify --duration``.
+MAX_IDENTIFICATION_S = 3600.0
 
 
 def _whole_steps(value_s: float, dt_s: float, key: str, allow_zero: bool) -> None:
@@ -133,6 +135,18 @@ def check_writable(folder: Path, what: str) -> None:
     check_output_dir(folder, what)
 
 
+def check_identification(cfg: ExperimentConfig) -> None:
+    """The identification experiment's lengths within :data:`MAX_IDENTIFICATION_S`."""
+    ident = cfg.identification
+    for key in ("duration_s", "sine_check_duration_s"):
+        value = getattr(ident, key)
+        if not value <= MAX_IDENTIFICATION_S:
+            raise UserError(
+                f"identification.{key} = {value:g} s is beyond the {MAX_IDENTIFICATION_S:g} s "
+                "limit (its record is held in memory)"
+            )
+
+
 def check_mismatch(cfg: ExperimentConfig) -> None:
     """Every seed's perturbed plant is a valid plant."""
     for seed in cfg.case_seeds:
@@ -142,6 +156,7 @@ def check_mismatch(cfg: ExperimentConfig) -> None:
 def validate(cfg: ExperimentConfig, out: Path, video: bool) -> None:
     """Every check above, before any work."""
     check_controllers(cfg)
+    check_identification(cfg)
     check_mismatch(cfg)
     check_video(cfg, writing=video)
     check_timing(cfg)

@@ -79,3 +79,10 @@ def test_an_unknown_qp_back_end_is_found_before_the_identification(tmp_path):
     proc = cli("experiment", str(path), "--out", str(out), "--no-video", cwd=tmp_path)
     one_line_error(proc, 2, "settings.backend = 'nope'", "installed")
     assert not out.exists()  # no identification files
+
+
+def test_an_identification_of_a_billion_seconds(tmp_path):
+    path = _experiment(tmp_path, label="mpc", settings="[identification]\nduration_s = 1e9")
+    proc = cli("experiment", str(path), "--out", str(tmp_path / "out"), cwd=tmp_path)
+    one_line_error(proc, 2, "identification.duration_s = 1e+09 s", "3600 s limit")
+    assert not (tmp_path / "out").exists()
