@@ -60,7 +60,8 @@ def _terminate_as_interrupt(signum: int, frame: Any) -> None:
 def _check_gl(args: argparse.Namespace) -> None:
     from needlebot.core.glenv import prepare_gl_env
 
-    renders = getattr(sys.modules.get(f"needlebot.cli.{args.command}"), "renders", None)
+    module = sys.modules.get(f"needlebot.cli.{args.command.replace('-', '_')}")
+    renders = getattr(module, "renders", None)
     prepare_gl_env(bool(renders(args)) if renders is not None else False)
 
 
