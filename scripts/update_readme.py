@@ -4,14 +4,16 @@
     .venv/bin/needlebot experiment experiments/telesurgery.toml --no-video   # optional
     .venv/bin/needlebot experiment experiments/step_reach.toml               # optional
     .venv/bin/python scripts/update_readme.py [results/paper_table1] [renders/paper_table1.png]
+    .venv/bin/python scripts/update_readme.py --images-only ...   # only docs/img/
 
 Replaces the block between ``<!-- table1:start -->`` and ``<!-- table1:end -->`` with the tables
 the experiment wrote (table1.md: Table 1 over seeds, by protocol) and its wall times
 (timing.json); pastes results/telesurgery/robustness.md and its wall time between
 ``<!-- robustness:start -->`` and ``<!-- robustness:end -->``, and the summary of
 results/step_reach/step_reach.md between ``<!-- steps:start -->`` and ``<!-- steps:end -->``, when
-those experiments have run; copies the overlay figure, the robustness figure and a video frame
-into docs/img/ (downscaled) for the README. Every number pasted comes from those files.
+those experiments have run; copies the overlay figure, the robustness figure, a video frame and
+the video's title and end cards into docs/img/ (downscaled) for the README. Every number pasted
+comes from those files.
 """
 
 from __future__ import annotations
@@ -60,8 +62,13 @@ def wall_line(results: Path) -> str:
 
 
 def main(argv: list[str]) -> int:
+    images_only = "--images-only" in argv
+    argv = [a for a in argv if a != "--images-only"]
     results = Path(argv[1]) if len(argv) > 1 else ROOT / "results" / "paper_table1"
     frame = Path(argv[2]) if len(argv) > 2 else ROOT / "renders" / "paper_table1.png"
+    if images_only:
+        copy_images(results, results.parent / "telesurgery", frame)
+        return 0
     readme = ROOT / "README.md"
     text = readme.read_text()
     table = body((results / "table1.md").read_text())
@@ -91,6 +98,14 @@ def main(argv: list[str]) -> int:
         if ok:
             print(f"pasted the summary of {steps}")
     atomic.write_text(readme, text)
+    copy_images(results, robust, frame)
+    print("updated README.md")
+    return 0
+
+
+def copy_images(results: Path, robust: Path, frame: Path) -> None:
+    """The README's figures, downscaled into docs/img/: the overlay, the robustness figure, a
+    video frame and the video's title and end cards (those that exist)."""
     img = ROOT / "docs" / "img"
     img.mkdir(parents=True, exist_ok=True)
     from PIL import Image
@@ -99,6 +114,8 @@ def main(argv: list[str]) -> int:
         (results / "overlay_authors.png", img / "overlay_authors.png", 800),
         (robust / "robustness_ya_std.png", img / "robustness_ya_std.png", 900),
         (frame, img / "paper_table1_frame.png", 800),
+        (frame.with_name(frame.stem + "_title.png"), img / "paper_table1_title.png", 800),
+        (frame.with_name(frame.stem + "_end.png"), img / "paper_table1_end.png", 800),
     ):
         if src.exists():
             im = Image.open(src).convert("RGB")
@@ -106,8 +123,6 @@ def main(argv: list[str]) -> int:
             with atomic.atomic_path(dst) as tmp:
                 im.quantize(colors=256, method=Image.Quantize.FASTOCTREE).save(tmp, optimize=True)
             print(f"wrote {dst}")
-    print("updated README.md")
-    return 0
 
 
 if __name__ == "__main__":

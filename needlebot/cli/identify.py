@@ -12,14 +12,15 @@ import time
 from dataclasses import replace
 from typing import TYPE_CHECKING
 
+from needlebot.core.limits import MAX_DURATION_S
+
 if TYPE_CHECKING:
     import numpy as np
 
     from needlebot.identification.pipeline import IdentificationResult
 
-#: Longest identification experiment (s).
-MAX_DURATION_S = 3600.0
-#: Shortest one (s): a shorter record leaves too few estimation samples for the order search.
+#: Shortest identification experiment (s): a shorter record leaves too few estimation samples
+#: for the order search.
 MIN_DURATION_S = 5.0
 
 DEFAULT_OUT = "results/identify"

@@ -8,15 +8,15 @@ import dataclasses
 import json
 import math
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 from needlebot.core.errors import UserError
+from needlebot.core.limits import MAX_REACH_DURATION_S
 
 if TYPE_CHECKING:
-    from needlebot.link import LinkParams
+    import numpy as np
 
-#: Longest simulated reach (s).
-MAX_DURATION_S = 600.0
+    from needlebot.link import LinkParams
 
 
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -50,6 +50,14 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         "--controller",
         default="mpc",
         help="controller name: mpc, mpc-paper, pid, pid-paper, open-loop or a plug-in",
+    )
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="a controller setting (repeatable), VALUE as in TOML (a number, true/false, a "
+        "string), e.g. --set np_steps=40 --set backend=osqp; checked like an experiment's",
     )
     p.add_argument(
         "--delay-ms",
@@ -111,70 +119,132 @@ def parse_tip_mm(text: str, flag: str = "--tip-mm") -> tuple[float, float, float
     return values  # type: ignore[return-value]
 
 
-def renders(args: argparse.Namespace) -> bool:
-    """A reach renders only with ``--video``."""
-    return args.video is not None
+def parse_settings(items: list[str]) -> dict[str, object]:
+    """``["KEY=VALUE", ...]`` -> settings; a VALUE is read as a TOML value (``40``, ``0.5``,
+    ``true``, ``"osqp"``, ``[1, 2]``), else taken as a plain string (``osqp``)."""
+    import tomllib
+
+    settings: dict[str, object] = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise UserError(f"--set needs KEY=VALUE, got {item!r}")
+        if key in settings:
+            raise UserError(f"--set {key} is given twice")
+        try:
+            settings[key] = tomllib.loads(f"v = {text.strip()}")["v"]
+        except tomllib.TOMLDecodeError:
+            settings[key] = text.strip()
+    return settings
 
 
-@dataclasses.dataclass(frozen=True)
-class ReachInputs:
-    """The command line of a reach, checked (mm, ms, s, um as the flags)."""
-
-    tip_mm: tuple[float, float, float]
-    entry_mm: tuple[float, ...]
-    seed: int
-    duration_s: float
-    tolerance_mm: float
-    noise_um: float
-
-    @property
-    def flag(self) -> str:
-        return "--target-mm" if self.entry_mm else "--tip-mm"
-
-
-def parse_inputs(args: argparse.Namespace) -> ReachInputs:
-    """Every number and output path of the command line, checked before any work."""
-    from needlebot.core.outputs import check_output_file
-
-    if args.target_mm is not None:
-        if args.entry_mm is None:
-            raise UserError("--target-mm needs --entry-mm (the needle's entry point)")
-        tip_mm = parse_tip_mm(args.target_mm, "--target-mm")
-        entry_mm: tuple[float, ...] = parse_tip_mm(args.entry_mm, "--entry-mm")
-    else:
-        if args.entry_mm is not None:
-            raise UserError("--entry-mm goes with --target-mm, not with --tip-mm")
-        tip_mm, entry_mm = parse_tip_mm(args.tip_mm), ()
+def _run_numbers(args: argparse.Namespace) -> tuple[int, float, float, float]:
+    """``--seed``, ``--duration-s`` (s), ``--tolerance-mm`` and ``--noise-um``, checked."""
     seed = int(_number(args.seed, "--seed", integer=True))
     if seed < 0:
         raise UserError(f"--seed must be a non-negative integer, got {args.seed}")
     duration = _number(args.duration_s, "--duration-s")
-    if not 0 < duration <= MAX_DURATION_S:
-        raise UserError(f"--duration-s must be in (0, {MAX_DURATION_S:g}] s, got {args.duration_s}")
+    if not 0 < duration <= MAX_REACH_DURATION_S:
+        raise UserError(
+            f"--duration-s must be in (0, {MAX_REACH_DURATION_S:g}] s, got {args.duration_s}"
+        )
     tol_mm = _number(args.tolerance_mm, "--tolerance-mm")
     if tol_mm <= 0:
         raise UserError(f"--tolerance-mm must be > 0, got {args.tolerance_mm}")
     noise_um = _number(args.noise_um, "--noise-um")
     if noise_um < 0:
         raise UserError(f"--noise-um must be >= 0, got {args.noise_um}")
+    return seed, duration, tol_mm, noise_um
+
+
+def _targets(args: argparse.Namespace) -> tuple[tuple[float, float, float], tuple[float, ...]]:
+    """The tip target (mm) and the entry point (mm, or empty) of ``--tip-mm`` or
+    ``--target-mm`` with ``--entry-mm``."""
+    if args.target_mm is not None:
+        if args.entry_mm is None:
+            raise UserError("--target-mm needs --entry-mm (the needle's entry point)")
+        return parse_tip_mm(args.target_mm, "--target-mm"), parse_tip_mm(
+            args.entry_mm, "--entry-mm"
+        )
+    if args.entry_mm is not None:
+        raise UserError("--entry-mm goes with --target-mm, not with --tip-mm")
+    return parse_tip_mm(args.tip_mm), ()
+
+
+def renders(args: argparse.Namespace) -> bool:
+    """A reach renders only with ``--video``."""
+    return args.video is not None
+
+
+def _checked_inputs(
+    args: argparse.Namespace,
+) -> tuple[tuple[float, float, float], tuple[float, ...], int, float, float, float]:
+    """The targets (:func:`_targets`), the numbers (:func:`_run_numbers`), and ``--log`` and
+    ``--video`` checked to be writable: everything the user typed, before any work."""
+    from needlebot.core.outputs import check_output_file
+
+    tip_mm, entry_mm = _targets(args)
+    numbers = _run_numbers(args)
     if args.log is not None:
         check_output_file(args.log, "--log", (".npz",))
     if args.video is not None:
         check_output_file(args.video, "--video", (".mp4",))
-    return ReachInputs(tip_mm, entry_mm, seed, duration, tol_mm, noise_um)
+    return (tip_mm, entry_mm, *numbers)
 
 
 def run(args: argparse.Namespace) -> int:
-    inputs = parse_inputs(args)  # before the heavy imports: bad input fails at once
+    tip_mm, entry_mm, seed, duration, tol_mm, noise_um = _checked_inputs(args)  # at once
     import numpy as np
 
-    from needlebot.experiment.assemble import case_reference, run_case
-    from needlebot.experiment.spec import Case
+    from needlebot.controllers import registry
+    from needlebot.experiment.assemble import run_case
+    from needlebot.experiment.modelstore import ModelInputs, cached_model
+    from needlebot.experiment.preflight import check_references, check_timing
+    from needlebot.experiment.run import needs_model
+    from needlebot.experiment.spec import (
+        Case,
+        ControllerSpec,
+        ExperimentConfig,
+        ReferenceSpec,
+        VideoSpec,
+    )
+    from needlebot.loop import LoopParams
+    from needlebot.plant import SensorParams
 
     link = reach_link(args.link, args.delay_ms, args.jitter_ms, args.loss)
-    cfg = _reach_config(args, inputs, link)
-    model = _model(cfg, quiet=args.json)
-    case = Case(args.controller, 0.0, inputs.tip_mm)
+    delay = link.uplink.delay_ms
+    settings = parse_settings(args.set)
+    # unknown names fail here, listing the known ones; then the settings, by the declared type
+    registry.check_settings(args.controller, settings, source="--set", prefix="")
+    cfg = ExperimentConfig(
+        name="reach",
+        controllers=(ControllerSpec(label=args.controller, settings=settings),),
+        seed=seed,
+        delays_ms=(0.0,),  # the delay is in the link, not told to the controller
+        sensors=SensorParams(encoder_noise_m=noise_um * 1e-6),
+        loop=LoopParams(duration_s=duration, link=link),
+        reference=ReferenceSpec(kind="tip-steps", targets_mm=(tip_mm,), entry_mm=entry_mm),
+        video=VideoSpec(enabled=args.video is not None, camera="needle"),
+        settle_tolerance_m=tol_mm * 1e-3,
+    )
+    # plan and check the timing first: an unreachable target or a delay that is not a whole
+    # number of physics steps is reported before any identification or simulation
+    flag = "--target-mm" if entry_mm else "--tip-mm"
+    try:
+        check_references(cfg)
+    except UserError as exc:
+        raise UserError(f"{flag}: {str(exc).split(': ', 1)[-1]}") from None
+    try:
+        check_timing(cfg)
+    except UserError as exc:
+        raise UserError(f"--delay-ms = {args.delay_ms}: {exc}") from None
+    model = None
+    if needs_model(cfg):
+        quiet = (lambda msg: None) if args.json else print
+        # every reach shares one cached model per plant and sensors (identified with seed 0)
+        model = cached_model(dataclasses.replace(ModelInputs.of(cfg), seed=0), log=quiet)
+    case = Case(args.controller, 0.0, tip_mm)
     if args.video is not None:
         from needlebot.experiment.assemble import case_setup
         from needlebot.experiment.video import render_setup, write_frames
@@ -185,14 +255,15 @@ def run(args: argparse.Namespace) -> int:
         summary, log = run_case(cfg, case, model)
     if args.log is not None:
         log.save_npz(args.log)
-    target = case_reference(cfg, inputs.tip_mm)[2]  # on an entry line: where the line puts the tip
+    from needlebot.experiment.assemble import case_reference
+
+    target = case_reference(cfg, tip_mm)[2]  # on an entry line: where the line puts the tip
     assert target is not None
     tip = log.tip_m[-1]
-    entry_mm = inputs.entry_mm
     out = {
         "target_m": target.tolist(),
         "entry_m": (np.asarray(entry_mm) * 1e-3).tolist() if entry_mm else None,
-        "line_target_m": (np.asarray(inputs.tip_mm) * 1e-3).tolist() if entry_mm else None,
+        "line_target_m": (np.asarray(tip_mm) * 1e-3).tolist() if entry_mm else None,
         "tip_m": tip.tolist(),
         "error_m": float(np.linalg.norm(tip - target)),
         "q_m": log.blocks_m[-1].tolist(),
@@ -200,13 +271,13 @@ def run(args: argparse.Namespace) -> int:
         "settle_time_s": _none_if_nan(summary.metrics.get("settle_time_s")),
         "overshoot_pct": summary.metrics.get("overshoot_pct"),
         "controller": args.controller,
-        "delay_ms": link.uplink.delay_ms,
+        "delay_ms": delay,
         "link": _link_figures(args.link, link, log.stats),
         "delay_estimate_ms": log.stats.get("delay_model_ms"),
-        # the model delay is learned only from commands that arrived and were measured
-        "delay_measured": any(f"delay_{d}_estimate_ms" in log.stats for d in ("uplink", "command")),
-        "duration_s": inputs.duration_s,
-        "seed": inputs.seed,
+        # False: no echo reached the controller, which kept the delay it started from
+        "delay_learned": "delay_uplink_estimate_ms" in log.stats,
+        "duration_s": duration,
+        "seed": seed,
         "stopped_early": summary.error,
         "controller_stats": {
             **{k: v for k, v in summary.controller_stats.items() if not k.startswith("link_")},
@@ -221,71 +292,23 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(out))
     else:
-        _print_report(out, inputs, args)
+        _print_report(out, args, target, tip, tol_mm)
     return 0 if not out["stopped_early"] else 1
 
 
-def _reach_config(args: argparse.Namespace, inputs: ReachInputs, link: LinkParams) -> Any:
-    """The one-case experiment of a reach, its references and timing checked (an unreachable
-    target or a delay that is not a whole number of physics steps fails before any work)."""
-    from needlebot.controllers import registry
-    from needlebot.experiment.preflight import check_references, check_timing
-    from needlebot.experiment.spec import (
-        ControllerSpec,
-        ExperimentConfig,
-        ReferenceSpec,
-        VideoSpec,
-    )
-    from needlebot.loop import LoopParams
-    from needlebot.plant import SensorParams
-
-    registry.info(args.controller)  # unknown names fail here, listing the known ones
-    cfg = ExperimentConfig(
-        name="reach",
-        controllers=(ControllerSpec(label=args.controller),),
-        seed=inputs.seed,
-        delays_ms=(0.0,),  # the delay is in the link, not told to the controller
-        sensors=SensorParams(encoder_noise_m=inputs.noise_um * 1e-6),
-        loop=LoopParams(duration_s=inputs.duration_s, link=link),
-        reference=ReferenceSpec(
-            kind="tip-steps", targets_mm=(inputs.tip_mm,), entry_mm=inputs.entry_mm
-        ),
-        video=VideoSpec(enabled=args.video is not None, camera="needle"),
-        settle_tolerance_m=inputs.tolerance_mm * 1e-3,
-    )
-    try:
-        check_references(cfg)
-    except UserError as exc:
-        raise UserError(f"{inputs.flag}: {str(exc).split(': ', 1)[-1]}") from None
-    try:
-        check_timing(cfg)
-    except UserError as exc:
-        raise UserError(f"--delay-ms = {args.delay_ms}: {exc}") from None
-    return cfg
-
-
-def _model(cfg: Any, quiet: bool) -> Any:
-    """The cached identified model when the controller needs one (else None)."""
-    from needlebot.experiment.modelstore import ModelInputs, cached_model
-    from needlebot.experiment.run import needs_model
-
-    if not needs_model(cfg):
-        return None
-    log = (lambda msg: None) if quiet else print
-    # every reach shares one cached model per plant and sensors (identified with seed 0)
-    return cached_model(dataclasses.replace(ModelInputs.of(cfg), seed=0), log=log)
-
-
-def _print_report(out: dict[str, Any], inputs: ReachInputs, args: argparse.Namespace) -> None:
+def _print_report(
+    out: dict, args: argparse.Namespace, target: np.ndarray, tip: np.ndarray, tol_mm: float
+) -> None:
+    """The reach's outcome as lines of text (``out`` is the JSON object)."""
+    duration, delay = out["duration_s"], out["delay_ms"]
     settle = out["settle_time_s"]
-    target, tip = out["target_m"], out["tip_m"]
     print(f"target  ({', '.join(f'{v * 1e3:.3f}' for v in target)}) mm")
     print(
-        f"tip     ({', '.join(f'{v * 1e3:.3f}' for v in tip)}) mm after {inputs.duration_s:g} s "
-        f"with {args.controller}, delay {out['delay_ms']:g} ms"
+        f"tip     ({', '.join(f'{v * 1e3:.3f}' for v in tip)}) mm after {duration:g} s "
+        f"with {args.controller}, delay {delay:g} ms"
     )
     print(
-        f"error   {out['error_m'] * 1e3:.4f} mm; settled within {inputs.tolerance_mm:g} mm "
+        f"error   {out['error_m'] * 1e3:.4f} mm; settled within {tol_mm:g} mm "
         + (f"at {settle:.3f} s" if settle is not None else "never")
     )
     print(f"blocks  ({', '.join(f'{v * 1e3:.3f}' for v in out['q_m'])}) mm (x_a, y_a, x_b, y_b)")
@@ -293,24 +316,12 @@ def _print_report(out: dict[str, Any], inputs: ReachInputs, args: argparse.Names
     print(
         f"link    {link_out.get('commands_lost', 0):g} of "
         f"{link_out.get('commands_sent', 0):g} command packets lost"
-        + _delay_note(out["delay_estimate_ms"], out["delay_measured"])
+        + _delay_words(out["delay_estimate_ms"], out["delay_learned"])
     )
     if out["stopped_early"]:
         print(f"note: the run stopped early: {out['stopped_early']}")
     if args.video is not None:
         print(f"video   {args.video}")
-
-
-def _delay_note(model_ms: float | None, measured: bool) -> str:
-    """What the controller's delay model is: learned from the link, or still its start."""
-    if model_ms is None:
-        return ""
-    if measured:
-        return f"; the controller learned a {model_ms:g} ms delay"
-    return (
-        f"; the controller measured no delay (too few commands acknowledged) and "
-        f"predicted with its starting {model_ms:g} ms"
-    )
 
 
 def reach_link(
@@ -336,7 +347,7 @@ def reach_link(
         flag = {"delay_ms": "--delay-ms", "jitter_ms": "--jitter-ms", "loss": "--loss"}
         text = str(exc)
         for key, name_ in flag.items():
-            text = text.replace(f"link {key}", name_)
+            text = text.replace(f"link.{key}", name_)
         raise UserError(text) from None
     return dataclasses.replace(base, uplink=up)
 
@@ -352,6 +363,15 @@ def _link_figures(name: str | None, link: LinkParams, stats: dict[str, float]) -
         "loss": up.loss,
         **{k[len("link_") :]: v for k, v in stats.items() if k.startswith("link_")},
     }
+
+
+def _delay_words(model_ms: float | None, learned: bool) -> str:
+    """What the report says of the delay the controller predicted through (ms) at the end."""
+    if model_ms is None:
+        return ""
+    if learned:
+        return f"; the controller learned a {model_ms:g} ms delay from the link's echoes"
+    return f"; no echo reached the controller: it kept the {model_ms:g} ms it started from"
 
 
 def _none_if_nan(x: float | None) -> float | None:

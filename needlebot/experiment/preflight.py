@@ -4,13 +4,16 @@ key, the value and the limit."""
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from needlebot.controllers import registry
-from needlebot.core.config import build
+from needlebot.core.checks import whole_steps
 from needlebot.core.errors import UserError
+from needlebot.core.limits import MAX_SAMPLES
 from needlebot.core.outputs import check_output_dir
 from needlebot.experiment.assemble import case_reference, plan_target
 from needlebot.experiment.caseloop import case_loop
@@ -18,29 +21,17 @@ from needlebot.experiment.pretune import tunable_info
 from needlebot.experiment.spec import ExperimentConfig, cases
 from needlebot.experiment.video import video_cases, video_path
 
-#: Most samples of one run (duration / Ts): the log of a longer run would not fit in memory.
-MAX_SAMPLES = 1_000_000
 #: Longest identification experiment (s), as ``needlebot identify --duration``.
 MAX_IDENTIFICATION_S = 3600.0
-
-
-def _whole_steps(value_s: float, dt_s: float, key: str, allow_zero: bool) -> None:
-    steps = value_s / dt_s
-    if abs(steps - round(steps)) > 1e-6 or (round(steps) == 0 and not allow_zero):
-        need = "a whole number" if allow_zero else "a positive whole number"
-        raise UserError(
-            f"{key} = {value_s * 1e3:g} ms must be {need} of physics steps "
-            f"(plant.timestep_s = {dt_s * 1e3:g} ms)"
-        )
 
 
 def check_timing(cfg: ExperimentConfig) -> None:
     """Ts, the loop's delays and every case's delay: within limits, whole physics steps."""
     dt = cfg.plant.timestep_s
     loop = cfg.loop
-    _whole_steps(loop.ts_s, dt, "loop.ts_s", allow_zero=False)
-    _whole_steps(loop.measurement_delay_ms * 1e-3, dt, "loop.measurement_delay_ms", True)
-    _whole_steps(loop.measurement_jitter_ms * 1e-3, dt, "loop.measurement_jitter_ms", True)
+    whole_steps(loop.ts_s, dt, "loop.ts_s", allow_zero=False)
+    whole_steps(loop.measurement_delay_ms * 1e-3, dt, "loop.measurement_delay_ms", True)
+    whole_steps(loop.measurement_jitter_ms * 1e-3, dt, "loop.measurement_jitter_ms", True)
     n = (loop.duration_s + loop.lead_in_s) / loop.ts_s
     if n > MAX_SAMPLES:
         raise UserError(
@@ -58,7 +49,7 @@ def check_timing(cfg: ExperimentConfig) -> None:
         except UserError as exc:
             raise UserError(f"{key}: {exc}") from None
         if not case.scenario:
-            _whole_steps(case.delay_ms * 1e-3, dt, key, allow_zero=True)
+            whole_steps(case.delay_ms * 1e-3, dt, key, allow_zero=True)
 
 
 def check_references(cfg: ExperimentConfig) -> None:
@@ -78,23 +69,18 @@ def check_controllers(cfg: ExperimentConfig) -> None:
     """Every controller known; its settings valid for its declared settings type; a tuned one
     tunable."""
     for spec in cfg.controllers:
-        info = registry.info(spec.registry_name)
-        if info.settings_type is not None:
-            settings: object = build(
-                info.settings_type,
-                spec.settings,
-                source=f"controller {spec.label!r}",
-                prefix="settings",
-            )
-            check_backend(settings, spec.label)
+        registry.check_settings(
+            spec.registry_name, spec.settings, source=f"controller {spec.label!r}"
+        )
+        check_backend(spec.settings, spec.label)
         if spec.tune:
             tunable_info(spec)
 
 
-def check_backend(settings: object, label: str) -> None:
+def check_backend(settings: Mapping[str, Any], label: str) -> None:
     """A controller's QP back end (a ``backend`` setting) is installed here: an unknown one
     would otherwise fail only when the first case builds its solver, after the identification."""
-    name = getattr(settings, "backend", None)
+    name = settings.get("backend")
     if not isinstance(name, str):
         return
     from needlebot.controllers.qp import available_backends
