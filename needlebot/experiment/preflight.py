@@ -21,9 +21,6 @@ from needlebot.experiment.pretune import tunable_info
 from needlebot.experiment.spec import ExperimentConfig, cases
 from needlebot.experiment.video import video_cases, video_path
 
-#: Longest identification experiment (s), as ``needlebot identify --duration``.
-MAX_IDENTIFICATION_S = 3600.0
-
 
 def check_timing(cfg: ExperimentConfig) -> None:
     """Ts, the loop's delays and every case's delay: within limits, whole physics steps."""
@@ -121,18 +118,6 @@ def check_writable(folder: Path, what: str) -> None:
     check_output_dir(folder, what)
 
 
-def check_identification(cfg: ExperimentConfig) -> None:
-    """The identification experiment's lengths within :data:`MAX_IDENTIFICATION_S`."""
-    ident = cfg.identification
-    for key in ("duration_s", "sine_check_duration_s"):
-        value = getattr(ident, key)
-        if not value <= MAX_IDENTIFICATION_S:
-            raise UserError(
-                f"identification.{key} = {value:g} s is beyond the {MAX_IDENTIFICATION_S:g} s "
-                "limit (its record is held in memory)"
-            )
-
-
 def check_mismatch(cfg: ExperimentConfig) -> None:
     """Every seed's perturbed plant is a valid plant."""
     for seed in cfg.case_seeds:
@@ -142,7 +127,6 @@ def check_mismatch(cfg: ExperimentConfig) -> None:
 def validate(cfg: ExperimentConfig, out: Path, video: bool) -> None:
     """Every check above, before any work."""
     check_controllers(cfg)
-    check_identification(cfg)
     check_mismatch(cfg)
     check_video(cfg, writing=video)
     check_timing(cfg)

@@ -84,5 +84,5 @@ def test_an_unknown_qp_back_end_is_found_before_the_identification(tmp_path):
 def test_an_identification_of_a_billion_seconds(tmp_path):
     path = _experiment(tmp_path, label="mpc", settings="[identification]\nduration_s = 1e9")
     proc = cli("experiment", str(path), "--out", str(tmp_path / "out"), cwd=tmp_path)
-    one_line_error(proc, 2, "identification.duration_s = 1e+09 s", "3600 s limit")
+    one_line_error(proc, 2, "e.toml:10: identification.duration_s", "3600 s")
     assert not (tmp_path / "out").exists()
