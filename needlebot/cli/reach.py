@@ -8,7 +8,7 @@ import dataclasses
 import json
 import math
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from needlebot.core.errors import UserError
 from needlebot.core.limits import MAX_REACH_DURATION_S
@@ -199,9 +199,7 @@ def run(args: argparse.Namespace) -> int:
 
     from needlebot.controllers import registry
     from needlebot.experiment.assemble import run_case
-    from needlebot.experiment.modelstore import ModelInputs, cached_model
     from needlebot.experiment.preflight import check_references, check_timing
-    from needlebot.experiment.run import needs_model
     from needlebot.experiment.spec import (
         Case,
         ControllerSpec,
@@ -239,11 +237,7 @@ def run(args: argparse.Namespace) -> int:
         check_timing(cfg)
     except UserError as exc:
         raise UserError(f"--delay-ms = {args.delay_ms}: {exc}") from None
-    model = None
-    if needs_model(cfg):
-        quiet = (lambda msg: None) if args.json else print
-        # every reach shares one cached model per plant and sensors (identified with seed 0)
-        model = cached_model(dataclasses.replace(ModelInputs.of(cfg), seed=0), log=quiet)
+    model = _model(cfg, quiet=args.json)
     case = Case(args.controller, 0.0, tip_mm)
     if args.video is not None:
         from needlebot.experiment.assemble import case_setup
@@ -294,6 +288,18 @@ def run(args: argparse.Namespace) -> int:
     else:
         _print_report(out, args, target, tip, tol_mm)
     return 0 if not out["stopped_early"] else 1
+
+
+def _model(cfg: Any, quiet: bool) -> Any:
+    """The cached identified model when the controller needs one, else None."""
+    from needlebot.experiment.modelstore import ModelInputs, cached_model
+    from needlebot.experiment.run import needs_model
+
+    if not needs_model(cfg):
+        return None
+    log = (lambda msg: None) if quiet else print
+    # every reach shares one cached model per plant and sensors (identified with seed 0)
+    return cached_model(dataclasses.replace(ModelInputs.of(cfg), seed=0), log=log)
 
 
 def _print_report(

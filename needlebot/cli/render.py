@@ -29,7 +29,7 @@ if TYPE_CHECKING:
 DEFAULT_DURATION_S = 6.0
 TS_S = 0.01
 #: Longest sweep (s): its frames and log are held in memory.
-MAX_DURATION_S = 600.0
+MAX_SWEEP_S = 600.0
 #: Largest frame side (px): a frame is width x height x 3 bytes, and GL render buffers are
 #: limited (commonly to 8192 or 16384 px).
 MAX_SIDE_PX = 4096
@@ -140,7 +140,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--duration-s",
-        type=_bounded(MAX_DURATION_S, "s"),
+        type=_bounded(MAX_SWEEP_S, "s"),
         default=DEFAULT_DURATION_S,
         help="length of the sweep in s (default: %(default)s)",
     )

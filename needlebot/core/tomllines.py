@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from needlebot.core.errors import UserError
+from needlebot.core.tomldepth import MAX_DEPTH, too_deep
 
 _BARE_KEY = re.compile(r"[A-Za-z0-9_-]+\Z")
 _BARE_KEY_PREFIX = re.compile(r"[A-Za-z0-9_-]+")
@@ -130,19 +131,15 @@ def load_toml(path: str | Path) -> TomlDocument:
     try:
         size = Path(path).stat().st_size
         if size > MAX_FILE_BYTES:
-            raise ConfigError(
-                source,
-                "",
-                None,
-                f"the file is {size / 2**20:.1f} MiB; a definition is at most "
-                f"{MAX_FILE_BYTES // 2**20} MiB (a real one is a few kB)",
-            )
+            limit = f"{MAX_FILE_BYTES // 2**20} MiB (a real one is a few kB)"
+            message = f"the file is {size / 2**20:.1f} MiB; a definition is at most {limit}"
+            raise ConfigError(source, "", None, message)
         text = Path(path).read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:
         raise ConfigError(source, "", None, f"cannot read file: {exc}") from exc
     try:
         data = tomllib.loads(text)
-        deep = _too_deep(data)
+        deep = too_deep(data)
         if deep is not None:
             message = f"{deep}: arrays or tables nested deeper than {MAX_DEPTH} levels"
             raise ConfigError(source, deep, None, message)
@@ -159,26 +156,6 @@ def load_toml(path: str | Path) -> TomlDocument:
             source, "", line, f"arrays or tables nested deeper than {MAX_DEPTH} levels"
         ) from None
     return TomlDocument(path=source, data=data, lines=lines)
-
-
-#: Deepest nesting of arrays and tables an experiment file may have (none needs more than a
-#: few levels; Python's parsers recurse once per level).
-MAX_DEPTH = 32
-
-
-def _too_deep(data: Any) -> str | None:
-    """The dotted key of the first value nested deeper than :data:`MAX_DEPTH`, or None
-    (iterative, so any depth is measured without recursing)."""
-    stack: list[tuple[Any, str, int]] = [(data, "", 0)]
-    while stack:
-        value, key, depth = stack.pop()
-        if depth > MAX_DEPTH:
-            return key or "(top)"
-        if isinstance(value, dict):
-            stack.extend((v, key_path(key, k), depth + 1) for k, v in value.items())
-        elif isinstance(value, list):
-            stack.extend((v, key, depth + 1) for v in value)
-    return None
 
 
 def index_lines(text: str) -> dict[str, int]:

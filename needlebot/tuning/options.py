@@ -8,6 +8,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from needlebot.core.errors import UserError
+from needlebot.core.limits import MAX_TRIALS
 
 #: Longest study name (characters); Optuna's RDB column holds 512, a journal any.
 MAX_STUDY_NAME = 128
@@ -37,8 +38,6 @@ class TuneOptions:
     up_to: bool = False
 
 
-#: Most trials one run adds.
-MAX_TRIALS = 100_000
 
 #: Most local worker processes per CPU (a trial keeps one CPU busy; more only share it).
 WORKERS_PER_CPU = 4

@@ -49,7 +49,7 @@ def _definition(tmp_path: Path, duration_s: float = 0.2) -> Path:
     [
         (["--workers", "10000"], ["--workers must be in 1.."]),
         (["--workers", "0"], ["--workers"]),
-        (["--trials", "0"], ["--trials must be in 1..100000"]),
+        (["--trials", "0"], ["--trials must be in 1..10000"]),
         (["--trials", "1000000000"], ["--trials"]),
         (["--storage", "sqlite://"], ["in-memory SQLite"]),
         (["--storage", "sqlite:///:memory:"], ["in-memory SQLite"]),
