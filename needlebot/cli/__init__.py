@@ -9,6 +9,11 @@ line with exit status 1; anything else is a bug and stays a traceback. ``NEEDLEB
 shows the traceback for every error. SIGTERM is handled as Ctrl-C (exit status 130 after the
 workers are stopped). ``--plugin MODULE`` (anywhere on the line, repeatable) and
 ``NEEDLEBOT_PLUGINS`` import a user's modules first (:mod:`needlebot.core.plugins`).
+
+``MUJOCO_GL`` is checked before anything imports MuJoCo (:mod:`needlebot.core.glenv`): a
+command module may define ``renders(args) -> bool``; a command that renders refuses a value it
+cannot render with, one that does not ignores it with a warning. Command modules import only the
+standard library at their top, so ``needlebot --help`` starts at once.
 """
 
 from __future__ import annotations
@@ -19,7 +24,7 @@ import os
 import signal
 import sys
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, NoReturn
 
 from needlebot.core import plugins
 from needlebot.core.errors import RunError, UserError
@@ -29,8 +34,16 @@ COMMANDS: tuple[str, ...] = ("workspace", "render", "identify", "reach", "experi
 COMMANDS += ("tune", "robot", "controller", "igtl", "igtl-session", "ct")
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """An argument parser whose errors are one line on stderr (exit status 2), pointing to
+    ``--help`` for the usage."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="needlebot",
         description="MuJoCo testbed for a 4-DOF parallel biopsy-needle robot.",
     )
@@ -53,6 +66,14 @@ def _terminate_as_interrupt(signum: int, frame: Any) -> None:
     raise KeyboardInterrupt
 
 
+def _check_gl(args: argparse.Namespace) -> None:
+    from needlebot.core.glenv import prepare_gl_env
+
+    module = sys.modules.get(f"needlebot.cli.{args.command.replace('-', '_')}")
+    renders = getattr(module, "renders", None)
+    prepare_gl_env(bool(renders(args)) if renders is not None else False)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     try:
         argv, plugin_names = plugins.take_plugin_args(sys.argv[1:] if argv is None else argv)
@@ -64,6 +85,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     debug = bool(os.environ.get("NEEDLEBOT_DEBUG"))
     previous = signal.signal(signal.SIGTERM, _terminate_as_interrupt)
     try:
+        _check_gl(args)
         plugins.load_plugins(plugins.names_from_env(os.environ.get(plugins.ENV_VAR)) + plugin_names)
         return int(args.func(args) or 0)
     except UserError as exc:
@@ -75,6 +97,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         if debug:
             raise
         print(f"needlebot {args.command}: error: {exc}", file=sys.stderr)
+        return 1
+    except OSError as exc:
+        from needlebot.core.outputs import disk_full, disk_full_message
+
+        if debug or not disk_full(exc):
+            raise
+        from needlebot.core.atomic import remove_pending_temps
+
+        remove_pending_temps()
+        print(f"needlebot {args.command}: error: {disk_full_message(exc)}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         from needlebot.core.atomic import remove_pending_temps

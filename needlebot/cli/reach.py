@@ -8,13 +8,15 @@ import dataclasses
 import json
 import math
 from pathlib import Path
-from typing import Any
-
-import numpy as np
+from typing import TYPE_CHECKING, Any
 
 from needlebot.core.errors import UserError
 from needlebot.core.limits import MAX_REACH_DURATION_S
-from needlebot.link import LinkParams
+
+if TYPE_CHECKING:  # the command's module stays light: `needlebot --help` imports it
+    import numpy as np
+
+    from needlebot.link import LinkParams
 
 
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -247,14 +249,32 @@ def reach_case(args: argparse.Namespace) -> tuple[Any, Any, Any, tuple[float, ..
     return cfg, case, model, entry_mm, link
 
 
+def renders(args: argparse.Namespace) -> bool:
+    """A reach renders only with ``--video``."""
+    return getattr(args, "video", None) is not None
+
+
+def _check_outputs(args: argparse.Namespace) -> None:
+    """``--log`` and ``--video`` writable, before any work."""
+    from needlebot.core.outputs import check_output_file
+
+    if args.log is not None:
+        check_output_file(args.log, "--log", (".npz",))
+    if args.video is not None:
+        check_output_file(args.video, "--video", (".mp4",))
+
+
 def run(args: argparse.Namespace) -> int:
     if args.transport == "udp" and getattr(args, "video", None) is not None:
         raise UserError("--video needs --transport sim (the robot process renders nothing)")
+    _check_outputs(args)
     cfg, case, model, entry_mm, link = reach_case(args)
     if args.transport == "udp":
         from needlebot.cli.reach_udp import run_udp
 
         return run_udp(args, cfg, case, model)
+    import numpy as np
+
     from needlebot.experiment.assemble import run_case
 
     tip_mm = case.target_mm

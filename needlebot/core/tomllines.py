@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from needlebot.core.errors import UserError
+from needlebot.core.tomldepth import MAX_DEPTH, too_deep
 
 _BARE_KEY = re.compile(r"[A-Za-z0-9_-]+\Z")
 _BARE_KEY_PREFIX = re.compile(r"[A-Za-z0-9_-]+")
@@ -116,6 +117,10 @@ def lookup_line(lines: Mapping[str, int] | None, key: str) -> int | None:
     return None
 
 
+#: Largest experiment or tuning file (bytes): a real one is a few kB.
+MAX_FILE_BYTES = 1 << 20
+
+
 def load_toml(path: str | Path) -> TomlDocument:
     """Read and parse a TOML file, indexing the line of every key.
 
@@ -124,16 +129,33 @@ def load_toml(path: str | Path) -> TomlDocument:
     """
     source = str(path)
     try:
+        size = Path(path).stat().st_size
+        if size > MAX_FILE_BYTES:
+            limit = f"{MAX_FILE_BYTES // 2**20} MiB (a real one is a few kB)"
+            message = f"the file is {size / 2**20:.1f} MiB; a definition is at most {limit}"
+            raise ConfigError(source, "", None, message)
         text = Path(path).read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:
         raise ConfigError(source, "", None, f"cannot read file: {exc}") from exc
     try:
         data = tomllib.loads(text)
+        deep = too_deep(data)
+        if deep is not None:
+            message = f"{deep}: arrays or tables nested deeper than {MAX_DEPTH} levels"
+            raise ConfigError(source, deep, None, message)
+        lines = index_lines(text)
     except tomllib.TOMLDecodeError as exc:
         m = re.search(r"\(at line (\d+), column \d+\)", str(exc))
         line = int(m.group(1)) if m else None
         raise ConfigError(source, "", line, f"invalid TOML: {exc}") from exc
-    return TomlDocument(path=source, data=data, lines=index_lines(text))
+    except RecursionError:
+        line = next(
+            (i for i, t in enumerate(text.splitlines(), 1) if t.count("[") > MAX_DEPTH), None
+        )
+        raise ConfigError(
+            source, "", line, f"arrays or tables nested deeper than {MAX_DEPTH} levels"
+        ) from None
+    return TomlDocument(path=source, data=data, lines=lines)
 
 
 def index_lines(text: str) -> dict[str, int]:

@@ -4,8 +4,9 @@ key, the value and the limit."""
 
 from __future__ import annotations
 
-import os
+from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -13,6 +14,7 @@ from needlebot.controllers import registry
 from needlebot.core.checks import whole_steps
 from needlebot.core.errors import UserError
 from needlebot.core.limits import MAX_SAMPLES
+from needlebot.core.outputs import check_output_dir
 from needlebot.experiment.assemble import case_reference, plan_target
 from needlebot.experiment.caseloop import case_loop
 from needlebot.experiment.pretune import tunable_info
@@ -67,8 +69,26 @@ def check_controllers(cfg: ExperimentConfig) -> None:
         registry.check_settings(
             spec.registry_name, spec.settings, source=f"controller {spec.label!r}"
         )
+        check_backend(spec.settings, spec.label)
         if spec.tune:
             tunable_info(spec)
+
+
+def check_backend(settings: Mapping[str, Any], label: str) -> None:
+    """A controller's QP back end (a ``backend`` setting) is installed here: an unknown one
+    would otherwise fail only when the first case builds its solver, after the identification."""
+    name = settings.get("backend")
+    if not isinstance(name, str):
+        return
+    from needlebot.controllers.qp import available_backends
+    from needlebot.controllers.qp.qpsolvers_backend import qpsolvers_available
+
+    known = available_backends()
+    if name not in known and name not in qpsolvers_available():
+        raise UserError(
+            f"controller {label!r}: settings.backend = {name!r} is not an installed QP back "
+            f"end (installed: {', '.join(known)})"
+        )
 
 
 def check_video(cfg: ExperimentConfig, writing: bool) -> None:
@@ -93,14 +113,9 @@ def check_video(cfg: ExperimentConfig, writing: bool) -> None:
 
 
 def check_writable(folder: Path, what: str) -> None:
-    """``folder`` exists as a writable folder or can be created (no file in the way)."""
-    p = Path(os.path.abspath(folder))
-    while not p.exists():
-        p = p.parent
-    if not p.is_dir():
-        raise UserError(f"{what}: {folder} cannot be created: {p} is a file")
-    if not os.access(p, os.W_OK | os.X_OK):
-        raise UserError(f"{what}: {folder} is not writable ({p} does not allow writing)")
+    """``folder`` exists as a writable folder or can be created (no file in the way, not on a
+    read-only filesystem): :func:`needlebot.core.outputs.check_output_dir`."""
+    check_output_dir(folder, what)
 
 
 def check_mismatch(cfg: ExperimentConfig) -> None:

@@ -69,7 +69,12 @@ def single_threaded_blas() -> Any:
     return threadpool_limits(limits=1, user_api="blas")
 
 
-def _init_child(parent_pid: int, plugin_names: Sequence[str] = ()) -> None:
+def _init_child(
+    parent_pid: int,
+    plugin_names: Sequence[str] = (),
+    initializer: Callable[..., Any] | None = None,
+    initargs: tuple = (),
+) -> None:
     # Ctrl-C reaches the whole process group: only the parent reacts (it terminates us), so
     # that no half-run job is reported as failed. On SIGTERM, remove our temporary files.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -81,6 +86,8 @@ def _init_child(parent_pid: int, plugin_names: Sequence[str] = ()) -> None:
     threading.Thread(target=_watch_parent, args=(parent_pid,), daemon=True).start()
     # the parent's plug-ins register controllers the jobs may name
     plugins.load_plugins(plugin_names)
+    if initializer is not None:
+        initializer(*initargs)
 
 
 def _mp_context() -> multiprocessing.context.BaseContext:
@@ -90,20 +97,33 @@ def _mp_context() -> multiprocessing.context.BaseContext:
     return multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
 
 
+def shared_context() -> multiprocessing.context.BaseContext:
+    """The context :class:`WorkerPool` starts its workers with: make the ``Value`` and
+    ``Queue`` objects passed in its ``initargs`` from it."""
+    return _mp_context()
+
+
 class WorkerPool:
     """The one process pool: :class:`ProcessPoolExecutor` with workers that die with their
     parent, and a stop that ends running work at once (on Ctrl-C or SIGTERM).
 
-    Use as a context manager; ``submit`` as the executor's.
+    Use as a context manager; ``submit`` as the executor's. ``initializer(*initargs)`` runs in
+    each worker after its own set-up; objects shared with the workers (a ``Value``, a
+    ``Queue``) go through ``initargs`` and are made from :func:`shared_context`.
     """
 
-    def __init__(self, n_workers: int) -> None:
+    def __init__(
+        self,
+        n_workers: int,
+        initializer: Callable[..., Any] | None = None,
+        initargs: tuple = (),
+    ) -> None:
         self._before = set(multiprocessing.active_children())
         self._executor = ProcessPoolExecutor(
             max_workers=n_workers,
             mp_context=_mp_context(),
             initializer=_init_child,
-            initargs=(os.getpid(), plugins.loaded()),
+            initargs=(os.getpid(), plugins.loaded(), initializer, initargs),
         )
 
     def submit(self, fn: Callable[..., Any], *args: Any) -> Future:

@@ -30,6 +30,7 @@ import numpy as np
 
 from needlebot.core import atomic
 from needlebot.core.config import to_plain
+from needlebot.core.outputs import disk_full
 
 #: Reserved result key: a mapping name -> array saved as ``<key>.npz`` rather than in the JSON.
 ARRAYS_KEY = "arrays"
@@ -106,6 +107,10 @@ def compute(worker: Callable[[Any], Mapping[str, Any]], job: Any) -> Outcome:
                 raise ValueError(f"invalid array names {bad!r}")
             arrays = {name: np.asarray(value) for name, value in arrays.items()}
         return Outcome(job.key, result, arrays, time.perf_counter() - start)
+    except OSError as exc:
+        if disk_full(exc):  # not the job's failure: the whole run stops, a rerun resumes
+            raise
+        return Outcome(job.key, None, None, time.perf_counter() - start, Failure.of(exc))
     except Exception as exc:  # noqa: BLE001 — a failing job must not lose the others
         return Outcome(job.key, None, None, time.perf_counter() - start, Failure.of(exc))
 
@@ -148,6 +153,12 @@ def store(runs_dir: Path, outcome: Outcome, config_hash: str, key_data: Any) -> 
             "result": outcome.result,
         }
         atomic.write_json(result_path(runs_dir, key), record)
+    except OSError as exc:
+        if disk_full(exc):  # not the job's failure: the whole run stops, a rerun resumes
+            raise
+        failure = Failure.of(exc)
+        record_failure(runs_dir, key, config_hash, failure, outcome.elapsed_s)
+        return failure.one_line
     except Exception as exc:  # noqa: BLE001 — e.g. a result JSON cannot hold
         failure = Failure.of(exc)
         record_failure(runs_dir, key, config_hash, failure, outcome.elapsed_s)

@@ -31,6 +31,7 @@ from typing import Any
 from needlebot.core import atomic
 from needlebot.core.config import stable_hash, to_plain
 from needlebot.core.errors import RunError
+from needlebot.core.outputs import disk_full
 from needlebot.jobs.executors import Executor, InlineExecutor, open_executor
 from needlebot.jobs.pool import check_picklable
 from needlebot.jobs.records import (
@@ -260,6 +261,8 @@ def _run_all(
     for i, outcome, error in executor.run(compute, calls, [j.key for j in todo]):
         job = todo[i]
         if error is not None:  # the executor could not run it (a worker died, ...)
+            if disk_full(error):
+                raise error
             record_failure(runs_dir, job.key, hashes[job.key], Failure.of(error))
             failures[job.key] = one_line(error)
         else:

@@ -6,49 +6,17 @@ import math
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 from needlebot.core.atomic import remove_stale_temps
-from needlebot.core.errors import UserError
 from needlebot.identification.arx import PlantModel
 from needlebot.tuning.definition import TuningDefinition
+from needlebot.tuning.options import TuneOptions, check_options, check_study_name
 from needlebot.tuning.outputs import study_summary, write_outputs, write_plots
-from needlebot.tuning.storage import storage_spec
+from needlebot.tuning.storage import repair_journal, storage_spec
 from needlebot.tuning.study import TrialEvent, load, prepare, run_trials
 
-
-@dataclass(frozen=True)
-class TuneOptions:
-    """A run's command-line choices.
-
-    Attributes:
-        out_dir: output folder (the default storage's journal lives there).
-        trials: new trials to add (None: the definition's ``trials``).
-        workers: local worker processes (>= 1).
-        storage_url: an RDB URL, or None for the journal file in ``out_dir``.
-        study_name: the study's name (None: the definition's ``name``).
-        progress: show a progress bar on stderr.
-        up_to: ``trials`` is the study's total of finished trials to reach (a rerun after an
-            interruption runs only the missing ones), not the number of trials to add.
-    """
-
-    out_dir: Path
-    trials: int | None = None
-    workers: int = 1
-    storage_url: str | None = None
-    study_name: str | None = None
-    progress: bool = True
-    up_to: bool = False
-
-
-def check_options(opts: TuneOptions) -> None:
-    """Fail on a bad count before anything runs."""
-    if opts.trials is not None and opts.trials < 1:
-        raise UserError(f"--trials must be >= 1, got {opts.trials}")
-    if opts.workers < 1:
-        raise UserError(f"--workers must be >= 1, got {opts.workers}")
+__all__ = ["TuneOptions", "check_options", "tune"]
 
 
 def tune(
@@ -63,6 +31,9 @@ def tune(
     log = log or (lambda msg: print(msg, file=sys.stderr))
     check_options(opts)
     spec = storage_spec(opts.storage_url, opts.out_dir, defn.search.heartbeat_s)
+    check_study_name(opts.study_name or defn.name)
+    if spec.journal_path is not None:
+        repair_journal(spec.journal_path, log)
     t0 = time.perf_counter()
     prepared, baseline = prepare(defn, spec, opts.study_name, log, model)
     t_prepared = time.perf_counter()
