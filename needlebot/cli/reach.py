@@ -10,6 +10,8 @@ import math
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from needlebot.cli.link_options import link_figures, reach_link
+from needlebot.cli.numbers import number as _number
 from needlebot.core.errors import UserError
 from needlebot.core.limits import MAX_REACH_DURATION_S
 
@@ -101,17 +103,6 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=run)
     return p
-
-
-def _number(text: str, what: str, *, integer: bool = False) -> float:
-    try:
-        value = int(text) if integer else float(text)
-    except ValueError:
-        kind = "an integer" if integer else "a number"
-        raise UserError(f"{what} must be {kind}, got {text!r}") from None
-    if not math.isfinite(value):
-        raise UserError(f"{what} must be finite, got {text!r}")
-    return value
 
 
 def parse_tip_mm(text: str, flag: str = "--tip-mm") -> tuple[float, float, float]:
@@ -308,7 +299,7 @@ def run(args: argparse.Namespace) -> int:
         "overshoot_pct": summary.metrics.get("overshoot_pct"),
         "controller": args.controller,
         "delay_ms": delay,
-        "link": _link_figures(args.link, link, log.stats),
+        "link": link_figures(args.link, link, log.stats),
         "delay_estimate_ms": log.stats.get("delay_model_ms"),
         # False: no echo reached the controller, which kept the delay it started from
         "delay_learned": "delay_uplink_estimate_ms" in log.stats,
@@ -358,47 +349,6 @@ def _print_report(
         print(f"note: the run stopped early: {out['stopped_early']}")
     if args.video is not None:
         print(f"video   {args.video}")
-
-
-def reach_link(
-    name: str | None, delay_ms: str | None, jitter_ms: str | None, loss: str | None
-) -> LinkParams:
-    """The link of a reach: the preset ``name`` (default: ``constant``) with its command
-    direction's delay (ms), uniform jitter (+- ms) and loss probability replaced where given."""
-    from needlebot.link import ChannelParams, preset
-
-    base = preset(name) if name is not None else preset("constant")
-    changes: dict[str, object] = {}
-    if delay_ms is not None:
-        changes["delay_ms"] = _number(delay_ms, "--delay-ms")
-    if jitter_ms is not None:
-        jitter = _number(jitter_ms, "--jitter-ms")
-        changes["jitter_ms"] = jitter
-        changes["jitter"] = "uniform" if jitter > 0 else "none"
-    if loss is not None:
-        changes["loss"] = _number(loss, "--loss")
-    try:
-        up: ChannelParams = dataclasses.replace(base.uplink, **changes)  # type: ignore[arg-type]
-    except UserError as exc:
-        flag = {"delay_ms": "--delay-ms", "jitter_ms": "--jitter-ms", "loss": "--loss"}
-        text = str(exc)
-        for key, name_ in flag.items():
-            text = text.replace(f"link.{key}", name_)
-        raise UserError(text) from None
-    return dataclasses.replace(base, uplink=up)
-
-
-def _link_figures(name: str | None, link: LinkParams, stats: dict[str, float]) -> dict:
-    """The link of the run and what happened on it (packets sent and lost)."""
-    up = link.uplink
-    return {
-        "preset": name or "constant",
-        "delay_ms": up.delay_ms,
-        "jitter": up.jitter,
-        "jitter_ms": up.jitter_ms,
-        "loss": up.loss,
-        **{k[len("link_") :]: v for k, v in stats.items() if k.startswith("link_")},
-    }
 
 
 def _delay_words(model_ms: float | None, learned: bool) -> str:

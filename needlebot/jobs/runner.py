@@ -143,6 +143,18 @@ def _check_jobs(jobs: list[Job], n_jobs: int) -> None:
         raise ValueError(f"n_jobs must be an integer >= 0 (0 = all CPUs), got {n_jobs!r}")
 
 
+def _key_hashes(jobs: Sequence[Job]) -> tuple[dict[str, Any], dict[str, str]]:
+    """Each job's key data as plain data and its stable hash, by key."""
+    plain, hashes = {}, {}
+    for job in jobs:
+        try:
+            plain[job.key] = job.plain_key_data()
+            hashes[job.key] = stable_hash(plain[job.key])
+        except TypeError as exc:
+            raise ValueError(f"job {job.key!r}: key data must be plain config data: {exc}") from exc
+    return plain, hashes
+
+
 def run_jobs_report(
     jobs: Sequence[Job],
     worker: Callable[[Job], dict],
@@ -188,14 +200,7 @@ def run_jobs_report(
     runs_dir = Path(out_dir) / RUNS_DIR
     runs_dir.mkdir(parents=True, exist_ok=True)
     atomic.remove_stale_temps(runs_dir)
-    plain, hashes = {}, {}
-    for job in jobs:
-        try:
-            plain[job.key] = job.plain_key_data()
-            hashes[job.key] = stable_hash(plain[job.key])
-        except TypeError as exc:
-            raise ValueError(f"job {job.key!r}: key data must be plain config data: {exc}") from exc
-
+    plain, hashes = _key_hashes(jobs)
     todo = [
         j for j in jobs if not (resume and load_result(runs_dir, j.key, hashes[j.key], warn=True))
     ]
