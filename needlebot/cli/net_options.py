@@ -6,10 +6,12 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import math
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from needlebot.core.errors import UserError
-from needlebot.link import ChannelParams
+
+if TYPE_CHECKING:  # the command's module stays light: `needlebot --help` imports it
+    from needlebot.link import ChannelParams
 
 
 def add_impairment_options(p: argparse.ArgumentParser, direction: str) -> None:
@@ -43,7 +45,7 @@ def number(text: str | float, what: str, *, integer: bool = False) -> float:
 def outgoing_channel(args: argparse.Namespace, direction: str) -> ChannelParams:
     """The channel model of this process's outgoing datagrams from the options: the preset's
     ``direction`` (none: unimpaired), its delay, jitter and loss replaced where given."""
-    from needlebot.link import preset
+    from needlebot.link import ChannelParams, preset
 
     base = getattr(preset(args.link), direction) if args.link is not None else ChannelParams()
     changes: dict[str, Any] = {}
