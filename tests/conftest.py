@@ -1,8 +1,13 @@
 """Shared fixtures and marks.
 
-Marks: ``slow`` (a test that runs whole experiments or kills processes; deselect with
-``-m "not slow"``), ``gl`` (needs a headless OpenGL back end; the ``gl_backend`` fixture skips
-without one, and fails under CI).
+Marks (registered once, in pyproject.toml's ``[tool.pytest.ini_options]``): ``slow`` (a test
+over a few seconds; deselect with ``-m "not slow"``), ``gl`` (needs a headless OpenGL back end;
+the ``gl_backend`` fixture skips without one, and fails under CI).
+
+Hypothesis runs under the ``needlebot`` profile registered here: few examples (the properties
+are cheap to state but the suite must stay fast on a shared machine), no deadline (a shared
+machine's timing is not the code's), derandomized under CI so that a run is repeatable.
+``HYPOTHESIS_PROFILE=thorough`` tries many more examples.
 """
 
 from __future__ import annotations
@@ -11,6 +16,7 @@ import os
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, settings
 
 from needlebot.experiment.modelstore import CACHE_ENV
 from needlebot.identification.arx import ARXModel, PlantModel
@@ -20,9 +26,15 @@ from needlebot.plant import PlantParams
 SURROGATE_TS_S = 0.01
 
 
-def pytest_configure(config: pytest.Config) -> None:
-    config.addinivalue_line("markers", "slow: runs experiments or whole processes (seconds)")
-    config.addinivalue_line("markers", "gl: needs a headless OpenGL back end")
+settings.register_profile(
+    "needlebot",
+    max_examples=40,
+    deadline=None,
+    derandomize=bool(os.environ.get("CI")),
+    suppress_health_check=[HealthCheck.too_slow],
+)
+settings.register_profile("thorough", max_examples=1000, deadline=None)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "needlebot"))
 
 
 def surrogate_axis(gain: float, poles: tuple[float, float] = (0.3, 0.1), nk: int = 1) -> ARXModel:

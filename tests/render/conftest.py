@@ -27,10 +27,6 @@ SCENE_XML = """
 """
 
 
-def pytest_configure(config: pytest.Config) -> None:
-    config.addinivalue_line("markers", "gl: needs an OpenGL back end for headless rendering")
-
-
 @pytest.fixture(scope="session")
 def backend() -> str:
     """The GL back end; skips only when the machine has none, and never under CI."""
