@@ -4,9 +4,11 @@ through the loop, the known delay refused when not given, the plans it sends."""
 import numpy as np
 import pytest
 
+from controllers.surrogate import LinearPlant, sines
+from controllers.surrogate import context as surrogate_context
 from controllers.surrogate import plant_model as surrogate_plant_model
 from needlebot.controllers import create
-from needlebot.controllers.base import ControlContext, PlanningController
+from needlebot.controllers.base import ControlContext, Measurement, PlanningController
 from needlebot.controllers.mpc import LinkMPC, MPCConfigError
 from needlebot.kinematics import Geometry
 from needlebot.link import preset
@@ -42,18 +44,22 @@ def _step_reference(n: int) -> np.ndarray:
 
 
 @pytest.mark.parametrize(
-    "link,expect_ms",
+    "link,prior_ms,expect_ms",
     [
-        (preset("jittery-250"), 300.0),  # 250 +- 50 ms, 1 % loss: planned at its 99th percentile
-        (preset("bursty-150"), 150.0),  # 5 % loss in bursts
-        (constant(120.0), 120.0),
+        # 250 +- 50 ms, 1 % loss: planned at its 99th percentile, learned up from a prior that is
+        # not the answer (the default prior, 300 ms, is)
+        (preset("jittery-250"), 0.0, 300.0),
+        (preset("bursty-150"), 300.0, 150.0),  # 5 % loss in bursts, learned down
+        (constant(120.0), 300.0, 120.0),
     ],
 )
-def test_the_delay_is_learned_through_the_loop(plant, link, expect_ms):
-    ctrl = create("mpc", _context(plant))  # the delay not told
+def test_the_delay_is_learned_through_the_loop(plant, link, prior_ms, expect_ms):
+    ctrl = create("mpc", _context(plant), initial_delay_ms=prior_ms)  # the delay not told
     assert isinstance(ctrl, PlanningController)
+    assert ctrl.delay_estimate_s() == pytest.approx(prior_ms * 1e-3)
     log = run_loop(plant, ctrl, _step_reference(301), LoopParams(duration_s=3.0, link=link))
     assert log.stats["delay_model_ms"] == pytest.approx(expect_ms)
+    assert log.stats["delay_switches"] >= 1
     assert abs(log.stats["delay_uplink_estimate_ms"] - expect_ms) < 6.0
     assert ctrl.apply_delay_s == pytest.approx(expect_ms * 1e-3)
     # and it tracks the step it was given
@@ -74,6 +80,8 @@ def test_chance_early_samples_of_a_jittery_link_do_not_switch_the_delay(plant):
         )
         assert log.stats["delay_switches"] == 0, seed
         assert log.stats["delay_model_ms"] == pytest.approx(300.0)
+        # held because the samples say so, not because nothing was learned
+        assert 200.0 <= log.stats["delay_uplink_estimate_ms"] <= 300.0, seed
 
 
 def test_the_delay_is_learned_on_the_fast_path_from_its_echoes(plant):
@@ -142,3 +150,26 @@ def test_the_counters_are_of_the_run_whichever_core_ran_it(plant):
     assert first["delay_switches"] >= 1 and first["qp_solves"] > 0
     assert again["qp_solves"] == first["qp_solves"]
     assert again["constrained_steps"] == first["constrained_steps"]
+
+
+def test_the_plan_rows_are_the_commands_that_follow():
+    """Row j of the plan sent with a command is the command the controller sends j periods
+    later when nothing surprises it (a perfect model, no noise, a reference it previewed):
+    closer to it by far than holding the command would be. A plan with its moves reversed (or
+    not added up) sends the robot the wrong way whenever a packet is lost."""
+    model = surrogate_plant_model(poles=(0.6, 0.3))
+    ctrl = create("mpc-delay-aware", surrogate_context(model, delay_s=0.05))
+    p = LinearPlant(model, delay_steps=5)
+    ctrl.reset(Measurement(0.0, p.output()), np.zeros(4))
+    sent, plans = [], []
+    for k in range(150):
+        ref = np.array([sines((k + i) * 0.01) for i in range(ctrl.preview_steps)])
+        u = ctrl.step(Measurement(k * 0.01, p.output()), ref)
+        plans.append(ctrl.plan_rad().copy())
+        sent.append(u.copy())
+        p.apply(u)
+    sent_a = np.array(sent)
+    for j in (1, 2, 4):
+        err = [np.abs(plans[k][j] - sent_a[k + j]).max() for k in range(50, 140)]
+        held = [np.abs(sent_a[k] - sent_a[k + j]).max() for k in range(50, 140)]
+        assert np.mean(err) < 0.1 * np.mean(held), j
