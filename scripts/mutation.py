@@ -39,7 +39,9 @@ class Group:
 
 
 GROUPS: dict[str, Group] = {
-    "kinematics": Group(("kinematics.py",), ("tests/test_kinematics.py",)),
+    "kinematics": Group(
+        ("kinematics.py",), ("tests/test_kinematics.py", "tests/test_kinematics_properties.py")
+    ),
     "link": Group(
         tuple(
             f"link/{m}.py" for m in ("channel", "estimator", "playout", "packets", "link", "presets")
@@ -65,7 +67,10 @@ GROUPS: dict[str, Group] = {
         ("controllers/qp/problem.py",),
         ("tests/controllers/test_qp.py", "tests/controllers/test_mpc.py"),
     ),
-    "arx": Group(("identification/arx.py",), ("tests/identification/test_arx.py",)),
+    "arx": Group(
+        ("identification/arx.py",),
+        ("tests/identification/test_arx.py", "tests/identification/test_arx_properties.py"),
+    ),
     "estimation": Group(
         ("identification/estimation.py",),
         ("tests/identification/test_estimation.py", "tests/identification/test_identification.py"),

@@ -69,16 +69,19 @@ def test_inverse_round_trip_on_reachable_tips(g):
 
 def test_inverse_prefers_block_b_nearest_the_origin():
     rng = np.random.default_rng(4)
+    lim = G.q_max + 1e-12
+    phi = np.linspace(-np.pi, np.pi, 20000, endpoint=False)
     for q in random_q(rng, 40):
         tip = G.forward(q)
         q2 = G.inverse(tip)
-        # brute force over the circle of block-b positions
+        # brute force over the circle of block-b positions (written out, not through Geometry)
         rho = np.sqrt(G.h**2 - tip[2] ** 2)
-        best = np.inf
-        for phi in np.linspace(-np.pi, np.pi, 20000, endpoint=False):
-            cand = G._q_on_circle(tip[:2], rho, tip[2], phi)
-            if G.travel_violation(cand) is None:
-                best = min(best, np.hypot(cand[2], cand[3]))
+        off = rho * np.column_stack([np.cos(phi), np.sin(phi)])
+        p_b = tip[:2] - off
+        p_a = p_b - (G.d / abs(tip[2])) * off
+        cand = np.column_stack([p_a, p_b])
+        ok = np.all(np.abs(cand) <= lim, axis=1)
+        best = np.hypot(p_b[ok, 0], p_b[ok, 1]).min()
         assert np.hypot(q2[2], q2[3]) <= best + 1e-6
 
 
