@@ -48,6 +48,7 @@ GROUPS: dict[str, Group] = {
         ),
         (
             "tests/link/test_channel.py",
+            "tests/link/test_channel_properties.py",
             "tests/link/test_estimator.py",
             "tests/link/test_playout.py",
             "tests/link/test_presets.py",
