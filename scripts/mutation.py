@@ -32,10 +32,13 @@ ROOT = Path(__file__).resolve().parents[1]
 
 @dataclass(frozen=True)
 class Group:
-    """Modules to mutate (paths under needlebot/) and the tests that cover them."""
+    """Modules to mutate (paths under needlebot/), the tests that cover them and a pytest
+    ``-k`` expression that leaves out the tests too slow to run once per mutant (they still
+    run in the suite)."""
 
     modules: tuple[str, ...]
     tests: tuple[str, ...]
+    keep: str = ""
 
 
 GROUPS: dict[str, Group] = {
@@ -75,8 +78,13 @@ GROUPS: dict[str, Group] = {
     "estimation": Group(
         ("identification/estimation.py",),
         ("tests/identification/test_estimation.py", "tests/identification/test_identification.py"),
+        # the identification of the MuJoCo plant (a module fixture) and the CLI run take seconds
+        keep="not plant and not identify_command and not end_stop",
     ),
-    "pid": Group(("controllers/pid.py",), ("tests/controllers/test_pid.py",)),
+    "pid": Group(
+        ("controllers/pid.py",),
+        ("tests/controllers/test_pid.py", "tests/controllers/test_pid_terms.py"),
+    ),
 }
 
 #: Copied next to the package: the robot model and the experiment files it loads at import.
@@ -85,6 +93,8 @@ _COPY = ("needlebot", "tests", "models", "experiments", "pyproject.toml")
 
 def _config(group: Group) -> str:
     tests = [t for t in group.tests if (ROOT / t).exists()]
+    if group.keep:
+        tests += ["-k", group.keep]
     lines = [
         "",
         "[tool.mutmut]",
