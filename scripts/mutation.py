@@ -61,7 +61,11 @@ GROUPS: dict[str, Group] = {
     ),
     "mpc_delay": Group(
         ("controllers/mpc/delay.py",),
-        ("tests/controllers/test_mpc_delay.py", "tests/controllers/test_mpc_fastpath.py"),
+        (
+            "tests/controllers/test_mpc_delay_learning.py",
+            "tests/controllers/test_mpc_delay.py",
+            "tests/controllers/test_mpc_fastpath.py",
+        ),
     ),
     "mpc_fastpath": Group(
         ("controllers/mpc/fastpath.py",),
