@@ -57,6 +57,7 @@ GROUPS: dict[str, Group] = {
             "tests/link/test_presets.py",
             "tests/link/test_packets.py",
             "tests/link/test_link.py",
+            "tests/link/test_link_parts.py",
         ),
     ),
     "mpc_delay": Group(
