@@ -57,7 +57,7 @@ def test_the_derivative_is_filtered_backward_euler_and_has_no_first_sample_kick(
     alpha = tau / (tau + TS)
     y0 = np.array([1e-4, 0.0, -1e-4, 2e-4])
     c = _start(_pid(kp=0.0, ki=0.0, kd=kd, derivative_tau_s=tau, derivative_on=on), y0=y0)
-    r = np.zeros(4)
+    r = np.full(4, 3e-5)  # held: on the measurement it must not count
     # first sample: nothing to differentiate against, whatever the reset reading was
     np.testing.assert_allclose(_u(c, Y, r), r / RHO, atol=1e-12)
     y2 = Y + np.array([2e-5, -1e-5, 3e-5, 0.0])
@@ -157,6 +157,21 @@ def test_back_calculation_bleeds_the_excess_and_never_past_zero():
     assert c._integral[2] > 0
 
 
+@pytest.mark.parametrize("ki", [0.0, 0.5])
+def test_back_calculation_with_a_small_or_no_integral_gain(ki):
+    c = _start(
+        _pid(kp=0.0, ki=ki, kd=0.0, integral_band_m=math.inf, anti_windup="back-calculation")
+    )
+    r = np.array([0.05, -0.05, 1e-4, 0.0])  # the feed-forward alone is out of reach
+    for k in range(1, 4):
+        u = _u(c, np.zeros(4), r, k)
+    assert np.all(np.isfinite(c._integral)) and np.all(np.isfinite(u))
+    np.testing.assert_allclose(u[:2], [TRAVEL_RAD, -TRAVEL_RAD])
+    if ki > 0:  # bled towards zero on the saturated axes, stopped there
+        np.testing.assert_array_equal(c._integral[:2], [0.0, 0.0])
+        np.testing.assert_allclose(c._integral[2], 3 * 1e-4 * TS, rtol=1e-9)
+
+
 def test_velocity_form_integrates_the_commanded_speed():
     c = _start(_pid(kp=2.0, ki=0.0, form="velocity"), u0=np.full(4, 0.1))
     u1 = _u(c, Y, R)
@@ -177,7 +192,12 @@ def test_step_before_reset_and_a_bad_gain_per_metre_are_refused():
 def test_make_pid_names_the_controller_and_the_setting():
     assert make_pid(context()).name == "pid"
     assert PID(context()).name == "pid"
-    assert make_pid(context(), name="mine", kp=0.5).settings.kp == 0.5
+    mine = make_pid(context(), name="mine", kp=0.5)
+    assert mine.settings.kp == 0.5 and mine.name == "mine"
+    ctx = context()
+    fresh = PID(ctx)
+    assert fresh.context is ctx
+    assert fresh.stats() == {"steps": 0.0, "saturated_steps": 0.0}  # before any run
     with pytest.raises(Exception, match="controller 'mine'"):
         make_pid(context(), name="mine", kq=0.5)
 
