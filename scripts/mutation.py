@@ -74,7 +74,11 @@ GROUPS: dict[str, Group] = {
     ),
     "qp_problem": Group(
         ("controllers/qp/problem.py",),
-        ("tests/controllers/test_qp.py", "tests/controllers/test_mpc.py"),
+        (
+            "tests/controllers/test_qp_problem.py",
+            "tests/controllers/test_qp.py",
+            "tests/controllers/test_mpc.py",
+        ),
     ),
     "arx": Group(
         ("identification/arx.py",),
