@@ -70,7 +70,11 @@ GROUPS: dict[str, Group] = {
     ),
     "mpc_fastpath": Group(
         ("controllers/mpc/fastpath.py",),
-        ("tests/controllers/test_mpc_fastpath.py", "tests/controllers/test_mpc_delay.py"),
+        (
+            "tests/controllers/test_mpc_fastpath.py",
+            "tests/controllers/test_mpc_delay_learning.py",
+            "tests/controllers/test_mpc_delay.py",
+        ),
     ),
     "qp_problem": Group(
         ("controllers/qp/problem.py",),

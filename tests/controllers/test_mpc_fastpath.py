@@ -67,3 +67,28 @@ def test_the_plan_sent_over_the_link_is_the_same_with_the_fast_path():
         plans.append(np.array(rows[1:]))  # the first call only starts the plans
     assert _core(fast).stats()["constrained_steps"] < 200  # the fast path took steps
     assert np.abs(plans[0] - plans[1]).max() <= 1e-9 * np.abs(plans[1]).max()
+
+
+def test_a_one_sided_travel_bound_leaves_the_bound_test_to_the_controller():
+    from dataclasses import replace
+
+    ctx = context(plant_model(), delay_s=0.0)
+    one_sided = replace(ctx, u_min_rad=np.full(4, -np.inf))
+    assert _core(create("mpc-delay-aware", one_sided))._fast is None
+    free = replace(ctx, u_min_rad=np.full(4, -np.inf), u_max_rad=np.full(4, np.inf))
+    assert _core(create("mpc-delay-aware", free))._fast is not None
+    assert _core(create("mpc-delay-aware", ctx))._fast is not None
+
+
+@pytest.mark.parametrize("settings", [{}, {"offset_free": False}])
+def test_near_a_travel_bound_the_fast_path_hands_over(settings):
+    """A reference beyond the travel: the fast path's travel rows must send those steps to the
+    constrained step, which keeps the commands within the travel."""
+    model = plant_model()
+    ctrl = create("mpc-delay-aware", context(model, delay_s=0.0, travel_m=0.004), **settings)
+    assert _core(ctrl)._fast is not None
+    _, u = run(ctrl, model, lambda t: np.full(4, 0.006) * (t > 0.05), 120)
+    limit = 0.004 / model.axes[0].static_gain
+    assert np.abs(u).max() <= limit * (1 + 1e-9)
+    assert np.isclose(np.abs(u).max(), limit)
+    assert ctrl.stats()["constrained_steps"] > 0
