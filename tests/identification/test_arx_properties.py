@@ -124,3 +124,72 @@ def test_a_model_without_output_terms_is_a_moving_average():
     u = np.array([1.0, 0.0, 0.0, 2.0, 0.0])
     np.testing.assert_allclose(m.simulate(u), [0.0, 0.5, 0.25, 0.0, 1.0])
     np.testing.assert_allclose(m.state_space().simulate(u)[:, 0], m.simulate(u))
+
+
+def test_the_model_file_is_the_documented_document(tmp_path):
+    axes = tuple(ARXModel(a=[-0.5], b=[0.1 * (i + 1)], nk=1, ts_s=0.02) for i in range(4))
+    pm = PlantModel(axes=axes, ts_s=0.02, meta={"seed": 3})
+    d = pm.to_dict()
+    assert d["ts_s"] == 0.02 and d["meta"] == {"seed": 3}
+    assert d["units"] == {"u": "rad (motor angle command)", "y": "m (block position)", "t": "s"}
+    assert d["convention"] == "y(k) + sum a_i y(k-i) = sum_j b_j u(k-nk-j) + e(k)"
+    assert list(d["axes"]) == ["x_a", "y_a", "x_b", "y_b"]
+    assert d["axes"]["x_b"] == axes[2].to_dict()
+    pm.to_json(tmp_path / "m.json")
+    text = (tmp_path / "m.json").read_text()
+    assert text.startswith('{\n  "ts_s": 0.02,\n  "units": {\n    "u"') and text.endswith("}\n")
+    back = PlantModel.from_json(tmp_path / "m.json")
+    assert back.meta == {"seed": 3} and back.ts_s == 0.02
+    assert PlantModel.from_dict({k: v for k, v in d.items() if k != "meta"}).meta == {}
+    ss = back.state_space()
+    assert ss.ts_s == 0.02 and back.companion().ts_s == 0.02 and axes[0].state_space().ts_s == 0.02
+    assert axes[0].companion().ts_s == 0.02
+
+
+def test_axes_must_share_the_sample_time_to_rounding():
+    axes = [ARXModel(a=[0.1], b=[1.0]) for _ in range(3)]
+    PlantModel(axes=(*axes, ARXModel(a=[0.1], b=[1.0], ts_s=0.01 + 1e-13)))
+    with pytest.raises(UserError) as info:
+        PlantModel(axes=(*axes, ARXModel(a=[0.1], b=[1.0], ts_s=0.02)))
+    assert str(info.value) == "axis y_b has Ts = 0.02 s, the model 0.01 s"
+    with pytest.raises(UserError) as info:
+        PlantModel(axes=tuple(axes))
+    assert str(info.value) == "a PlantModel has 4 axes ('x_a', 'y_a', 'x_b', 'y_b'), got 3"
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"a": [[0.1]], "b": [1.0]}, "ARX coefficients a and b must be 1-D, with at least one b"),
+        ({"a": [0.1], "b": [[1.0]]}, "ARX coefficients a and b must be 1-D, with at least one b"),
+        ({"a": [np.inf], "b": [1.0]}, "ARX coefficients must be finite"),
+        ({"a": [0.1], "b": [1.0], "nk": -2}, "input delay nk must be >= 0, got -2"),
+    ],
+)
+def test_bad_models_have_one_line_messages(kwargs, message):
+    with pytest.raises(UserError) as info:
+        ARXModel(**kwargs)
+    assert str(info.value) == message
+    with pytest.raises(UserError) as info:
+        ARXModel(a=[-0.5], b=[0.1, 0.2]).companion()
+    assert str(info.value) == "the paper's companion form (eqs. 28-30) has one input term, nb = 1"
+
+
+def test_a_direct_feedthrough_adds_to_the_output():
+    ok = dict(A=np.zeros((1, 1)), B=np.ones((1, 1)), C=np.ones((1, 1)), D=np.full((1, 1), 2.0), ts_s=0.01)
+    np.testing.assert_allclose(StateSpace(**ok).simulate([1.0, 0.0, 0.0])[:, 0], [2.0, 1.0, 0.0])
+
+
+def test_repeated_input_lags_add_up():
+    # every b term at its own lag: y(k+1) = b0 u(k-1) + b1 u(k-2)
+    from needlebot.identification.arx import realisation
+
+    A, B, C = realisation([0.0], [0.5, 0.25], 2)
+    x = np.zeros(A.shape[0])
+    out = []
+    for uk in [1.0, 0.0, 0.0, 0.0]:
+        out.append((C @ x)[0])
+        x = A @ x + B[:, 0] * uk
+    np.testing.assert_allclose(out, [0.0, 0.0, 0.5, 0.25])
+    A1, B1, _ = realisation([-0.3], [0.7], 1)
+    assert B1[0, 0] == 0.7 and A1[0, 0] == pytest.approx(0.3)
