@@ -47,7 +47,8 @@ GROUPS: dict[str, Group] = {
     ),
     "link": Group(
         tuple(
-            f"link/{m}.py" for m in ("channel", "estimator", "playout", "packets", "link", "presets")
+            f"link/{m}.py"
+            for m in ("channel", "estimator", "playout", "packets", "link", "presets")
         ),
         (
             "tests/link/test_channel.py",
@@ -136,9 +137,7 @@ def _prepare(name: str, group: Group, workdir: Path, fresh: bool) -> Path:
             )
         else:
             shutil.copy2(src, dst)
-    (where / "pyproject.toml").write_text(
-        (ROOT / "pyproject.toml").read_text() + _config(group)
-    )
+    (where / "pyproject.toml").write_text((ROOT / "pyproject.toml").read_text() + _config(group))
     return where
 
 
@@ -168,8 +167,12 @@ def run_group(name: str, workdir: Path, fresh: bool, children: int) -> dict[str,
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("groups", nargs="*", help=f"groups to run (default all: {', '.join(GROUPS)})")
-    parser.add_argument("--workdir", type=Path, default=Path(tempfile.gettempdir()) / "needlebot-mutation")
+    parser.add_argument(
+        "groups", nargs="*", help=f"groups to run (default all: {', '.join(GROUPS)})"
+    )
+    parser.add_argument(
+        "--workdir", type=Path, default=Path(tempfile.gettempdir()) / "needlebot-mutation"
+    )
     parser.add_argument("--fresh", action="store_true", help="forget mutmut's cache of the groups")
     parser.add_argument("--children", type=int, default=1, help="mutants run at once (default 1)")
     parser.add_argument("--list", action="store_true", help="list the groups and exit")

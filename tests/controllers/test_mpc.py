@@ -168,7 +168,9 @@ def test_the_qp_plans_within_the_speed_bound(backend):
     to the bound: a QP whose Δu bounds are wider than the drive's plans moves it cannot make,
     and its first move (clipped afterwards) is not the optimum's."""
     speed = 300.0  # rad/s -> 3 rad (0.95 mm) per period: the steps take 2 to 6 periods
-    fast = create("mpc-delay-aware", context(delay_s=0.03), backend=backend, max_motor_speed_rad_s=speed)
+    fast = create(
+        "mpc-delay-aware", context(delay_s=0.03), backend=backend, max_motor_speed_rad_s=speed
+    )
     naive = create(
         "mpc-delay-aware",
         context(delay_s=0.03),

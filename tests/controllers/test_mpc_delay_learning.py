@@ -30,7 +30,9 @@ def _drive(ctrl: LinkMPC, uplink_ms, start: int = 0, reset: bool = True) -> list
     for i, d in enumerate(uplink_ms):
         k = start + i
         t = k * TS
-        echo = LinkEcho(seq=k, sent_s=t, received_s=t, rx_seq=k, rx_sent_s=t - d * 1e-3, rx_received_s=t)
+        echo = LinkEcho(
+            seq=k, sent_s=t, received_s=t, rx_seq=k, rx_sent_s=t - d * 1e-3, rx_received_s=t
+        )
         ctrl.step(Measurement(t, np.zeros(4), link=echo), ref)
         out.append(ctrl.delay_estimate_s() * 1e3)
     return out
@@ -151,7 +153,9 @@ def test_the_known_delay_and_the_factory():
     assert known.delay_estimate_s() == pytest.approx(0.07) and known.name == "mpc"
     plain = make_mpc(ctx, name="p", delay_compensation="off")
     assert type(plain) is MPC and plain.name == "p"
-    with pytest.raises(MPCConfigError, match="LinkMPC needs delay_compensation 'known' or 'learned'"):
+    with pytest.raises(
+        MPCConfigError, match="LinkMPC needs delay_compensation 'known' or 'learned'"
+    ):
         LinkMPC(ctx, MPCSettings(delay_compensation="off"))
     with pytest.raises(Exception, match="controller 'q'"):
         make_mpc(ctx, name="q", no_such_setting=1)

@@ -119,7 +119,9 @@ def test_clip_to_travel_and_count_saturated_steps():
 
 
 def _saturate(mode: str, steps: int, **kw) -> tuple[PID, np.ndarray]:
-    c = _start(_pid(kp=0.0, ki=50.0, feedforward=False, integral_band_m=math.inf, anti_windup=mode, **kw))
+    c = _start(
+        _pid(kp=0.0, ki=50.0, feedforward=False, integral_band_m=math.inf, anti_windup=mode, **kw)
+    )
     r = np.array([0.05, -0.05, 1e-4, 0.0])  # axes 0 and 1 out of reach, axis 2 within
     for k in range(1, steps + 1):
         u = _u(c, np.zeros(4), r, k)

@@ -30,7 +30,9 @@ def test_missing_bounds_are_infinite_and_g_empty():
 
 
 def test_violation_is_the_largest_breach_of_any_bound_or_row():
-    p = QPProblem(P, Q, lb=[-1.0, -2.0], ub=[1.0, 2.0], G=G, lg=[-1.0, -3.0, -0.5], ug=[1.0, 3.0, 0.5])
+    p = QPProblem(
+        P, Q, lb=[-1.0, -2.0], ub=[1.0, 2.0], G=G, lg=[-1.0, -3.0, -0.5], ug=[1.0, 3.0, 0.5]
+    )
     assert p.violation(np.array([0.0, 0.0])) == 0.0
     assert p.violation(np.array([1.25, 0.0])) == pytest.approx(0.25)  # ub and G row 0
     assert p.violation(np.array([-1.5, 0.0])) == pytest.approx(0.5)  # lb and G row 0
@@ -72,12 +74,16 @@ def test_malformed_problems_are_named(kw, message):
 
 
 def test_infinite_bounds_are_allowed():
-    QPProblem(P, Q, lb=[-np.inf, 0.0], ub=[np.inf, 1.0], G=G, lg=[-np.inf] * 3, ug=[1.0, np.inf, 2.0])
+    QPProblem(
+        P, Q, lb=[-np.inf, 0.0], ub=[np.inf, 1.0], G=G, lg=[-np.inf] * 3, ug=[1.0, np.inf, 2.0]
+    )
 
 
 @pytest.mark.parametrize("sparse", [False, True])
 def test_the_one_sided_form_keeps_only_the_finite_rows(sparse):
-    p = QPProblem(P, Q, lb=[-1.0, -2.0], ub=[1.0, 2.0], G=G, lg=[-1.0, -np.inf, -0.5], ug=[1.0, 3.0, np.inf])
+    p = QPProblem(
+        P, Q, lb=[-1.0, -2.0], ub=[1.0, 2.0], G=G, lg=[-1.0, -np.inf, -0.5], ug=[1.0, 3.0, np.inf]
+    )
     qp = p.to_qpsolvers(sparse=sparse)
     dense = (lambda m: m.toarray()) if sparse else (lambda m: m)
     assert sp.issparse(qp.P) == sparse and sp.issparse(qp.G) == sparse
@@ -104,4 +110,10 @@ def test_settings_and_solution_defaults():
         10,
     )
     sol = QPSolution(x=None, found=False)
-    assert (sol.status, sol.iterations, sol.solve_time_s, sol.obj, sol.extras) == ("", -1, 0.0, None, {})
+    assert (sol.status, sol.iterations, sol.solve_time_s, sol.obj, sol.extras) == (
+        "",
+        -1,
+        0.0,
+        None,
+        {},
+    )

@@ -176,7 +176,9 @@ def test_bad_models_have_one_line_messages(kwargs, message):
 
 
 def test_a_direct_feedthrough_adds_to_the_output():
-    ok = dict(A=np.zeros((1, 1)), B=np.ones((1, 1)), C=np.ones((1, 1)), D=np.full((1, 1), 2.0), ts_s=0.01)
+    ok = dict(
+        A=np.zeros((1, 1)), B=np.ones((1, 1)), C=np.ones((1, 1)), D=np.full((1, 1), 2.0), ts_s=0.01
+    )
     np.testing.assert_allclose(StateSpace(**ok).simulate([1.0, 0.0, 0.0])[:, 0], [2.0, 1.0, 0.0])
 
 

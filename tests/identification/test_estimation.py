@@ -30,7 +30,10 @@ def _normalised(u, y):
 def _rows(u, y, na, nb, nk):
     k0 = max(na, nk + nb - 1)
     phi = np.array(
-        [[-y[k - i] for i in range(1, na + 1)] + [u[k - nk - j] for j in range(nb)] for k in range(k0, len(y))]
+        [
+            [-y[k - i] for i in range(1, na + 1)] + [u[k - nk - j] for j in range(nb)]
+            for k in range(k0, len(y))
+        ]
     )
     return k0, phi, y[k0:]
 
@@ -158,12 +161,30 @@ def test_information_criteria_against_their_definitions():
 @pytest.mark.parametrize(
     ("call", "message"),
     [
-        (lambda u, y: est.determinant_ratio_test(u, y, max_order=0), "max_order must be an integer >= 1, got 0"),
-        (lambda u, y: est.determinant_ratio_test(u, y, max_order=2.5), "max_order must be an integer >= 1, got 2.5"),
-        (lambda u, y: est.determinant_ratio_test(u, y, growth_threshold=1.0), "growth_threshold must be > 1, got 1.0"),
-        (lambda u, y: est.information_criteria(u, y, max_order=0), "max_order must be an integer >= 1, got 0"),
-        (lambda u, y: est.fit_arx_kalman(u, y, q=-1.0), "Kalman q must be finite and >= 0, got -1.0"),
-        (lambda u, y: est.fit_arx_kalman(u, y, p0=np.inf), "Kalman p0 must be finite and >= 0, got inf"),
+        (
+            lambda u, y: est.determinant_ratio_test(u, y, max_order=0),
+            "max_order must be an integer >= 1, got 0",
+        ),
+        (
+            lambda u, y: est.determinant_ratio_test(u, y, max_order=2.5),
+            "max_order must be an integer >= 1, got 2.5",
+        ),
+        (
+            lambda u, y: est.determinant_ratio_test(u, y, growth_threshold=1.0),
+            "growth_threshold must be > 1, got 1.0",
+        ),
+        (
+            lambda u, y: est.information_criteria(u, y, max_order=0),
+            "max_order must be an integer >= 1, got 0",
+        ),
+        (
+            lambda u, y: est.fit_arx_kalman(u, y, q=-1.0),
+            "Kalman q must be finite and >= 0, got -1.0",
+        ),
+        (
+            lambda u, y: est.fit_arx_kalman(u, y, p0=np.inf),
+            "Kalman p0 must be finite and >= 0, got inf",
+        ),
         (lambda u, y: est.fit_arx_kalman(u, y, r=0.0), "Kalman r must be finite and > 0, got 0.0"),
         (lambda u, y: est.fit_arx_least_squares(u, y, na=-1), "na must be an integer >= 0, got -1"),
         (lambda u, y: est.fit_arx_least_squares(u, y, nb=0), "nb must be an integer >= 1, got 0"),
@@ -175,11 +196,13 @@ def test_information_criteria_against_their_definitions():
         (lambda u, y: est.check_data(u, y * 0), "y is identically zero: nothing to identify"),
         (
             lambda u, y: est.check_data(u[:4], y[:4], n_params=3, first=2),
-            "too few samples for the order: 4 samples give 2 equations for 3 parameters (need more than 3)",
+            "too few samples for the order: 4 samples give 2 equations for 3 parameters "
+            "(need more than 3)",
         ),
         (
             lambda u, y: est.check_data(u[:4], y[:4], n_params=3, first=6),
-            "too few samples for the order: 4 samples give 0 equations for 3 parameters (need more than 3)",
+            "too few samples for the order: 4 samples give 0 equations for 3 parameters "
+            "(need more than 3)",
         ),
     ],
 )
@@ -194,7 +217,9 @@ def test_check_data_accepts_just_enough_equations_and_names_the_bad_index():
     u, y = _data()
     got_u, got_y = est.check_data(list(u[:4]), y[:4], n_params=1, first=2)
     assert got_u.dtype == float and got_u.shape == (4,)
-    with pytest.raises(est.IdentificationDataError, match=r"y contains NaN or inf \(first at index 3: nan\)"):
+    with pytest.raises(
+        est.IdentificationDataError, match=r"y contains NaN or inf \(first at index 3: nan\)"
+    ):
         est.check_data(u, np.where(np.arange(400) == 3, np.nan, y))
 
 
@@ -205,7 +230,11 @@ def test_a_sine_is_not_persistently_exciting_and_the_message_says_where():
     with pytest.raises(est.IdentificationDataError) as info:
         est.select_order(u, y, max_order=4)
     message = str(info.value)
-    assert message.startswith("the input is not persistently exciting of order 3 (input block of H*(3)")
-    assert message.endswith("the determinant-ratio test is ill-conditioned: use a PRBS or multisine")
+    assert message.startswith(
+        "the input is not persistently exciting of order 3 (input block of H*(3)"
+    )
+    assert message.endswith(
+        "the determinant-ratio test is ill-conditioned: use a PRBS or multisine"
+    )
     u2, y2 = _data(n=600, noise=0.01)
     assert est.select_order(u2, y2, max_order=4) == 2

@@ -42,7 +42,9 @@ def test_uniform_jitter_stays_within_base_plus_minus_width(delay, width, reorder
 def test_gamma_and_normal_jitter_are_never_negative_and_gamma_never_below_the_base(
     delay, width, shape, seed
 ):
-    gamma = Channel(ChannelParams(delay_ms=delay, jitter="gamma", jitter_ms=width, gamma_shape=shape), seed)
+    gamma = Channel(
+        ChannelParams(delay_ms=delay, jitter="gamma", jitter_ms=width, gamma_shape=shape), seed
+    )
     g = np.array([gamma.delay_ms(0.0) for _ in range(200)])
     assert g.min() >= delay
     normal = Channel(ChannelParams(delay_ms=delay, jitter="normal", jitter_ms=width), seed)
@@ -67,7 +69,9 @@ def test_drift_is_linear_then_held(start, end, duration, t):
     seed=seeds,
 )
 def test_random_walk_stays_within_its_bounds(delay, walk, lo, span, seed):
-    p = ChannelParams(delay_ms=delay, walk_ms_per_sqrt_s=walk, walk_min_ms=lo, walk_max_ms=lo + span)
+    p = ChannelParams(
+        delay_ms=delay, walk_ms_per_sqrt_s=walk, walk_min_ms=lo, walk_max_ms=lo + span
+    )
     ch = Channel(p, seed)
     d = np.array([ch.delay_ms(i * 0.05) for i in range(200)])
     # the first packet has the base delay; the walk then keeps within its bounds
@@ -94,7 +98,9 @@ def test_arrivals_come_out_once_in_order_and_fifo_never_overtakes(delay, width, 
 
 @given(loss=st.floats(0.0, 1.0), burst=st.floats(0.0, 0.9), length=st.floats(1.0, 20.0), seed=seeds)
 def test_losses_are_counted_and_never_arrive(loss, burst, length, seed):
-    ch = Channel(ChannelParams(delay_ms=10.0, loss=loss, burst_loss=burst, burst_length=length), seed)
+    ch = Channel(
+        ChannelParams(delay_ms=10.0, loss=loss, burst_loss=burst, burst_length=length), seed
+    )
     arrivals = _sent(ch, 300)
     lost = sum(a is None for a in arrivals)
     assert ch.lost == lost and ch.sent == 300 and ch.in_flight == 300 - lost
@@ -124,8 +130,14 @@ def test_a_burst_drops_every_packet_until_it_ends():
     [
         ({"jitter": "uniform"}, "link jitter = 'uniform' needs jitter_ms > 0"),
         ({"jitter_ms": 2.0}, "link jitter_ms = 2.0 needs a jitter distribution"),
-        ({"jitter": "cauchy", "jitter_ms": 1.0}, "link jitter = 'cauchy' is unknown; choose one of none, uniform, normal, gamma"),
-        ({"walk_min_ms": 50.0, "walk_max_ms": 40.0}, "link walk_min_ms = 50.0 must not exceed walk_max_ms = 40.0"),
+        (
+            {"jitter": "cauchy", "jitter_ms": 1.0},
+            "link jitter = 'cauchy' is unknown; choose one of none, uniform, normal, gamma",
+        ),
+        (
+            {"walk_min_ms": 50.0, "walk_max_ms": 40.0},
+            "link walk_min_ms = 50.0 must not exceed walk_max_ms = 40.0",
+        ),
     ],
 )
 def test_inconsistent_parameters_are_named(kwargs, message):
