@@ -171,6 +171,7 @@ def test_small_table1_runs_end_to_end(tiny_run):
     assert set(timing["wall_time_s"]) >= {"identification_s", "runs_s", "total_s"}
 
 
+@pytest.mark.slow
 def test_rerun_with_the_same_seed_gives_identical_results(tiny_run, tmp_path):
     cfg, out, _ = tiny_run
     run_experiment(cfg, tmp_path, video=False, progress=False, resume=False, log=lambda m: None)
@@ -352,6 +353,7 @@ def test_changing_only_jobs_or_description_reuses_every_case(tiny_run, capsys):
     assert "0 run, 8 resumed" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_damaged_identification_is_redone_with_a_warning(tiny_file, tmp_path):
     cfg = load_experiment(tiny_file)
     cfg = dataclasses.replace(cfg, controllers=cfg.controllers[:1], delays_ms=(0.0,))
@@ -389,6 +391,7 @@ def _nan_controller(context, **settings):
     return Broken()
 
 
+@pytest.mark.slow
 def test_case_that_stops_early_gets_no_row_and_a_rerun_leaves_nothing_stale(tmp_path, capsys):
     registry.register("zz-broken", _nan_controller)
     try:
@@ -442,6 +445,7 @@ def _raising_controller(context, **settings):
     return make_open_loop(context)
 
 
+@pytest.mark.slow
 @pytest.mark.gl
 def test_video_of_two_cases_side_by_side(tmp_path, gl_backend):
     text = TINY.replace("duration_s = 1.0", "duration_s = 0.3").replace("jobs = 1", "jobs = 2")

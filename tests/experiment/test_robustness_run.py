@@ -82,6 +82,7 @@ def test_seeds_and_mismatch_give_a_summary_with_spread(tmp_path):
     assert (out / "robustness_ya_std.png").stat().st_size > 1000
 
 
+@pytest.mark.slow
 def test_scenarios_and_the_delay_unknown_mpc_run_over_the_link(tmp_path):
     text = TINY.replace(
         "[[controllers]]",

@@ -103,6 +103,7 @@ seed = 3
 """
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("pruner", ["wilcoxon", "none"])
 def test_the_wilcoxon_pruner_stops_poor_trials_early(pruner, tmp_path, capsys):
     path = tmp_path / "prune.toml"
@@ -119,6 +120,7 @@ def test_the_wilcoxon_pruner_stops_poor_trials_early(pruner, tmp_path, capsys):
     assert all(len(t.intermediate_values) < 6 for t in pruned)
 
 
+@pytest.mark.slow
 def test_two_processes_share_one_journal_study(tiny_definition, tmp_path):
     out = tmp_path / "out"
     # both processes start at once: one creates the study, the other loads it

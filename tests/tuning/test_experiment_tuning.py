@@ -44,6 +44,7 @@ def _run(tmp_path: Path, out: Path, trials: int = 4, extra: str = "") -> tuple[d
     return json.loads((out / TUNING_FILE).read_text())["controllers"]["pid-tuned"], lines
 
 
+@pytest.mark.slow
 def test_the_study_is_deterministic_and_its_settings_are_used(tmp_path):
     a, log = _run(tmp_path, tmp_path / "a")
     b, _ = _run(tmp_path, tmp_path / "b")
@@ -80,6 +81,7 @@ def test_the_study_is_deterministic_and_its_settings_are_used(tmp_path):
     assert by_delay[50.0] == pytest.approx(best_cases["50ms_seed2"], rel=1e-12)
 
 
+@pytest.mark.slow
 def test_a_rerun_resumes_the_study_in_the_output_folder(tmp_path):
     out = tmp_path / "out"
     first, _ = _run(tmp_path, out, trials=2)

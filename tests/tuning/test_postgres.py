@@ -7,11 +7,13 @@ import signal
 import time
 
 import optuna
+import pytest
 
 from tests.tuning.conftest import TINY
 from tests.tuning.helpers import finish, trials_of, tune_process
 
 
+@pytest.mark.slow
 def test_two_processes_share_one_study_on_postgresql(postgres_url, tiny_definition, tmp_path):
     args = [str(tiny_definition), "--storage", postgres_url, "--study", "shared"]
     # both processes start at once: one creates the study, the other loads it
@@ -27,6 +29,7 @@ def test_two_processes_share_one_study_on_postgresql(postgres_url, tiny_definiti
     assert max(r["n_trials"] for r in results) == 8
 
 
+@pytest.mark.slow
 def test_a_killed_workers_trial_is_marked_failed(postgres_url, tmp_path):
     path = tmp_path / "slow.toml"
     path.write_text(TINY.format(duration_s=15.0, sampler="random"))  # a trial takes a while
