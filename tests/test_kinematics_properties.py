@@ -66,3 +66,12 @@ def test_travel_violation_names_the_axis_past_its_limit(q, axis, over):
     assert message is not None
     assert ("x_a", "y_a", "x_b", "y_b")[axis] in message
     assert ("block a" if axis < 2 else "block b") in message
+
+
+@given(q=q_in_travel)
+def test_direction_is_a_unit_vector_and_tilt_its_angle_from_the_vertical(q):
+    d = G.direction(q)
+    assert np.linalg.norm(d) == pytest.approx(1.0, rel=1e-12)
+    assert G.tilt(q) == pytest.approx(np.arccos(-d[2]), abs=1e-9)
+    r = np.hypot(q[2] - q[0], q[3] - q[1])
+    assert G.tilt(q) == pytest.approx(np.arctan(r / G.d), abs=1e-12)
