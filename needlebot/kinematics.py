@@ -188,7 +188,7 @@ class Geometry:
             ]
         )
         if not ok.any():
-            return None
+            return self._edge_heading(t_xy, rho, z_t, phi0)
         candidates = np.flatnonzero(ok)
         best = candidates[np.argmin(np.abs(deltas[candidates]))]
         good = float(deltas[best])
@@ -203,6 +203,36 @@ class Geometry:
                 else:
                     bad = mid
         return phi0 + good
+
+    def _edge_heading(
+        self, t_xy: np.ndarray, rho: float, z_t: float, phi0: float
+    ) -> float | None:
+        """The admissible heading closest to ``phi0`` where the admissible headings are too few
+        for the samples to find (near a corner of the travel): exactly, from the box the travel
+        puts on (cos phi, sin phi), whose arcs on the unit circle end on the box's edges."""
+        k_b, k_a = rho, rho * (1.0 + self.d / abs(z_t))  # p = t_xy - k (cos phi, sin phi)
+        box = []
+        for i in range(2):
+            lo_hi = [
+                ((t_xy[i] - self.q_max[j]) / k, (t_xy[i] + self.q_max[j]) / k)
+                for j, k in ((i + 2, k_b), (i, k_a))
+            ]
+            box.append((max(v[0] for v in lo_hi), min(v[1] for v in lo_hi)))
+        angles = []
+        for i, (lo, hi) in enumerate(box):
+            for edge in (lo, hi):
+                if abs(edge) <= 1.0:
+                    other = np.sqrt(1.0 - edge * edge)
+                    for o in (other, -other):
+                        c, s_ = (edge, o) if i == 0 else (o, edge)
+                        angles.append(float(np.arctan2(s_, c)))
+        best = None
+        for phi in angles:
+            if self.travel_violation(self._q_on_circle(t_xy, rho, z_t, phi), tol=1e-10) is None:
+                delta = abs((phi - phi0 + np.pi) % (2 * np.pi) - np.pi)
+                if best is None or delta < best[0]:
+                    best = (delta, phi)
+        return None if best is None else best[1]
 
     # ------------------------------------------------------------------ inverse, needle path
     def inverse_line(self, entry: ArrayLike, target: ArrayLike) -> np.ndarray:

@@ -39,7 +39,7 @@ def test_inverse_then_forward_gives_the_tip_back(q):
 
 @given(g=geometries, u=st.tuples(unit, unit, unit, unit))
 def test_inverse_then_forward_for_any_geometry(g, u):
-    q = 0.95 * np.array(u) * g.q_max  # short of the corners (see the xfail below)
+    q = np.array(u) * g.q_max  # corners included
     tip = g.forward(q)
     np.testing.assert_allclose(g.forward(g.inverse(tip)), tip, atol=1e-10)
 
@@ -80,12 +80,8 @@ def test_direction_is_a_unit_vector_and_tilt_its_angle_from_the_vertical(q):
     assert G.tilt(q) == pytest.approx(np.arctan(r / G.d), abs=1e-12)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="inverse samples 1440 headings; near a corner of the travel the admissible headings "
-    "can be narrower than a sample, and the reachable tip is refused (found by Hypothesis)",
-)
 @pytest.mark.parametrize("q", [(0.0, 0.02, 0.02, 0.02), (0.01998, 0.01998, 0.00999, 0.0)])
 def test_a_tip_from_a_corner_of_the_travel_inverts(q):
+    # the admissible headings there are narrower than inverse's samples: found exactly
     tip = G.forward(np.array(q))
     np.testing.assert_allclose(G.forward(G.inverse(tip)), tip, atol=1e-10)
