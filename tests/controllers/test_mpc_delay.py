@@ -60,6 +60,19 @@ def test_the_delay_is_learned_through_the_loop(plant, link, expect_ms):
     assert np.abs(log.blocks_m[-1] - log.reference_m[-1]).max() < 20e-6
 
 
+def test_from_a_zero_prior_the_jittery_delay_is_learned_up_to_its_tail(plant):
+    # From 0 ms the first echoes over 250 +- 50 ms are the fast ones; the delay planned at must
+    # still end at the link's 99th percentile, above its base delay, and the step be tracked.
+    ctrl = create("mpc", _context(plant), initial_delay_ms=0.0)
+    log = run_loop(
+        plant, ctrl, _step_reference(301), LoopParams(duration_s=3.0, link=preset("jittery-250"))
+    )
+    assert log.stats["delay_switches"] >= 1
+    assert log.stats["delay_model_ms"] >= 250.0
+    assert log.stats["delay_model_ms"] == pytest.approx(300.0)
+    assert np.abs(log.blocks_m[-1] - log.reference_m[-1]).max() < 20e-6
+
+
 def test_chance_early_samples_of_a_jittery_link_do_not_switch_the_delay(plant):
     # Over 250 +- 50 ms the prior (300 ms) is already the delay planned at; before a fix, the
     # first three echoes of seeds 9 and 14 fell within half a period of each other, read as a
