@@ -12,7 +12,9 @@ for whole numbers of control periods of delay:
   at that time, or on arrival when the packet is later, at the row its schedule has reached), and
   the prediction runs through the same P; before the first echoes P comes from
   ``initial_delay_ms``;
-- the core is switched when P changes: up at once, down at once only on a steady delay
+- the core is switched when P changes: up at once by two periods or more (by one only once the
+  window has settled: a switch up by one in motion costs a transient, a plan one period short
+  only a few late packets, applied on arrival), down at once only on a steady delay
   (``_STEADY_SAMPLES`` samples or more, all within half a period), else once the window has
   settled, since under jitter the first packets to arrive are the fast ones; the new core
   takes over the old one's state (the model outputs, the disturbance estimate and the commands
@@ -227,7 +229,9 @@ class LinkMPC:
             return
         periods = min(max(int(math.ceil(up / self._ts - 1e-6)), 0), self._max_periods)
         self._held_back = False
-        # Up at once (a packet later than planned is only bridged). Down at once on a steady
+        # Up at once (a packet later than planned is only bridged), by one period only on a
+        # settled window (from a short prior the few first samples step up one period at a
+        # time, and each switch in motion costs a transient). Down at once on a steady
         # delay; under jitter only on a settled window (the first packets to arrive are the
         # fast ones) and half a period below the next lower delay, so that a quantile
         # wandering about a period boundary does not switch back and forth (a longer assumed
@@ -237,7 +241,8 @@ class LinkMPC:
         est = self._estimator
         steady = est.uplink_steady(0.5 * self._ts, _STEADY_SAMPLES)
         settled_down = est.settled() and up / self._ts <= self._periods - 1.5
-        if periods > self._periods or steady or settled_down:
+        go_up = periods > self._periods + 1 or (periods > self._periods and est.settled())
+        if go_up or steady or settled_down:
             if self.background_builds and not self._core_ready(periods):
                 self._held_back = True  # switched with a later sample, once built
                 return
