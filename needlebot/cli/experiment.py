@@ -63,10 +63,18 @@ def run(args: argparse.Namespace) -> int:
     from needlebot.ct.study import is_study_file, run_study_command
 
     if is_study_file(path):  # a CT targeting study: its own cases and report
-        return run_study_command(path, args.out, args.jobs, progress=not args.quiet)
+        return run_study_command(
+            path,
+            args.out,
+            args.jobs,
+            progress=not args.quiet,
+            resume=not args.no_resume,
+            cluster=args.cluster,
+        )
     from needlebot.experiment.bound import bound_text
     from needlebot.experiment.run import run_experiment
     from needlebot.experiment.spec import load_experiment
+
     cfg = load_experiment(path)
     t0 = time.perf_counter()
     outcome = run_experiment(

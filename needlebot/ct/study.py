@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from needlebot.core.errors import UserError
+from needlebot.jobs.runner import Job as RunnerJob
 
 #: The study's kind, as the TOML's ``kind`` key names it.
 KIND = "ct-targeting"
@@ -164,27 +165,67 @@ def summarise(rows: list[dict]) -> list[dict]:
     return out
 
 
+#: Row keys that are timings: they go to timing.json, so results.json depends only on the inputs.
+TIMING_KEYS = ("ct_wall_s", "run_wall_s")
+
+
+def job_key(job: Job) -> str:
+    """The job's file name in ``OUT/runs/`` (its inputs decide its result; see :func:`jobs_of`)."""
+    return f"p{job.placement}-s{job.seed}-sl{job.slice_mm:g}"
+
+
+def _worker(job: RunnerJob) -> dict:
+    """Runner entry point: one planning CT's rows."""
+    return {"rows": run_job(job.payload)}
+
+
 def run_study(
-    cfg: StudyConfig, out_dir: Path, jobs: int | None = None, progress: bool = True
+    cfg: StudyConfig,
+    out_dir: Path,
+    jobs: int | None = None,
+    progress: bool = True,
+    resume: bool = True,
+    cluster: str | None = None,
 ) -> dict:
-    """Run every job (in the one process pool), write results.json, the table and the figure."""
+    """Run every job through :func:`needlebot.jobs.runner.run_jobs` (one result file per job
+    in ``out_dir/runs/``, resumed on a rerun; on the local pool or the Dask ``cluster`` of
+    :mod:`needlebot.jobs.executors`), then write results.json, the table, the figure
+    and timing.json. A failed job raises :class:`~needlebot.jobs.runner.JobsFailed` after the
+    others were written."""
     from needlebot.core.atomic import write_json, write_text
     from needlebot.ct.study_report import figure, table
-    from needlebot.jobs.pool import pool_map
+    from needlebot.jobs.executors import check_cluster
+    from needlebot.jobs.runner import run_jobs
 
+    check_cluster(cluster)
     t0 = time.perf_counter()
     _identify_once(cfg)
     todo = jobs_of(cfg)
+    runner_jobs = [RunnerJob(job_key(j), j) for j in todo]
     n = jobs if jobs is not None else cfg.jobs
-    rows = [r for rs in pool_map(run_job, todo, n_workers=max(1, n)) for r in rs]
+    stored = run_jobs(
+        runner_jobs,
+        _worker,
+        out_dir,
+        n_jobs=max(0, n),
+        cluster=cluster,
+        resume=resume,
+        progress=progress,
+        desc=cfg.name,
+    )
+    rows, timings = [], []
+    for job, rec in zip(runner_jobs, stored, strict=True):
+        for r in rec["rows"]:
+            rows.append({k: v for k, v in r.items() if k not in TIMING_KEYS})
+            timings.append({"key": job.key, **{k: r[k] for k in TIMING_KEYS if k in r}})
     summary = summarise(rows)
     wall = time.perf_counter() - t0
-    out_dir.mkdir(parents=True, exist_ok=True)
-    result = {"name": cfg.name, "rows": rows, "summary": summary, "wall_s": wall, "jobs": len(todo)}
+    result = {"name": cfg.name, "rows": rows, "summary": summary, "jobs": len(todo)}
     write_json(out_dir / "results.json", result)
+    write_json(out_dir / "timing.json", {"wall_s": wall, "rows": timings})
     write_text(out_dir / "ct_targeting.md", table(summary, wall, len(rows)))
     figure(rows, out_dir / "ct_targeting.png")
-    return result
+    return {**result, "wall_s": wall}
 
 
 def _identify_once(cfg: StudyConfig) -> None:
@@ -215,21 +256,22 @@ def is_study_file(path: Path) -> bool:
 
 
 def run_study_command(
-    path: Path, out: str | Path | None, jobs: int | None, progress: bool = True
+    path: Path,
+    out: str | Path | None,
+    jobs: int | None,
+    progress: bool = True,
+    resume: bool = True,
+    cluster: str | None = None,
 ) -> int:
     """``needlebot experiment`` on a CT study file: run it and print its table."""
     cfg = load_study(path)
     out_dir = Path(out) if out is not None else Path("results") / cfg.name
-    if jobs == 0:
-        import os
-
-        jobs = os.cpu_count() or 1
-    result = run_study(cfg, out_dir, jobs, progress)
+    result = run_study(cfg, out_dir, jobs, progress, resume, cluster)
     print((out_dir / "ct_targeting.md").read_text())
     print(
         f"experiment {cfg.name}: {result['jobs']} CTs, {len(result['rows'])} rows in "
         f"{result['wall_s']:.1f} s wall; results: {out_dir}/ (results.json, ct_targeting.md, "
-        "ct_targeting.png)"
+        "ct_targeting.png, timing.json, runs/)"
     )
     failed = [r for r in result["rows"] if r.get("stopped_early")]
     return 1 if failed else 0
