@@ -63,14 +63,20 @@ def render_confirmation(
     params: PhantomParams = _PHANTOM,
     needle: NeedleParams = NeedleParams(),
     seed: int = 0,
+    tissue_hu: np.ndarray | None = None,
 ) -> Volume:
     """The confirmation CT on ``grid``: tissue, lesion and the needle whose tip is at
-    ``tip_lps_mm`` and whose unit ``axis_lps`` points from the hub to the tip."""
+    ``tip_lps_mm`` and whose unit ``axis_lps`` points from the hub to the tip. ``tissue_hu``:
+    the tissue and lesion above air on ``grid`` (:func:`render_tissue` on zeros), when the
+    caller has it already."""
     axis = np.asarray(axis_lps, dtype=float) / np.linalg.norm(axis_lps)
     hu = render.noise_volume(
         grid.shape, params.air_hu, params.noise_hu, np.random.default_rng([seed, 2])
     )
-    render_tissue(hu, grid, scene, params)
+    if tissue_hu is None:
+        render_tissue(hu, grid, scene, params)
+    else:
+        hu += tissue_hu
     blur = float(np.hypot(params.psf_sigma_mm, needle.blooming_sigma_mm))
     render.add_rod(
         hu, grid, tip_lps_mm, -axis, needle.shaft_mm, needle.radius_mm, needle.contrast_hu, blur

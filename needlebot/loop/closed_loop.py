@@ -30,6 +30,7 @@ from needlebot.core.errors import UserError
 from needlebot.link import ChannelParams, LinkEcho, LinkParams, PlayoutParams
 from needlebot.link.clocks import SimClock
 from needlebot.link.session import LinkSession
+from needlebot.loop.imaging import tip_imaging
 from needlebot.loop.log import LoopError, LoopLog, StepRecord, empty_log
 from needlebot.loop.params import MAX_DELAY_MS, ImagingParams, LoopParams  # noqa: F401
 from needlebot.plant import Plant
@@ -182,6 +183,7 @@ class Loop:
         self._img_period = max(int(round(img.period_s / params.ts_s)), 1)
         self._img_delay = int(round(img.delay_s / params.ts_s))
         self._img_queue: deque[tuple[int, np.ndarray]] = deque()
+        self._imaging = tip_imaging(img, self._rng, params.seed) if img.enabled else None
         self._u_absurd = ABSURD_COMMAND_FACTOR * float(np.max(np.abs(plant.u_limits_rad())))
         self._wall0 = time.perf_counter()
         self._started = True
@@ -201,7 +203,7 @@ class Loop:
         plant, log = self.plant, self._log
         enc_now, blocks, tip_true = plant.sample()
         enc_now = self._check_encoders(enc_now, blocks, k, t_k)
-        meas = self._measure(k, t_k, enc_now, tip_true)
+        meas = self._measure(k, t_k, enc_now, tip_true, blocks)
         log.measured_m[k] = meas.blocks_m
         log.blocks_m[k] = blocks
         log.tip_m[k] = tip_true
@@ -286,7 +288,9 @@ class Loop:
         self._last_good = enc
         return enc
 
-    def _measure(self, k: int, t_k: float, enc: np.ndarray, tip_true: np.ndarray) -> Measurement:
+    def _measure(
+        self, k: int, t_k: float, enc: np.ndarray, tip_true: np.ndarray, blocks: np.ndarray
+    ) -> Measurement:
         """The robot sends its reading; the controller takes the newest that has arrived."""
         session = self.session
         session.robot_sample(t_k, enc)
@@ -299,12 +303,10 @@ class Loop:
         else:
             echo = self._last_echo  # nothing newer arrived: the newest packet's echo again
         tip_meas = None
-        img = self.params.imaging
-        if img.enabled:
+        if self._imaging is not None:
             queue = self._img_queue
             if k % self._img_period == 0:
-                noisy = tip_true + self._rng.normal(0.0, img.noise_m, 3)
-                queue.append((k + self._img_delay, noisy))
+                queue.append((k + self._img_delay, self._imaging.measure(tip_true, blocks)))
             while queue and queue[0][0] <= k:
                 tip_meas = queue.popleft()[1]
         return Measurement(t_k, self._measured.copy(), tip_meas, echo)

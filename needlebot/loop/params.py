@@ -10,6 +10,9 @@ from needlebot.core.errors import UserError
 from needlebot.core.limits import MAX_DELAY_MS, MAX_DURATION_S, MAX_SENSOR_NOISE_M
 from needlebot.link import LinkParams, PlayoutParams
 
+#: Where the ``[loop.imaging]`` tip measurement comes from.
+IMAGING_SOURCES = ("noise", "ct")
+
 
 @dataclass(frozen=True)
 class ImagingParams:
@@ -20,15 +23,33 @@ class ImagingParams:
         period_s: time between images (s), 0 (excluded)..60; rounded to whole control periods.
         noise_m: std of the Gaussian noise per coordinate (m), 0..1e-3.
         delay_s: latency from capture to delivery (s), 0..1; rounded to whole control periods.
+        source: ``"noise"``: the true tip plus Gaussian noise of ``noise_m``; ``"ct"``: a
+            synthetic CT slab of the needle around the tip, the tip found from the image (the
+            confirmation scan's renderer and finder, :mod:`needlebot.ct.tip_imaging`);
+            ``noise_m`` is then unused (the image has its own noise).
+        slab_up_mm: ``"ct"``: the slab covers the needle this far up from the tip (mm), 15..60
+            (the finder fits the axis over the last 25 mm).
+        slab_margin_mm: ``"ct"``: margin of the slab around the needle (mm), 5..30.
+        pixel_mm: ``"ct"``: in-plane pixel size (mm), 0.3..2.
+        slice_mm: ``"ct"``: slice step (mm), 0.3..5.
     """
 
     enabled: bool = False
     period_s: float = field(default=0.5, metadata=bounds(0.0, 60.0, "s", low_open=True))
     noise_m: float = field(default=0.2e-3, metadata=bounds(0.0, MAX_SENSOR_NOISE_M, "m"))
     delay_s: float = field(default=0.3, metadata=bounds(0.0, MAX_DELAY_MS * 1e-3, "s"))
+    source: str = "noise"
+    slab_up_mm: float = field(default=25.0, metadata=bounds(15.0, 60.0, "mm"))
+    slab_margin_mm: float = field(default=6.0, metadata=bounds(5.0, 30.0, "mm"))
+    pixel_mm: float = field(default=0.78, metadata=bounds(0.3, 2.0, "mm"))
+    slice_mm: float = field(default=1.0, metadata=bounds(0.3, 5.0, "mm"))
 
     def __post_init__(self) -> None:
         check_fields(self, "imaging")
+        if self.source not in IMAGING_SOURCES:
+            raise UserError(
+                f"imaging.source = {self.source!r} must be one of {', '.join(IMAGING_SOURCES)}"
+            )
 
 
 @dataclass(frozen=True)
