@@ -191,7 +191,16 @@ def run_study(
     in ``out_dir/runs/``, resumed on a rerun; on the local pool or the Dask ``cluster`` of
     :mod:`needlebot.jobs.executors`), then write results.json, the table, the figure
     and timing.json. A failed job raises :class:`~needlebot.jobs.runner.JobsFailed` after the
-    others were written."""
+    others were written. The folder is locked for the run."""
+    from needlebot.experiment.run import locked
+
+    with locked(out_dir):  # a second run into the same folder is refused
+        return _run_study(cfg, out_dir, jobs, progress, resume)
+
+
+def _run_study(
+    cfg: StudyConfig, out_dir: Path, jobs: int | None, progress: bool, resume: bool
+) -> dict:
     from needlebot.core.atomic import write_json, write_text
     from needlebot.ct.study_report import figure, table
     from needlebot.jobs.executors import check_cluster

@@ -85,3 +85,11 @@ def test_a_failing_job_is_recorded_and_the_others_kept(tmp_path, monkeypatch):
     assert (tmp_path / "runs" / "p1-s0-sl3.error.json").exists()
     assert (tmp_path / "runs" / "p0-s0-sl3.json").exists()
     assert (tmp_path / "runs" / "p2-s0-sl3.json").exists()
+
+
+def test_a_second_run_into_the_same_folder_is_refused(tmp_path):
+    from needlebot.core.errors import UserError
+    from needlebot.experiment.run import locked
+
+    with locked(tmp_path), pytest.raises(UserError, match="in use by another needlebot run"):
+        run_study(TINY, tmp_path)
