@@ -195,11 +195,16 @@ def run_study(
     from needlebot.experiment.run import locked
 
     with locked(out_dir):  # a second run into the same folder is refused
-        return _run_study(cfg, out_dir, jobs, progress, resume)
+        return _run_study(cfg, out_dir, jobs, progress, resume, cluster)
 
 
 def _run_study(
-    cfg: StudyConfig, out_dir: Path, jobs: int | None, progress: bool, resume: bool
+    cfg: StudyConfig,
+    out_dir: Path,
+    jobs: int | None,
+    progress: bool,
+    resume: bool,
+    cluster: str | None,
 ) -> dict:
     from needlebot.core.atomic import write_json, write_text
     from needlebot.ct.study_report import figure, table

@@ -302,13 +302,11 @@ class Loop:
             self._measured, echo = enc, None  # the plant at rest, known at the start
         else:
             echo = self._last_echo  # nothing newer arrived: the newest packet's echo again
-        tip_meas = None
-        if self._imaging is not None:
-            queue = self._img_queue
-            if k % self._img_period == 0:
-                queue.append((k + self._img_delay, self._imaging.measure(tip_true, blocks)))
-            while queue and queue[0][0] <= k:
-                tip_meas = queue.popleft()[1]
+        queue, imaging, tip_meas = self._img_queue, self._imaging, None
+        if imaging is not None and k % self._img_period == 0:
+            queue.append((k + self._img_delay, imaging.measure(tip_true, blocks)))
+        while queue and queue[0][0] <= k:  # empty without imaging
+            tip_meas = queue.popleft()[1]
         return Measurement(t_k, self._measured.copy(), tip_meas, echo)
 
     def _control(self, k: int, t_k: float, meas: Measurement) -> tuple[np.ndarray, float]:

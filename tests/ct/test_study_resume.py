@@ -93,3 +93,26 @@ def test_a_second_run_into_the_same_folder_is_refused(tmp_path):
 
     with locked(tmp_path), pytest.raises(UserError, match="in use by another needlebot run"):
         run_study(TINY, tmp_path)
+
+
+def test_a_bad_cluster_is_refused_before_any_job(tmp_path):
+    from needlebot.core.errors import UserError
+
+    with pytest.raises(UserError):
+        run_study(TINY, tmp_path, cluster="nowhere")
+    assert not (tmp_path / "runs").exists()
+
+
+@pytest.mark.slow
+def test_the_study_runs_on_a_local_dask_cluster_and_resumes_locally(tmp_path, capsys):
+    import dataclasses
+
+    one = dataclasses.replace(TINY, placements=2)
+    run_study(one, tmp_path / "dask", cluster="local:1")
+    run_study(one, tmp_path / "pool")
+    assert (tmp_path / "dask" / "results.json").read_bytes() == (
+        tmp_path / "pool" / "results.json"
+    ).read_bytes()
+    capsys.readouterr()
+    run_study(one, tmp_path / "dask")
+    assert "2 jobs: 0 run, 2 resumed" in capsys.readouterr().err
