@@ -31,6 +31,13 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         help="a named link between the controller and the robot (constant, lan, transatlantic, "
         "jittery-250, bursty-150, drift-100-300); default: none, commands applied at once",
     )
+    p.add_argument(
+        "--robot",
+        default=None,
+        metavar="HOST:PORT",
+        help="drive a running `needlebot robot --listen HOST:PORT` over UDP (the networked "
+        "robot; --link is then the robot's own); default: the in-process loop",
+    )
     p.add_argument("--stream-hz", default="20", help="CURRENT_POSITION rate during a move (Hz)")
     p.add_argument("--speed-mm-s", default="10", help="peak block speed of a move (mm/s)")
     p.add_argument("--seed", default="0", help="seed of the plant's sensor noise and the scan")
@@ -61,13 +68,24 @@ def _number(text: str, flag: str, low: float, high: float) -> float:
     return value
 
 
+def _address(text: str) -> tuple[str, int]:
+    from needlebot.core.errors import UserError
+
+    host, sep, port = text.rpartition(":")
+    if not sep or not host or not port.isdigit() or not 1 <= int(port) <= 65535:
+        raise UserError(f"--robot must be HOST:PORT with a port in 1..65535, got {text!r}")
+    return host, int(port)
+
+
 def run(args: argparse.Namespace) -> int:
     import logging
     import threading
 
+    from needlebot.core.errors import UserError
     from needlebot.igtl.motion import MotionParams
+    from needlebot.igtl.net_robot import NetRobot, make_net_robot
     from needlebot.igtl.phases import Workphases
-    from needlebot.igtl.robot import make_robot
+    from needlebot.igtl.robot import RealTimeRobot, make_robot
     from needlebot.igtl.server import IgtlServer, ServerParams
 
     port = int(_number(args.port, "--port", 0, 65535))
@@ -89,19 +107,28 @@ def run(args: argparse.Namespace) -> int:
             now = robot.latest()
             return scan.message(now.blocks_m, now.tip_m)
 
-    robot = make_robot(
-        args.controller,
-        seed=seed,
-        motion=MotionParams(max_speed_m_s=speed * 1e-3),
-        say=print,
-        link=args.link,
-    )
+    motion = MotionParams(max_speed_m_s=speed * 1e-3)
+    robot: RealTimeRobot | NetRobot
+    if args.robot is not None:
+        if args.link is not None:
+            raise UserError("--link is the in-process loop's: give it to `needlebot robot`")
+        address = _address(args.robot)
+        robot = make_net_robot(address, args.controller, seed=seed, motion=motion, say=print)
+        robot.start()  # before the server: a robot that does not answer fails here
+    else:
+        robot = make_robot(args.controller, seed=seed, motion=motion, say=print, link=args.link)
     params = ServerParams(args.host, port, stream_hz)
-    server = IgtlServer(Workphases(robot), params, confirmation=confirmation)
-    robot.start()
+    try:
+        server = IgtlServer(Workphases(robot), params, confirmation=confirmation)
+    except UserError:
+        robot.close()
+        raise
+    if args.robot is None:
+        robot.start()
     server.start()
     host, bound = server.address
     over = f", link {args.link}" if args.link else ""
+    over += f", robot over UDP at {args.robot}" if args.robot else ""
     print(
         f"needlebot igtl: listening on {host}:{bound} ({args.controller}{over}, real time)",
         flush=True,

@@ -83,10 +83,20 @@ class ControllerParams:
     realtime: bool = True
 
 
+#: A live reference: (run time tau_k (s, from t = 0), preview rows n) -> (n, 4) block rows (m).
+ReferenceSource = Callable[[float, int], np.ndarray]
+
+
 class NetController:
     """Drive a robot process with ``controller`` along ``reference_m`` (N, 4) (m, one row per
     Ts, held past its end); ``m_per_rad`` the lead screw's (m/rad), ``q0_m`` (4,) the start
-    (default: the first row)."""
+    (default: the first row).
+
+    ``reference_source``: a live reference, asked at every control instant for the preview
+    rows (it replaces ``reference_m`` from t = 0 on; the lead-in holds ``q0_m``). From another
+    thread, :meth:`emergency` sends EMERGENCY at the next control instant and :meth:`stop`
+    ends the session there (its BYE as at its end).
+    """
 
     def __init__(
         self,
@@ -95,8 +105,12 @@ class NetController:
         params: ControllerParams,
         m_per_rad: float,
         q0_m: np.ndarray | None = None,
+        reference_source: ReferenceSource | None = None,
     ) -> None:
         self.ctrl = controller
+        self.reference_source = reference_source
+        self._emergency_now = threading.Event()
+        self._stop_now = threading.Event()
         if hasattr(controller, "background_builds"):
             controller.background_builds = True  # no build may stall a period
         self.m_per_rad = float(m_per_rad)
@@ -129,6 +143,15 @@ class NetController:
         self.scheduler = "SCHED_OTHER"
         self._downlink: list[float] = []  # the warm-up's reading ages (s)
         self.received = 0
+
+    # ------------------------------------------------------------------ from other threads
+    def emergency(self) -> None:
+        """Send EMERGENCY at the next control instant (within one Ts, before its command)."""
+        self._emergency_now.set()
+
+    def stop(self) -> None:
+        """End the session at the next control instant."""
+        self._stop_now.set()
 
     # ------------------------------------------------------------------ wire
     def _send(self, kind: PacketType, body: object = None) -> None:
@@ -288,16 +311,18 @@ class NetController:
         for k in range(self.n):
             tau_k = (k - n_lead) * ts
             self._wait_until(self.origin + tau_k)
+            if self._emergency_now.is_set():
+                self._emergency_now.clear()
+                self._send(PacketType.EMERGENCY)
+                self.out.flush(self.sock, time.monotonic())
+            if self._stop_now.is_set():
+                break
             self._send(PacketType.SYNC_REQUEST)
             got = self._echo()
             assert got is not None
             blocks, echo = got
             meas = Measurement(tau_k, np.asarray(blocks, dtype=float).copy(), None, echo)
-            rows = (
-                np.repeat(self.ref[k : k + 1], self.preview, 0)
-                if self.params.live_reference
-                else self.ref[k : k + self.preview]
-            )
+            rows = self._rows(k, tau_k)
             t0 = time.perf_counter()
             if k == 0:
                 ctrl.reset(meas, self.q0 / self.m_per_rad)
@@ -320,6 +345,17 @@ class NetController:
             if emergency is not None and tau_k >= emergency:
                 self._send(PacketType.EMERGENCY)
                 emergency = None
+
+    def _rows(self, k: int, tau_k: float) -> np.ndarray:
+        """The preview rows (preview, 4) (m) of instant ``k`` at run time ``tau_k``."""
+        if self.reference_source is not None and k >= self.n_lead:
+            rows = np.asarray(self.reference_source(tau_k, self.preview), dtype=float)
+            if rows.shape != (self.preview, 4) or not np.isfinite(rows).all():
+                raise RunError(f"the live reference gave rows of shape {rows.shape} or non-finite")
+            return rows
+        if self.params.live_reference:
+            return np.repeat(self.ref[k : k + 1], self.preview, 0)
+        return self.ref[k : k + self.preview]
 
     def _summary(self, stopped: str | None) -> dict:
         seqs = self.meas_seqs
