@@ -153,7 +153,9 @@ class NetRobot:
         if not self._started.wait(self.connect_timeout_s + 5.0) or self.failure is not None:
             self.close()
             host, port = self.address
-            raise RunError(f"the robot at {host}:{port} is not driven: {self.failure or 'no start'}")
+            raise RunError(
+                f"the robot at {host}:{port} is not driven: {self.failure or 'no start'}"
+            )
         self.wait_next_sample(1.0)  # the first reading: the pose is the robot's from now on
 
     def close(self) -> None:
