@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from needlebot.cli import main
 from needlebot.igtl import frames
 from needlebot.igtl.client import IgtlClient
 from needlebot.igtl.net_robot import HOLDING_EMERGENCY, make_net_robot
@@ -22,7 +23,6 @@ from needlebot.igtl.session import run_session
 from needlebot.net.run import spawn_robot, stop_robot
 from tests.igtl.conftest import command
 
-pytestmark = pytest.mark.slow
 ROOT = Path(__file__).resolve().parents[2]
 
 
@@ -38,6 +38,7 @@ def _igtl_server(robot: tuple[str, int]) -> tuple[subprocess.Popen, int]:
     return proc, int(line.split("listening on ")[1].split()[0].rsplit(":", 1)[1])
 
 
+@pytest.mark.slow
 def test_a_session_over_udp_ends_on_target_and_emergency_reaches_the_robot(
     robot_to_ras, target_ras
 ) -> None:
@@ -65,6 +66,7 @@ def test_a_session_over_udp_ends_on_target_and_emergency_reaches_the_robot(
     assert summary["sessions"] == 1  # one session drove the whole of it (no renewal)
 
 
+@pytest.mark.slow
 def test_emergency_holds_the_robot_within_a_period_and_start_up_releases_it() -> None:
     proc, address = spawn_robot([], duration_s=60.0)
     robot = make_net_robot(address, "pid")
@@ -100,6 +102,7 @@ def test_emergency_holds_the_robot_within_a_period_and_start_up_releases_it() ->
     assert summary["emergency_stops"] == 1
 
 
+@pytest.mark.slow
 def test_the_tip_streamed_is_the_robots_reported_tip(robot_to_ras) -> None:
     proc, address = spawn_robot([], duration_s=30.0)
     robot = make_net_robot(address, "pid")
@@ -114,3 +117,17 @@ def test_the_tip_streamed_is_the_robots_reported_tip(robot_to_ras) -> None:
     finally:
         robot.close()
         stop_robot(proc)
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["--robot", "127.0.0.1"],
+        ["--robot", "127.0.0.1:0"],
+        ["--robot", "127.0.0.1:1", "--link", "lan"],
+    ],
+)
+def test_bad_robot_arguments_are_refused_in_one_line(argv, capsys) -> None:
+    assert main(["igtl", "--port", "0", *argv]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and ("--robot" in err or "--link" in err), err
