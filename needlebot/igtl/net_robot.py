@@ -29,6 +29,8 @@ from needlebot.net.controller import ControllerParams, NetController
 
 log = logging.getLogger(__name__)
 
+#: A robot silent this long (s) is reported failed (the workphases say HARDWARE_FAILURE).
+SILENCE_S = 0.5
 #: The wire's ``holding`` value of a robot held by an EMERGENCY.
 HOLDING_EMERGENCY = 2
 
@@ -193,7 +195,8 @@ class NetRobot:
                     self._released.wait()
         except Exception as exc:  # noqa: BLE001 - the server must learn the robot is gone
             self.failure = f"{type(exc).__name__}: {exc}"
-            log.exception("the networked robot's session failed")
+            if self._started.is_set():  # mid-service: the log says why; at start, start() does
+                log.exception("the networked robot's session failed; the workphases report it")
             self._started.set()
 
     def _rows(self, tau_s: float, n: int) -> np.ndarray:
@@ -212,6 +215,10 @@ class NetRobot:
                                                 self.geometry.direction(blocks)))  # fmt: skip
                 self._update_band(t)
                 self._ticked.notify_all()
+                silent_s = time.monotonic() - net.newest[0]
+                if silent_s > SILENCE_S and self.failure is None:
+                    self.failure = f"the robot process sent no reading for {silent_s:.2f} s"
+                    log.error("%s; the server reports it", self.failure)
             at_rest = t >= self._traj.end_s + self.motion.settle_s
             if tau_s > self.run_s / 2 and at_rest and not self._held:
                 net.stop()  # renewed at rest: the next session starts where the robot is

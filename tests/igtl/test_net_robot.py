@@ -119,6 +119,23 @@ def test_the_tip_streamed_is_the_robots_reported_tip(robot_to_ras) -> None:
         stop_robot(proc)
 
 
+@pytest.mark.slow
+def test_a_robot_process_that_dies_is_reported_failed() -> None:
+    proc, address = spawn_robot([], duration_s=30.0)
+    robot = make_net_robot(address, "pid")
+    try:
+        robot.start()
+        assert robot.failure is None
+        proc.kill()
+        proc.wait(timeout=5)
+        deadline = time.monotonic() + 3.0
+        while robot.failure is None and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert robot.failure is not None and "no reading" in robot.failure
+    finally:
+        robot.close()
+
+
 @pytest.mark.parametrize(
     "argv",
     [
