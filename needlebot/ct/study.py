@@ -263,10 +263,14 @@ def is_study_file(path: Path) -> bool:
     """Whether the TOML file at ``path`` is a CT study (``kind = "ct-targeting"``)."""
     import tomllib
 
+    from needlebot.core.tomllines import MAX_FILE_BYTES
+
     try:
+        if path.stat().st_size > MAX_FILE_BYTES:
+            return False  # not read here: the experiment loader names the limit
         return tomllib.loads(path.read_text(encoding="utf-8")).get("kind") == KIND
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
-        return False
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError, RecursionError):
+        return False  # the experiment loader reports what is wrong, in one line
 
 
 def run_study_command(
