@@ -12,7 +12,7 @@ import pytest
 from controllers.surrogate import RHO, TS, context
 from needlebot.controllers import Measurement
 from needlebot.controllers.pid import PID, PIDConfigError, PIDSettings, make_pid
-from needlebot.core.errors import RunError
+from needlebot.core.errors import RunError, UserError
 
 TRAVEL_RAD = 0.02 / RHO  # the surrogate context's travel (m) as a motor angle
 
@@ -207,18 +207,19 @@ def test_make_pid_names_the_controller_and_the_setting():
 @pytest.mark.parametrize(
     ("kw", "message"),
     [
-        ({"kp": -1.0}, "PID gain kp must be finite and >= 0, got -1.0"),
-        ({"ki": math.nan}, "PID gain ki must be finite and >= 0, got nan"),
-        ({"kd": math.inf}, "PID gain kd must be finite and >= 0, got inf"),
-        ({"derivative_tau_s": 0.0}, "derivative_tau_s must be > 0 s, got 0.0"),
-        ({"tracking_gain_per_s": -0.1}, "tracking_gain_per_s must be >= 0"),
-        ({"integral_band_m": 0.0}, "integral_band_m must be > 0 m, got 0.0"),
-        ({"integral_rest_s": -1.0}, "integral_rest_s must be >= 0 s, got -1.0"),
-        ({"integral_speed_m_s": -1.0}, "integral_speed_m_s must be >= 0 m/s, got -1.0"),
+        ({"kp": -1.0}, "pid.kp = -1.0 is outside 0..1e+06"),
+        ({"ki": math.nan}, "pid.ki = nan is not finite; need 0..1e+06"),
+        ({"kd": math.inf}, "pid.kd = inf is not finite; need 0..1e+06"),
+        ({"derivative_tau_s": 0.0}, "pid.derivative_tau_s = 0.0 must be > 0 and <= 10 s"),
+        ({"tracking_gain_per_s": -0.1}, "pid.tracking_gain_per_s = -0.1 is outside 0..1e+06 1/s"),
+        ({"integral_band_m": 0.0}, "pid.integral_band_m = 0.0 must be > 0 m"),
+        ({"integral_rest_s": -1.0}, "pid.integral_rest_s = -1.0 is outside 0..3600 s"),
+        ({"integral_speed_m_s": -1.0}, "pid.integral_speed_m_s = -1.0 is outside 0..10 m/s"),
     ],
 )
 def test_settings_limits_are_named(kw, message):
-    with pytest.raises(PIDConfigError) as info:
+    # the one checker (core/checks.py) names the setting and its declared range
+    with pytest.raises(UserError) as info:
         PIDSettings(**kw)
     assert str(info.value) == message
 

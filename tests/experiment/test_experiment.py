@@ -362,16 +362,16 @@ def test_changing_only_jobs_or_description_reuses_every_case(tiny_run, capsys):
 
 
 @pytest.mark.slow
-def test_damaged_identification_is_redone_with_a_warning(tiny_file, tmp_path):
+def test_damaged_identification_is_redone_with_a_warning(tiny_file, tmp_path, capsys):
     cfg = load_experiment(tiny_file)
     cfg = dataclasses.replace(cfg, controllers=cfg.controllers[:1], delays_ms=(0.0,))
     out = tmp_path / "out"
     run_experiment(cfg, out, video=False, progress=False, log=quiet)
     model = out / "identification/model.json"
     model.write_text(model.read_text()[:50])
-    messages: list[str] = []
-    run_experiment(cfg, out, video=False, progress=False, log=messages.append)
-    assert any(f"cannot read {model}" in m for m in messages)
+    capsys.readouterr()
+    run_experiment(cfg, out, video=False, progress=False, log=quiet)
+    assert f"cannot use {model}" in capsys.readouterr().err  # a warning on stderr, not stdout
     json.loads(model.read_text())  # written again, complete
     assert not [p for p in out.rglob("*") if ".tmp" in p.name]
 

@@ -171,5 +171,5 @@ def test_every_limit_is_inclusive_and_named(name, low, high):
     for ok in (low, high) if name != "jitter_ms" else (high,):
         ChannelParams(**{name: ok, **extra})
     for bad in (low - 1e-3 * max(1.0, abs(low)), high * 1.001 + 1e-9):
-        with pytest.raises(UserError, match=f"link {name}"):
+        with pytest.raises(UserError, match=rf"link\.{name} "):
             ChannelParams(**{name: bad, **extra})
