@@ -5,9 +5,9 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import math
 from typing import TYPE_CHECKING, Any
 
+from needlebot.cli.numbers import number
 from needlebot.core.errors import UserError
 
 if TYPE_CHECKING:  # the command's module stays light: `needlebot --help` imports it
@@ -28,18 +28,6 @@ def add_impairment_options(p: argparse.ArgumentParser, direction: str) -> None:
     p.add_argument("--delay-ms", default=None, help="delay of the outgoing datagrams (ms)")
     p.add_argument("--jitter-ms", default=None, help="uniform jitter, +- this (ms)")
     p.add_argument("--loss", default=None, help="loss probability of an outgoing datagram")
-
-
-def number(text: str | float, what: str, *, integer: bool = False) -> float:
-    """``text`` as a finite number; a one-line error naming ``what`` otherwise."""
-    try:
-        value = int(text) if integer else float(text)
-    except ValueError:
-        kind = "an integer" if integer else "a number"
-        raise UserError(f"{what} must be {kind}, got {text!r}") from None
-    if not math.isfinite(value):
-        raise UserError(f"{what} must be finite, got {text!r}")
-    return value
 
 
 def outgoing_channel(args: argparse.Namespace, direction: str) -> ChannelParams:

@@ -7,7 +7,7 @@ import math
 from needlebot.core.errors import UserError
 
 
-def number(text: str, what: str, *, integer: bool = False) -> float:
+def number(text: str | float, what: str, *, integer: bool = False) -> float:
     """``text`` as a finite float (or int), else a UserError naming the option ``what``."""
     try:
         value = int(text) if integer else float(text)
