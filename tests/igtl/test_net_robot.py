@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from needlebot.cli import main
+from needlebot.core.errors import RunError
 from needlebot.igtl import frames
 from needlebot.igtl.client import IgtlClient
 from needlebot.igtl.net_robot import HOLDING_EMERGENCY, make_net_robot
@@ -50,13 +51,22 @@ def test_a_session_over_udp_ends_on_target_and_emergency_reaches_the_robot(
         assert report.error_mm < 0.1, report.error_mm
         assert report.positions >= 20
         assert any("< STRING HAS_REACHED_TARGET 'TRUE'" in x for x in report.transcript)
-        client = IgtlClient("127.0.0.1", port)
-        try:
-            reply = command(client, 8, "EMERGENCY")
-            assert reply.string == "EMERGENCY"
-            time.sleep(0.3)  # the next control instant sends it; the robot counts it
-        finally:
-            client.close()
+        # the server may still be letting the session's client go: a client that comes at once
+        # is refused BUSY (one client at a time), so the next one tries again
+        deadline = time.monotonic() + 10.0
+        while True:
+            client = IgtlClient("127.0.0.1", port)
+            try:
+                reply = command(client, 8, "EMERGENCY")
+                time.sleep(0.3)  # the next control instant sends it; the robot counts it
+                break
+            except RunError:
+                if time.monotonic() > deadline:
+                    raise
+                time.sleep(0.2)
+            finally:
+                client.close()
+        assert reply.string == "EMERGENCY"
     finally:
         if server is not None:
             server.terminate()
