@@ -109,3 +109,32 @@ class Brake:
 
 
 Trajectory = Hold | MinJerk | Brake
+
+
+class TargetMotion:
+    """The reference a robot adapter tracks and the tip target it reports on: the in-process
+    robot and the one over UDP differ only in their clock (the time ``t`` passed in, s)."""
+
+    motion: MotionParams
+    _traj: Trajectory
+    _target_tip: np.ndarray | None
+    _in_band_since: float | None
+    in_position: bool
+    reached: bool
+
+    def _move_at(self, t: float, q_m: np.ndarray, tip_target_m: np.ndarray) -> float:
+        """From where the reference is at ``t``, a move to ``q_m`` (4,) m whose tip is
+        ``tip_target_m`` (3,) m; returns its duration (s)."""
+        q_now = self._traj.positions(np.array([t]))[0]
+        traj = MinJerk(q_now, q_m, t, self.motion)
+        self._traj = traj
+        self._target_tip = np.asarray(tip_target_m, dtype=float).copy()
+        self._in_band_since = None
+        self.in_position = self.reached = False
+        return traj.duration_s
+
+    def _brake_at(self, t: float) -> None:
+        """Decelerate the reference to rest from ``t``; the target is dropped."""
+        q = self._traj.positions(np.array([t]))[0]
+        self._traj = Brake(q, self._traj.velocity(t), t, self.motion.stop_decel_m_s2)
+        self._target_tip = None

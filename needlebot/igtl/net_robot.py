@@ -22,7 +22,7 @@ import numpy as np
 
 from needlebot.controllers.base import Controller
 from needlebot.core.errors import RunError
-from needlebot.igtl.motion import Brake, Hold, MinJerk, MotionParams, Trajectory
+from needlebot.igtl.motion import Hold, MotionParams, TargetMotion, Trajectory
 from needlebot.igtl.robot import RUN_S, RobotSample
 from needlebot.kinematics import Geometry
 from needlebot.net.controller import ControllerParams, NetController
@@ -35,7 +35,7 @@ SILENCE_S = 0.5
 HOLDING_EMERGENCY = 2
 
 
-class NetRobot:
+class NetRobot(TargetMotion):
     """A robot process at ``address`` (host, port) driven by ``controller`` at ``ts_s``.
 
     Args:
@@ -88,22 +88,12 @@ class NetRobot:
         """Start a move to block coordinates ``q_m`` (4,) whose tip is ``tip_target_m`` (3,)
         (m); returns the move's duration (s)."""
         with self._lock:
-            t = time.monotonic()
-            q_now = self._traj.positions(np.array([t]))[0]
-            traj = MinJerk(q_now, q_m, t, self.motion)
-            self._traj = traj
-            self._target_tip = np.asarray(tip_target_m, dtype=float).copy()
-            self._in_band_since = None
-            self.in_position = self.reached = False
-            return traj.duration_s
+            return self._move_at(time.monotonic(), q_m, tip_target_m)
 
     def stop(self) -> None:
         """Decelerate the reference to rest (STOP); the target is dropped."""
         with self._lock:
-            t = time.monotonic()
-            q = self._traj.positions(np.array([t]))[0]
-            self._traj = Brake(q, self._traj.velocity(t), t, self.motion.stop_decel_m_s2)
-            self._target_tip = None
+            self._brake_at(time.monotonic())
 
     def emergency(self) -> None:
         """The wire's EMERGENCY (at the next control instant): the robot holds its motors."""

@@ -20,7 +20,7 @@ from typing import Protocol
 import numpy as np
 
 from needlebot.controllers.base import Controller, Measurement
-from needlebot.igtl.motion import Brake, Hold, MinJerk, MotionParams, Trajectory
+from needlebot.igtl.motion import Hold, MotionParams, TargetMotion, Trajectory
 from needlebot.kinematics import Geometry
 from needlebot.link import preset
 from needlebot.loop import Loop, LoopParams
@@ -131,7 +131,7 @@ class RobotSample:
     direction: np.ndarray
 
 
-class RealTimeRobot:
+class RealTimeRobot(TargetMotion):
     """The plant + controller stepped by a thread at the control period, paced to real time.
 
     Args:
@@ -178,22 +178,12 @@ class RealTimeRobot:
         (m); returns the move's duration (s)."""
         with self._lock:
             self.switch.release()
-            t = self._k * self.ts_s
-            q_now = self._traj.positions(np.array([t]))[0]
-            traj = MinJerk(q_now, q_m, t, self.motion)
-            self._traj = traj
-            self._target_tip = np.asarray(tip_target_m, dtype=float).copy()
-            self._in_band_since = None
-            self.in_position = self.reached = False
-            return traj.duration_s
+            return self._move_at(self._k * self.ts_s, q_m, tip_target_m)
 
     def stop(self) -> None:
         """Decelerate the reference to rest (STOP); the target is dropped."""
         with self._lock:
-            t = self._k * self.ts_s
-            q = self._traj.positions(np.array([t]))[0]
-            self._traj = Brake(q, self._traj.velocity(t), t, self.motion.stop_decel_m_s2)
-            self._target_tip = None
+            self._brake_at(self._k * self.ts_s)
 
     def emergency(self) -> None:
         """Freeze the motors where they are, now (EMERGENCY): the drivers hold the current
