@@ -47,7 +47,7 @@ def _step_reference(n: int) -> np.ndarray:
     "link,prior_ms,expect_ms",
     [
         # 250 +- 50 ms, 1 % loss: planned at its 99th percentile, learned up from a prior that is
-        # not the answer (the default prior, 300 ms, is)
+        # not the answer
         (preset("jittery-250"), 0.0, 300.0),
         (preset("bursty-150"), 300.0, 150.0),  # 5 % loss in bursts, learned down
         (constant(120.0), 300.0, 120.0),
@@ -80,10 +80,10 @@ def test_from_a_zero_prior_the_jittery_delay_is_learned_up_to_its_tail(plant):
 
 
 def test_chance_early_samples_of_a_jittery_link_do_not_switch_the_delay(plant):
-    # Over 250 +- 50 ms the prior (300 ms) is already the delay planned at; before a fix, the
+    # Over 250 +- 50 ms a prior of 300 ms is already the delay planned at; before a fix, the
     # first three echoes of seeds 9 and 14 fell within half a period of each other, read as a
     # steady 220 ms, and the switches down and back up cost a 2.5 mm transient at the start.
-    ctrl = create("mpc", _context(plant))
+    ctrl = create("mpc", _context(plant), initial_delay_ms=300.0)
     for seed in range(20):
         log = run_loop(
             plant,

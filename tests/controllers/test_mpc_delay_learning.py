@@ -130,6 +130,31 @@ def test_a_switch_hands_over_the_commands_in_flight():
     assert len(ctrl._as_applied(3)) == len(ctrl._history)
 
 
+def test_the_core_reads_the_history_it_was_handed_after_every_switch():
+    """Switches up and down while the commands move (plans sent, as over a link): at every step
+    the core's past inputs are the controller's history, bridging rows of earlier switches in
+    (a second switch once handed over a history without the first one's rows: a transient)."""
+    ctrl = _learner(initial_delay_ms=0.0)
+    ctrl.reset(Measurement(0.0, np.zeros(4)), np.zeros(4))
+    delays_ms = [45.0] * 8 + [140.0] * 12 + [260.0] * 20
+    n_prev, switches = ctrl.preview_steps, 0
+    for k, d in enumerate(delays_ms):
+        t = k * TS
+        ref = 1e-3 * np.sin(0.5 * (k + np.arange(n_prev)))[:, None] * np.ones(4)
+        echo = LinkEcho(
+            seq=k, sent_s=t, received_s=t, rx_seq=k, rx_sent_s=t - d * 1e-3, rx_received_s=t
+        )
+        ctrl.step(Measurement(t, np.zeros(4), link=echo), ref)
+        ctrl.plan_rad()
+        core, history = ctrl.core, list(ctrl._history)
+        for i in range(4):
+            slots = core._s[core._u_slots[i]]
+            expect = [h[i] for h in history[::-1][: len(slots)]]
+            np.testing.assert_allclose(slots[: len(expect)], expect, rtol=1e-12, atol=1e-12)
+        switches = int(ctrl.stats()["delay_switches"])
+    assert switches >= 2  # the case of the bug: more than one switch in motion
+
+
 def test_stats_are_of_the_steps_taken():
     ctrl = _learner(initial_delay_ms=0.0)
     _drive(ctrl, [30.0] * 12)

@@ -133,7 +133,11 @@ class LinkMPC:
         """Hand the run over to the core of ``periods`` delay, with the old core's state."""
         old = self.core
         new = self._core(periods)
-        new.reset_from(old, self._as_applied(periods - self._periods))
+        applied = self._as_applied(periods - self._periods)
+        new.reset_from(old, applied)
+        # the history from now on is the one the new core reads (the bridging rows in, the
+        # overtaken commands out): a later switch hands over from it again
+        self._history = deque(applied, maxlen=self._history.maxlen)
         self.core = new
         self._periods = periods
         self._switches += 1
@@ -269,10 +273,14 @@ class LinkMPC:
             z[core._y_slot] = self._blocks  # the measured outputs the step used
         nc = core.settings.nc_steps
         moves = (core._K @ z).reshape(4, nc)
-        plan = self._last_u[:, None] + np.cumsum(moves[:, 1:], axis=1)
+        # ufuncs with out= rather than np.clip and fresh temporaries: this runs every period
+        plan = np.cumsum(moves[:, 1:], axis=1)
+        plan += self._last_u[:, None]
         out = np.empty((nc, 4))
         out[0] = self._last_u
-        out[1:] = np.clip(plan.T, core._u_min, core._u_max)
+        rows = out[1:]
+        np.maximum(plan.T, core._u_min, out=rows)
+        np.minimum(rows, core._u_max, out=rows)
         self._last_plan = out
         return out
 

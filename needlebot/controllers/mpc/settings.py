@@ -77,7 +77,7 @@ class MPCSettings:
     )
     travel_bounds: bool = True
     delay_compensation: Literal["learned", "known", "off"] = "learned"
-    initial_delay_ms: float = field(default=300.0, metadata=bounds(0.0, MAX_DELAY_MS, "ms"))
+    initial_delay_ms: float = field(default=0.0, metadata=bounds(0.0, MAX_DELAY_MS, "ms"))
     max_delay_ms: float = field(default=500.0, metadata=bounds(0.0, MAX_DELAY_MS, "ms"))
     delay_quantile: float = field(default=0.99, metadata=bounds(0.5, 1.0))
     offset_free: bool = True
