@@ -31,8 +31,9 @@ from needlebot.net.tracking import true_tracking_cm
 ROBOT_LIFETIME_S = 60.0
 
 
-def one_run(link: str, offset_ms: float, drift_ppm: float, asymmetry_ms: float, folder: Path,
-            tag: str) -> dict:
+def one_run(
+    link: str, offset_ms: float, drift_ppm: float, asymmetry_ms: float, folder: Path, tag: str
+) -> dict:
     """One robot + controller run; its figures."""
     robot_log, ctrl_log = folder / f"robot_{tag}.npz", folder / f"controller_{tag}.npz"
     extra = ["--link", link, "--clock-offset-ms", f"{offset_ms:g}",
@@ -40,8 +41,8 @@ def one_run(link: str, offset_ms: float, drift_ppm: float, asymmetry_ms: float, 
     proc, (host, port) = spawn_robot(extra, ROBOT_LIFETIME_S)
     try:
         cmd = [sys.executable, "-m", "needlebot", "controller", "--robot", f"{host}:{port}",
-               "--controller", "mpc", "--sines", "--link", link,
-               "--clock-asymmetry-ms", f"{asymmetry_ms:g}", "--log", str(ctrl_log), "--json"]  # fmt: skip
+               "--controller", "mpc", "--sines", "--link", link, "--clock-asymmetry-ms",
+               f"{asymmetry_ms:g}", "--log", str(ctrl_log), "--json"]  # fmt: skip
         done = subprocess.run(cmd, capture_output=True, text=True, check=False)
     finally:
         robot = stop_robot(proc)
@@ -74,7 +75,9 @@ def main() -> None:
     ap.add_argument("--clock", action="append", default=None, help="OFFSET_MS,DRIFT_PPM")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
-    clocks = [tuple(float(v) for v in c.split(",")) for c in (args.clock or ["0,0", "50,100", "-50,100"])]
+    clocks = [
+        tuple(float(v) for v in c.split(",")) for c in (args.clock or ["0,0", "50,100", "-50,100"])
+    ]
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for offset, drift in clocks:
@@ -95,19 +98,33 @@ def main() -> None:
                     )
     means = {}
     for offset, drift in clocks:
-        vals = [r["ya_std_shared_clock_cm"] for r in rows if (r["offset_ms"], r["drift_ppm"]) == (offset, drift)]
+        vals = [
+            r["ya_std_shared_clock_cm"]
+            for r in rows
+            if (r["offset_ms"], r["drift_ppm"]) == (offset, drift)
+        ]
         means[(offset, drift)] = float(np.mean(vals))
     base = means.get((0.0, 0.0))
     summary = [
-        {"offset_ms": o, "drift_ppm": d, "mean_cm": m, "ratio_to_synchronised": None if base is None else m / base}
+        {
+            "offset_ms": o,
+            "drift_ppm": d,
+            "mean_cm": m,
+            "ratio_to_synchronised": None if base is None else m / base,
+        }
         for (o, d), m in means.items()
     ]
     if args.json:
         print(json.dumps({"runs": rows, "summary": summary}))
     else:
         for s in summary:
-            ratio = "" if s["ratio_to_synchronised"] is None else f", {s['ratio_to_synchronised']:.2f} x synchronised"
-            print(f"clock {s['offset_ms']:+g} ms {s['drift_ppm']:g} ppm: mean {s['mean_cm']:.4f} cm{ratio}")
+            ratio = (
+                ""
+                if s["ratio_to_synchronised"] is None
+                else f", {s['ratio_to_synchronised']:.2f} x synchronised"
+            )
+            setting = f"clock {s['offset_ms']:+g} ms {s['drift_ppm']:g} ppm"
+            print(f"{setting}: mean {s['mean_cm']:.4f} cm{ratio}")
 
 
 if __name__ == "__main__":

@@ -34,7 +34,8 @@ def names_from_env(value: str | None) -> list[str]:
     return [part.strip() for part in _SEPARATORS.split(value) if part.strip()]
 
 
-def _is_path(name: str) -> bool:
+def is_path(name: str) -> bool:
+    """Whether the plug-in ``name`` is a file's path (else a module's name)."""
     return name.endswith(".py") or "/" in name or "\\" in name
 
 
@@ -65,7 +66,7 @@ def load_plugin(name: str) -> ModuleType:
         UserError: it cannot be found or its import fails (the message names it and the cause).
     """
     try:
-        module = _import_file(name) if _is_path(name) else importlib.import_module(name)
+        module = _import_file(name) if is_path(name) else importlib.import_module(name)
     except UserError:
         raise
     except ModuleNotFoundError as exc:
@@ -76,7 +77,7 @@ def load_plugin(name: str) -> ModuleType:
     except Exception as exc:  # noqa: BLE001 - a broken plug-in is the user's to fix: one line
         raise UserError(f"plug-in {name!r} failed to import: {type(exc).__name__}: {exc}") from exc
     # a file by its absolute path: a worker process may start in another directory
-    recorded = str(Path(name).expanduser().resolve()) if _is_path(name) else name
+    recorded = str(Path(name).expanduser().resolve()) if is_path(name) else name
     if recorded not in _LOADED:
         _LOADED.append(recorded)
     return module

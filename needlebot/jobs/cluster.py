@@ -6,7 +6,9 @@ compared with ours and a worker that differs, or cannot import needlebot, is ref
 one-line error. Each call is a separate task with a unique key (never deduplicated, never
 cached by the scheduler); a worker that dies mid-task has its task run again on another worker
 by the scheduler (up to its ``allowed-failures``, then the job fails with ``KilledWorker``).
-Results come back to this process, which writes the files.
+Results come back to this process, which writes the files. This process's plug-ins
+(:mod:`needlebot.core.plugins`) are imported on every worker, a file plug-in from its source
+sent along (a remote worker need not have the file); a module plug-in must be installed there.
 """
 
 from __future__ import annotations
@@ -61,6 +63,32 @@ def _blas_plugin() -> Any:
     return SingleThreadedBLAS()
 
 
+def _plugin_importer(names: Sequence[str]) -> Any:
+    """A worker plugin importing the plug-ins ``names`` (as :func:`needlebot.core.plugins.loaded`
+    gives them) on every worker, now and on any that joins later."""
+    from distributed.diagnostics.plugin import WorkerPlugin
+
+    from needlebot.core import plugins
+
+    sources = [(name, Path(name).read_text() if plugins.is_path(name) else None) for name in names]
+
+    class NeedlebotPlugins(WorkerPlugin):
+        def setup(self, worker: Any) -> None:
+            from needlebot.core import plugins
+
+            folder = Path(worker.local_directory) / "needlebot-plugins"
+            for name, source in sources:
+                if source is None:
+                    plugins.load_plugin(name)
+                    continue
+                folder.mkdir(exist_ok=True)
+                path = folder / Path(name).name
+                path.write_text(source)
+                plugins.load_plugin(str(path))
+
+    return NeedlebotPlugins()
+
+
 class DaskExecutor:
     """Calls as Dask tasks on an existing scheduler (``address``) or on a LocalCluster of
     ``n_local`` single-threaded worker processes (``address`` None)."""
@@ -106,6 +134,7 @@ class DaskExecutor:
         try:
             self._check_workers()
             self._client.register_plugin(_blas_plugin(), name="needlebot-blas")
+            self._import_plugins()
         except BaseException:
             self.__exit__(None, None, None)
             raise
@@ -126,6 +155,21 @@ class DaskExecutor:
                     f"libraries than this machine ({', '.join(_LIBRARIES)}): its results "
                     "would differ; install the same versions on every worker"
                 )
+
+    def _import_plugins(self) -> None:
+        from needlebot.core import plugins
+
+        names = plugins.loaded()
+        if not names:
+            return
+        try:
+            self._client.register_plugin(_plugin_importer(names), name="needlebot-plugins")
+        except Exception as exc:  # noqa: BLE001 - the worker's error, in one line
+            raise UserError(
+                f"a Dask worker could not import the plug-ins {', '.join(names)} "
+                f"({type(exc).__name__}: {exc}); a module plug-in must be installed on every "
+                "worker"
+            ) from None
 
     def __exit__(self, exc_type: Any, exc: Any, tb: Any) -> None:
         if self._client is not None:

@@ -61,6 +61,56 @@ SMALL = textwrap.dedent(
 )
 
 
+#: A user's plug-in file, imported by this process only: the workers get it from the executor.
+PLUGIN = textwrap.dedent(
+    """
+    import numpy as np
+
+    from needlebot.controllers import register
+
+
+    class DaskP:
+        preview_steps = 1
+
+        def __init__(self, context, kp=0.5):
+            self.name, self.ctx, self.kp = "dask-p", context, kp
+
+        def reset(self, measurement, u0_rad):
+            pass
+
+        def step(self, measurement, reference_m):
+            r, y = reference_m[0], measurement.blocks_m
+            u = (r + self.kp * (r - y)) / self.ctx.m_per_rad
+            return np.clip(u, self.ctx.u_min_rad, self.ctx.u_max_rad)
+
+        def stats(self):
+            return {"kp": float(self.kp)}
+
+
+    register("dask-p", lambda context, **settings: DaskP(context, **settings))
+    """
+)
+
+PLUGIN_STUDY = textwrap.dedent(
+    """
+    name = "plugin-cluster"
+    seed = 0
+    seeds = [0, 1]
+    delays_ms = [50]
+    jobs = 1
+
+    [loop]
+    duration_s = 1.0
+
+    [[controllers]]
+    label = "dask-p"
+
+    [video]
+    enabled = false
+    """
+)
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -152,6 +202,36 @@ def test_cluster_results_equal_the_pools_and_resume_across_both(
     # ... and a complete one is resumed whole by the cluster
     assert _run(path, out, address) == pooled
     assert "0 run, 8 resumed" in _summary(capsys.readouterr().err)
+
+
+@pytest.mark.slow
+def test_a_plugin_controller_runs_on_the_workers(cluster, tmp_path, monkeypatch) -> None:
+    """A controller from a plug-in file this process imported runs on workers that never saw
+    the file: the executor sends its source along."""
+    from distributed import Client
+
+    from needlebot.controllers import registry
+    from needlebot.core import plugins
+
+    address, _ = cluster
+    source = tmp_path / "nb_dask_plugin.py"
+    source.write_text(PLUGIN)
+    monkeypatch.setattr(plugins, "_LOADED", [])  # only this test's plug-in is handed on
+    plugins.load_plugin(str(source))
+    try:
+        path = tmp_path / "plugin.toml"
+        path.write_text(PLUGIN_STUDY)
+        inline = _run(path, tmp_path / "inline", None)
+        assert _run(path, tmp_path / "dask", address) == inline
+        assert b'"kp": 0.5' in inline  # the plug-in's own stats: it ran
+        with Client(address, timeout=30) as client:
+            # a builtin, so that the call pickles by reference (this module is not on workers)
+            where = "__import__('sys').modules['needlebot_plugin_nb_dask_plugin'].__file__"
+            files = client.run(eval, where)
+        # each worker imported its own copy of the source, not the file of this machine
+        assert files and all("needlebot-plugins" in f and f != str(source) for f in files.values())
+    finally:
+        registry.unregister("dask-p")
 
 
 @pytest.mark.slow
