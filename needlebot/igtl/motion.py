@@ -133,6 +133,21 @@ class TargetMotion:
         self.in_position = self.reached = False
         return traj.duration_s
 
+    def _update_band(self, t: float, tip_m: np.ndarray) -> None:
+        """The in-position band at ``t`` for the tip at ``tip_m`` (3,) m: in position once the
+        move is over with the tip within the tolerance, reached after ``settle_s`` in it."""
+        if self._target_tip is None or self.reached:
+            return
+        err = float(np.linalg.norm(tip_m - self._target_tip))
+        if t < self._traj.end_s or err > self.motion.tolerance_m:
+            self._in_band_since = None
+            return
+        self.in_position = True
+        if self._in_band_since is None:
+            self._in_band_since = t
+        if t - self._in_band_since >= self.motion.settle_s:
+            self.reached = True
+
     def _brake_at(self, t: float) -> None:
         """Decelerate the reference to rest from ``t``; the target is dropped."""
         q = self._traj.positions(np.array([t]))[0]

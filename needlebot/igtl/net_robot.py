@@ -203,7 +203,7 @@ class NetRobot(TargetMotion):
                 self.history.append(RobotSample(time.time(), tau_s, blocks,
                                                 np.asarray(m.tip_m, dtype=float),
                                                 self.geometry.direction(blocks)))  # fmt: skip
-                self._update_band(t)
+                self._update_band(t, self.history[-1].tip_m)
                 self._ticked.notify_all()
                 silent_s = time.monotonic() - net.newest[0]
                 if silent_s > SILENCE_S and self.failure is None:
@@ -213,19 +213,6 @@ class NetRobot(TargetMotion):
             if tau_s > self.run_s / 2 and at_rest and not self._held:
                 net.stop()  # renewed at rest: the next session starts where the robot is
             return self._traj.positions(t + self.ts_s * np.arange(n))
-
-    def _update_band(self, t: float) -> None:
-        if self._target_tip is None or self.reached:
-            return
-        err = float(np.linalg.norm(self.history[-1].tip_m - self._target_tip))
-        if t < self._traj.end_s or err > self.motion.tolerance_m:
-            self._in_band_since = None
-            return
-        self.in_position = True
-        if self._in_band_since is None:
-            self._in_band_since = t
-        if t - self._in_band_since >= self.motion.settle_s:
-            self.reached = True
 
 
 def make_net_robot(

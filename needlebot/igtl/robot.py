@@ -268,7 +268,7 @@ class RealTimeRobot(TargetMotion):
                 self.plant.set_checked_command(self.switch.held)
             self._k += 1
             self._record()
-            self._update_band()
+            self._update_band(self._k * self.ts_s, self.history[-1].tip_m)
             self._ticked.notify_all()
 
     def _record(self) -> None:
@@ -282,20 +282,6 @@ class RealTimeRobot(TargetMotion):
                 self.geometry.direction(q),
             )
         )
-
-    def _update_band(self) -> None:
-        if self._target_tip is None or self.reached:
-            return
-        t = self._k * self.ts_s
-        err = float(np.linalg.norm(self.history[-1].tip_m - self._target_tip))
-        if t < self._traj.end_s or err > self.motion.tolerance_m:
-            self._in_band_since = None
-            return
-        self.in_position = True
-        if self._in_band_since is None:
-            self._in_band_since = t
-        if t - self._in_band_since >= self.motion.settle_s:
-            self.reached = True
 
 
 #: Length of one run of the loop (s): its log is bounded by it; renewed at rest from half of it.
