@@ -92,3 +92,30 @@ def test_near_a_travel_bound_the_fast_path_hands_over(settings):
     assert np.abs(u).max() <= limit * (1 + 1e-9)
     assert np.isclose(np.abs(u).max(), limit)
     assert ctrl.stats()["constrained_steps"] > 0
+
+
+@pytest.mark.parametrize("settings", [{}, {"offset_free": False}])
+def test_a_travel_off_centre_keeps_the_fast_path_and_its_bound_test(settings):
+    """Travel bounds not centred on 0 (here -2 mm .. +4 mm): the travel rows carry the centre
+    in their constant column of ``w``; the fast path is still built, takes the free steps and
+    hands over exactly the steps the controller's own bound test sends to its QP."""
+    from dataclasses import replace
+
+    model = plant_model()
+    ctx = context(model, delay_s=0.0, travel_m=0.004)
+    ctx = replace(ctx, u_min_rad=np.full(4, -0.002) / model.axes[0].static_gain)
+    fast = create("mpc-delay-aware", ctx, **settings)
+    plain = create("mpc-delay-aware", ctx, **settings)
+    assert _core(fast)._fast is not None
+    _core(plain)._fast = None
+
+    def ref(t: float) -> np.ndarray:  # past the upper bound, back, past the lower one, back
+        return np.full(4, 0.006) * (0.1 < t < 0.4) - np.full(4, 0.003) * (0.8 < t < 1.1)
+
+    _, u_fast = run(fast, model, ref, 200)
+    _, u_plain = run(plain, model, ref, 200)
+    assert np.abs(u_fast - u_plain).max() <= 1e-9 * np.abs(u_plain).max()
+    assert fast.stats()["constrained_steps"] == plain.stats()["constrained_steps"] > 0
+    assert fast.stats()["constrained_steps"] < 150  # the fast path took the others
+    gain = model.axes[0].static_gain
+    assert np.isclose(u_plain.max(), 0.004 / gain) and np.isclose(u_plain.min(), -0.002 / gain)
