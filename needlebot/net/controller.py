@@ -32,12 +32,11 @@ from needlebot.net.impair import Impairment
 from needlebot.net.realtime import enter_realtime
 from needlebot.net.udp import bind_udp, receive_all
 from needlebot.net.wire import (
+    TO_CONTROLLER,
     Command,
     Hello,
     PacketType,
     SyncReply,
-    WireError,
-    decode,
     encode,
 )
 from needlebot.net.wire import Measurement as WireMeasurement
@@ -142,7 +141,6 @@ class NetController:
         self.prepared: list[int] = []
         self.scheduler = "SCHED_OTHER"
         self._downlink: list[float] = []  # the warm-up's reading ages (s)
-        self.received = 0
 
     # ------------------------------------------------------------------ from other threads
     def emergency(self) -> None:
@@ -180,19 +178,11 @@ class NetController:
             self._handle(data, addr, arrival)
 
     def _handle(self, data: bytes, addr: tuple[str, int], t: float) -> None:
-        self.received += 1
-        try:
-            header, body = decode(data)
-        except WireError as exc:
-            self.guard.drop(f"malformed_{exc.kind}")
+        packet = self.guard.open(data)
+        if packet is None:
             return
-        if header.session != self.session or addr != self.robot:
-            self.guard.drop("foreign")
-            return
-        if header.type not in (PacketType.MEASUREMENT, PacketType.SYNC_REPLY):
-            self.guard.drop("foreign")
-            return
-        if not self.guard.accept(header):
+        header, body = packet
+        if not self.guard.admit(header, addr, self.session, self.robot, TO_CONTROLLER):
             return
         if header.type == PacketType.SYNC_REPLY:
             assert isinstance(body, SyncReply)
@@ -367,11 +357,9 @@ class NetController:
             "clock_exchanges": self.clock.samples,
             "packets": {
                 "sent": self.out.sent,
-                "received": self.received,
                 "lost": gaps,
-                "malformed": sum(v for k, v in self.guard.dropped.items() if "malformed" in k),
                 "impairment_lost": self.out.lost,
-                "dropped": dict(self.guard.dropped),
+                **self.guard.counts(),
             },
             "stopped_early": stopped,
             "origin_monotonic_s": self.origin,

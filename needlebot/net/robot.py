@@ -32,14 +32,13 @@ from needlebot.net.realtime import enter_realtime
 from needlebot.net.robot_log import RobotRecord
 from needlebot.net.udp import bind_udp, receive_all
 from needlebot.net.wire import (
+    TO_ROBOT,
     Command,
     Header,
     Hello,
     Measurement,
     PacketType,
     SyncReply,
-    WireError,
-    decode,
     encode,
 )
 from needlebot.plant import Plant
@@ -128,7 +127,6 @@ class Robot:
         self.guard = PacketGuard()
         self.decel = hold_deceleration_rad_s2(params.plant)
         self.record = RobotRecord()
-        self.received = 0
         self.sessions = 0
         self.emergencies = 0
         self.watchdog_holds = 0
@@ -165,12 +163,10 @@ class Robot:
             self._handle(data, addr, self.clock.of_monotonic(arrival))
 
     def _handle(self, data: bytes, addr: tuple[str, int], t: float) -> None:
-        self.received += 1
-        try:
-            header, body = decode(data)
-        except WireError as exc:
-            self.guard.drop(f"malformed_{exc.kind}")
+        packet = self.guard.open(data)
+        if packet is None:
             return
+        header, body = packet
         if header.type == PacketType.HELLO:
             assert isinstance(body, Hello)
             if header.session == self.session and addr == self.peer:
@@ -182,13 +178,7 @@ class Robot:
             self.sessions += 1
             self._new_session(header.session, addr, body.q0_m, body.period_s, t)
             return
-        if header.session != self.session or addr != self.peer or self.peer is None:
-            self.guard.drop("foreign")
-            return
-        if header.type in (PacketType.MEASUREMENT, PacketType.SYNC_REPLY):
-            self.guard.drop("foreign")  # the robot's own kinds coming back
-            return
-        if not self.guard.accept(header):
+        if not self.guard.admit(header, addr, self.session, self.peer, TO_ROBOT):
             return
         if header.type == PacketType.SYNC_REQUEST:
             reply = SyncReply(header.sent_s, t)
@@ -340,13 +330,7 @@ class Robot:
             "scheduler": getattr(self, "scheduler", "SCHED_OTHER"),
             "watchdog_holds": self.watchdog_holds,
             "emergency_stops": self.emergencies,
-            "packets": {
-                "received": self.received,
-                "sent": self.out.sent,
-                "lost": self.out.lost,
-                "malformed": sum(v for k, v in self.guard.dropped.items() if "malformed" in k),
-                "dropped": dict(self.guard.dropped),
-            },
+            "packets": {"sent": self.out.sent, "lost": self.out.lost, **self.guard.counts()},
         }
         out.update(self.record.lateness_summary())
         return out

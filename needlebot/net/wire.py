@@ -51,6 +51,15 @@ class PacketType(IntEnum):
     BYE = 7  # controller -> robot: the session ends (the robot holds)
 
 
+#: The kinds the robot receives; the others travel to the controller only.
+TO_ROBOT = frozenset(
+    {PacketType.HELLO, PacketType.COMMAND, PacketType.SYNC_REQUEST, PacketType.EMERGENCY,
+     PacketType.BYE}
+)  # fmt: skip
+#: The kinds the controller receives.
+TO_CONTROLLER = frozenset(set(PacketType) - TO_ROBOT)
+
+
 class WireError(NeedlebotError):
     """A datagram that is not a valid packet of this format. ``kind``: ``"truncated"``,
     ``"oversize"``, ``"magic"``, ``"version"``, ``"type"``, ``"length"``, ``"checksum"``,

@@ -14,6 +14,8 @@ from needlebot.net.guard import WINDOW, PacketGuard
 from needlebot.net.wire import (
     HEADER_BYTES,
     MAX_DATAGRAM,
+    TO_CONTROLLER,
+    TO_ROBOT,
     Command,
     Hello,
     Measurement,
@@ -117,3 +119,26 @@ def test_guard_counts_duplicates_and_replays():
     assert guard.dropped == {"duplicate": 1, "replayed": 1}
     # another type keeps its own sequence
     assert guard.accept(header._replace(type=PacketType.SYNC_REQUEST, seq=0))
+
+
+def test_guard_opens_and_admits_only_the_sessions_packets_of_its_direction():
+    """What both processes do with a datagram before they use it (``PacketGuard.open`` and
+    ``admit``): malformed, foreign session, foreign sender, a kind of the other direction."""
+    peer, other = ("127.0.0.1", 1), ("127.0.0.1", 2)
+    guard = PacketGuard()
+    assert guard.open(b"NDLB") is None
+    sync = guard.open(encode(PacketType.SYNC_REPLY, 5, 0, 0.0, SyncReply(1.0, 2.0)))
+    assert sync is not None
+    header = sync[0]
+    assert not guard.admit(header, peer, 5, None, TO_CONTROLLER)  # no session yet
+    assert not guard.admit(header, peer, 6, peer, TO_CONTROLLER)
+    assert not guard.admit(header, other, 5, peer, TO_CONTROLLER)
+    assert not guard.admit(header, peer, 5, peer, TO_ROBOT)  # the robot's own kind coming back
+    assert guard.admit(header, peer, 5, peer, TO_CONTROLLER)
+    assert not guard.admit(header, peer, 5, peer, TO_CONTROLLER)  # and only once
+    assert guard.counts() == {
+        "received": 2,
+        "malformed": 1,
+        "dropped": {"malformed_truncated": 1, "foreign": 4, "duplicate": 1},
+    }
+    assert TO_ROBOT.isdisjoint(TO_CONTROLLER) and TO_ROBOT | TO_CONTROLLER == set(PacketType)
