@@ -88,6 +88,14 @@ def print_session(out: dict[str, Any], tolerance_mm: float) -> None:
         f"impairment), {pk['received']} received, {pk['lost']} measurements lost, "
         f"{pk['malformed']} malformed"
     )
+    img = out.get("imaging")
+    if img and img["received"]:
+        age = img["age_median_ms"]
+        print(
+            f"imaging {img['received']} tip images received, {img['lost']} lost, "
+            f"{img['handed']} handed to the controller"
+            + (f", {age:.1f} ms after their capture (median)" if age is not None else "")
+        )
     print(
         f"clock   robot - controller {out['clock_offset_estimate_ms']:.3f} ms, drift "
         f"{out['clock_drift_estimate_ppm']:.1f} ppm (estimated)"

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 from needlebot.cli.net_options import (
     add_impairment_options,
@@ -12,6 +13,17 @@ from needlebot.cli.net_options import (
     outgoing_channel,
     parse_address,
 )
+from needlebot.core.errors import UserError
+
+if TYPE_CHECKING:  # the command's module stays light: `needlebot --help` imports it
+    from needlebot.loop.params import ImagingParams
+
+#: The imaging options: flag -> (ImagingParams field, factor from the flag's unit to the field's).
+_IMAGING_FLAGS = {
+    "--imaging-period-s": ("period_s", 1.0),
+    "--imaging-delay-s": ("delay_s", 1.0),
+    "--imaging-noise-um": ("noise_m", 1e-6),
+}
 
 
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -33,10 +45,52 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--no-realtime", action="store_true",
                    help="do not ask for the SCHED_FIFO real-time scheduling class")  # fmt: skip
     add_impairment_options(p, "downlink")
+    add_imaging_options(p)
     p.add_argument("--log", type=Path, default=None, help="write the last session's samples")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     p.set_defaults(func=run)
     return p
+
+
+def add_imaging_options(p: argparse.ArgumentParser) -> None:
+    """``--imaging`` and its settings (the simulated loop's ``[loop.imaging]``)."""
+    p.add_argument("--imaging", action="store_true",
+                   help="send the controller a tip image every imaging period, after the "
+                   "imaging delay (the simulated loop's [loop.imaging])")  # fmt: skip
+    p.add_argument("--imaging-period-s", default=None, help="time between images (s; 0.5)")
+    p.add_argument("--imaging-delay-s", default=None, help="capture to delivery (s; 0.3)")
+    p.add_argument("--imaging-noise-um", default=None, help="image noise std per axis (um; 200)")
+    p.add_argument("--imaging-source", default=None, choices=("noise", "ct"),
+                   help="noise: the tip plus Gaussian noise; ct: the tip found in a synthetic "
+                   "CT slab (about 20 ms of the robot's CPU per image)")  # fmt: skip
+
+
+def imaging_params(args: argparse.Namespace) -> ImagingParams:
+    """The imaging settings from the options; a setting without ``--imaging`` is refused."""
+    from needlebot.loop.params import ImagingParams
+
+    given = {flag: getattr(args, flag[2:].replace("-", "_")) for flag in _IMAGING_FLAGS}
+    if args.imaging_source is not None:
+        given["--imaging-source"] = args.imaging_source
+    if not args.imaging:
+        if any(v is not None for v in given.values()):
+            flag = next(f for f, v in given.items() if v is not None)
+            raise UserError(f"{flag} needs --imaging")
+        return ImagingParams()
+    values: dict[str, Any] = {}
+    for flag, (name, factor) in _IMAGING_FLAGS.items():
+        if given[flag] is not None:
+            values[name] = number(given[flag], flag) * factor
+    if args.imaging_source is not None:
+        values["source"] = args.imaging_source
+    try:
+        return ImagingParams(enabled=True, **values)
+    except UserError as exc:
+        text = str(exc)
+        for flag, (name, _) in _IMAGING_FLAGS.items():
+            if f"imaging.{name} " in text:
+                raise UserError(f"{flag} = {given[flag]} is out of range ({text})") from None
+        raise
 
 
 def run(args: argparse.Namespace) -> int:
@@ -57,6 +111,7 @@ def run(args: argparse.Namespace) -> int:
         seed=seed,
         realtime=not args.no_realtime,
         sensors=SensorParams(encoder_noise_m=noise * 1e-6),
+        imaging=imaging_params(args),
     )
     robot = Robot(params)
     print(f"listening {robot.address[0]}:{robot.address[1]}", flush=True)

@@ -6,7 +6,9 @@ exchanges; then at every control instant the controller sends an NTP-style SYNC_
 the newest measurement (its echoes turned into the controller's clock by the clock estimate,
 :class:`~needlebot.net.clock.ClockEstimator`) to the controller and sends the returned command
 or plan, its application time turned into the robot's clock. Times given to the controller are
-seconds from the first logged instant, as in the simulated loop (negative in the lead-in).
+seconds from the first logged instant, as in the simulated loop (negative in the lead-in). The
+robot's tip images (when it sends them) reach the controller as ``Measurement.tip_m`` at the
+first instant after they arrive (:class:`~needlebot.net.imaging.ImageInbox`).
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ from needlebot.link import ChannelParams
 from needlebot.net.clock import ClockEstimator
 from needlebot.net.controller_log import ControllerRecord
 from needlebot.net.guard import PacketGuard
+from needlebot.net.imaging import ImageInbox
 from needlebot.net.impair import Impairment
 from needlebot.net.realtime import enter_realtime
 from needlebot.net.udp import bind_udp, receive_all
@@ -35,6 +38,7 @@ from needlebot.net.wire import (
     TO_CONTROLLER,
     Command,
     Hello,
+    Image,
     PacketType,
     SyncReply,
     encode,
@@ -136,6 +140,7 @@ class NetController:
         # the newest measurement: (arrival, seq, robot send time, body)
         self.newest: tuple[float, int, float, WireMeasurement] | None = None
         self.meas_seqs: set[int] = set()
+        self.images = ImageInbox()
         self.origin = 0.0  # controller clock of t = 0
         self.running = False
         self.prepared: list[int] = []
@@ -187,6 +192,12 @@ class NetController:
         if header.type == PacketType.SYNC_REPLY:
             assert isinstance(body, SyncReply)
             self.clock.add(body.t1_ctrl_s, body.t2_s, header.sent_s, t)
+            return
+        if header.type == PacketType.IMAGE:
+            assert isinstance(body, Image)
+            if self.running:  # the warm-up's images are not the run's
+                captured = self._tau(self.clock.to_controller(body.captured_s))
+                self.images.receive(header.seq, body, captured, self._tau(t))
             return
         assert isinstance(body, WireMeasurement)
         self.meas_seqs.add(header.seq)
@@ -311,7 +322,8 @@ class NetController:
             got = self._echo()
             assert got is not None
             blocks, echo = got
-            meas = Measurement(tau_k, np.asarray(blocks, dtype=float).copy(), None, echo)
+            blocks_m = np.asarray(blocks, dtype=float).copy()
+            meas = Measurement(tau_k, blocks_m, self.images.take(tau_k), echo)
             rows = self._rows(k, tau_k)
             t0 = time.perf_counter()
             if k == 0:
@@ -365,6 +377,7 @@ class NetController:
             "origin_monotonic_s": self.origin,
             "scheduler": self.scheduler,
             "prepared_delay_periods": self.prepared,
+            "imaging": self.images.summary(),
         }
         out.update(self.record.robot_status())
         return out

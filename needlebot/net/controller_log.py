@@ -107,12 +107,22 @@ class ControllerRecord:
             completed=k == self.n,
         )
 
-    def save(self, path: str | Path, dt_s: float, controller: str, origin_s: float) -> Path:
+    def save(
+        self,
+        path: str | Path,
+        dt_s: float,
+        controller: str,
+        origin_s: float,
+        images: np.ndarray | None = None,
+    ) -> Path:
         """The :class:`LoopLog` ``.npz`` with the received rows (``rx_t_s``, ``rx_robot_s``,
-        ``rx_blocks_m``, ``rx_tip_m``) and the machine's monotonic time of t = 0
-        (``origin_monotonic_s``)."""
+        ``rx_blocks_m``, ``rx_tip_m``), the machine's monotonic time of t = 0
+        (``origin_monotonic_s``) and the images received (``images``, the rows of
+        :meth:`~needlebot.net.imaging.ImageInbox.array`: ``img_t_s``, ``img_robot_s``,
+        ``img_arrival_s``, ``img_handed_s``, ``img_tip_m``)."""
         log = self.log(dt_s, controller)
         rx = self.rx_array()
+        img = np.zeros((0, 7)) if images is None else images
         return savez(
             path,
             **log.arrays(),
@@ -125,4 +135,9 @@ class ControllerRecord:
             rx_blocks_m=rx[:, 2:6],
             rx_tip_m=rx[:, 6:9],
             origin_monotonic_s=origin_s,
+            img_t_s=img[:, 0],
+            img_robot_s=img[:, 1],
+            img_arrival_s=img[:, 2],
+            img_handed_s=img[:, 3],
+            img_tip_m=img[:, 4:7],
         )

@@ -10,7 +10,8 @@ The watchdog decelerates the motors to rest (:mod:`needlebot.net.hold`) when no 
 has arrived for ``watchdog_ms`` and resumes with the first packet received after that; an
 EMERGENCY holds at once until a new session. The robot's clock is the machine's monotonic clock
 with an optional offset and drift (:class:`RobotClock`), so that the two processes do not share
-one.
+one. With imaging, a tip image is taken every imaging period and sent after the imaging delay
+(:class:`~needlebot.net.imaging.RobotImaging`).
 """
 
 from __future__ import annotations
@@ -25,8 +26,10 @@ import numpy as np
 
 from needlebot.core.errors import UserError
 from needlebot.link import ChannelParams, CommandPacket, Playout, PlayoutParams
+from needlebot.loop.params import ImagingParams
 from needlebot.net.guard import PacketGuard
 from needlebot.net.hold import HoldRamp, hold_deceleration_rad_s2
+from needlebot.net.imaging import RobotImaging
 from needlebot.net.impair import Impairment
 from needlebot.net.realtime import enter_realtime
 from needlebot.net.robot_log import RobotRecord
@@ -87,6 +90,8 @@ class RobotParams:
         lateness_limit_ms: a step that starts later than this is counted late (ms).
         realtime: ask for the SCHED_FIFO real-time scheduling class (kept as it is when the
             system refuses).
+        imaging: the tip images sent to the controller (when ``enabled``); the period and the
+            delay are rounded to whole physics steps.
     """
 
     host: str = "127.0.0.1"
@@ -102,6 +107,7 @@ class RobotParams:
     realtime: bool = True
     plant: PlantParams = field(default_factory=PlantParams)
     sensors: SensorParams = field(default_factory=SensorParams)
+    imaging: ImagingParams = field(default_factory=ImagingParams)
 
     def __post_init__(self) -> None:
         if not 10.0 <= self.watchdog_ms <= 10000.0:
@@ -127,6 +133,8 @@ class Robot:
         self.guard = PacketGuard()
         self.decel = hold_deceleration_rad_s2(params.plant)
         self.record = RobotRecord()
+        img = params.imaging
+        self.imaging = RobotImaging(img, self.dt, params.seed) if img.enabled else None
         self.sessions = 0
         self.emergencies = 0
         self.watchdog_holds = 0
@@ -147,6 +155,9 @@ class Robot:
         self.next_meas = 0  # physics step of the next measurement
         self.meas_seq = 0
         self.reply_seq = 0
+        self.image_seq = 0
+        if self.imaging is not None:
+            self.imaging.reset()
         self.last_command_s = t
         self.hold: HoldRamp | None = None
         self.hold_kind = 0
@@ -275,14 +286,27 @@ class Robot:
             self.meas_seq += 1
         self.record.sample(t, time.monotonic(), enc, blocks, tip, self.u, self.hold_kind)
 
+    def _image(self, t: float) -> int:
+        """Take the image of this step if it is one's, send those due; the next step at which
+        the imaging has something to do."""
+        assert self.imaging is not None
+        if self._streaming and self.imaging.captures(self.steps):
+            self.imaging.capture(self.steps, t, self.plant.tip_m(), self.plant.blocks_m())
+        for image in self.imaging.due(self.steps):
+            if self._streaming:
+                self._send(PacketType.IMAGE, self.image_seq, t, image)
+                self.image_seq += 1
+        return self.imaging.next_step(self.steps)
+
     def _step_due(self, now: float) -> None:
         """Do the physics steps due by ``now`` (robot time) as one chunk."""
         due = self.t0 + self.steps * self.dt
         if self.steps == self.next_meas:
             self._measure(due)
             self.next_meas += max(int(round(self.period_s / self.dt)), 1)
+        until = self.next_meas if self.imaging is None else min(self.next_meas, self._image(due))
         n = max(int((now - due) / self.dt) + 1, 1)
-        n = min(n, self.next_meas - self.steps)
+        n = min(n, until - self.steps)
         self.record.lateness(now - due, n, self.dt, self.params.lateness_limit_ms * 1e-3)
         u = self._command_at(due)
         if not np.array_equal(u, self.u):
@@ -331,6 +355,7 @@ class Robot:
             "watchdog_holds": self.watchdog_holds,
             "emergency_stops": self.emergencies,
             "packets": {"sent": self.out.sent, "lost": self.out.lost, **self.guard.counts()},
+            "images_captured": 0 if self.imaging is None else self.imaging.captured,
         }
         out.update(self.record.lateness_summary())
         return out

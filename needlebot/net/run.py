@@ -58,7 +58,7 @@ def run_session(
     out = net.run(on_start)
     rec = net.record
     if log_path is not None:
-        rec.save(log_path, 1e-3, case.label, net.origin)
+        rec.save(log_path, 1e-3, case.label, net.origin, net.images.array())
         out["log"] = str(log_path)
     rx = rec.rx_array()
     tip = rec.last.tip_m if rec.last is not None else np.full(3, np.nan)

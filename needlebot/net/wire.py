@@ -12,6 +12,10 @@ Times are seconds of the *sender's* clock, except where a field says otherwise. 
 is too short, too long, of a foreign magic or version, of an unknown type, of a body length that
 does not match its type, or with a wrong checksum raises :class:`WireError` (its ``kind`` says
 which); receivers count and drop those, never crash.
+
+Versions: a new packet type keeps :data:`VERSION` (a receiver that does not know the type
+drops it as ``type``, and nothing else changes for it); a change to an existing header or body
+bumps it. IMAGE (8) came so, in version 1.
 """
 
 from __future__ import annotations
@@ -49,6 +53,7 @@ class PacketType(IntEnum):
     SYNC_REPLY = 5  # robot -> controller: t1 echoed, t2 received, t3 = sent_s
     EMERGENCY = 6  # controller -> robot: stop at once
     BYE = 7  # controller -> robot: the session ends (the robot holds)
+    IMAGE = 8  # robot -> controller: an imaging measurement of the tip, sent after its delay
 
 
 #: The kinds the robot receives; the others travel to the controller only.
@@ -144,12 +149,21 @@ class SyncReply(NamedTuple):
     t2_s: float
 
 
-Body = Hello | Command | Measurement | SyncReply | None
+class Image(NamedTuple):
+    """An imaging measurement of the needle tip: ``tip_m`` (3,) m as the image shows it,
+    captured at ``captured_s`` (robot clock); the header's ``sent_s`` is when it was sent."""
+
+    captured_s: float
+    tip_m: np.ndarray
+
+
+Body = Hello | Command | Measurement | SyncReply | Image | None
 
 _HELLO = struct.Struct("!4dd")
 _COMMAND_HEAD = struct.Struct("!dddH")
 _MEAS = struct.Struct("!4d4d3diiddiddBIII")
 _SYNC = struct.Struct("!dd")
+_IMAGE = struct.Struct("!d3d")
 
 
 def encode(kind: PacketType, session: int, seq: int, sent_s: float, body: Body = None) -> bytes:
@@ -187,6 +201,9 @@ def _encode_body(kind: PacketType, body: Body) -> bytes:
     if kind == PacketType.SYNC_REPLY:
         assert isinstance(body, SyncReply)
         return _SYNC.pack(body.t1_ctrl_s, body.t2_s)
+    if kind == PacketType.IMAGE:
+        assert isinstance(body, Image)
+        return _IMAGE.pack(body.captured_s, *np.asarray(body.tip_m, dtype=float))
     return b""
 
 
@@ -253,5 +270,11 @@ def _decode_body(kind: PacketType, body: memoryview) -> Body:
     if kind == PacketType.SYNC_REPLY:
         _expect(_SYNC.size, len(body), kind)
         return SyncReply(*_SYNC.unpack(body))
+    if kind == PacketType.IMAGE:
+        _expect(_IMAGE.size, len(body), kind)
+        v = _IMAGE.unpack(body)
+        if not all(math.isfinite(x) for x in v):
+            raise WireError("value", "IMAGE with a non-finite capture time or tip")
+        return Image(v[0], np.array(v[1:4]))
     _expect(0, len(body), kind)
     return None

@@ -18,6 +18,7 @@ from needlebot.net.wire import (
     TO_ROBOT,
     Command,
     Hello,
+    Image,
     Measurement,
     PacketType,
     SyncReply,
@@ -42,6 +43,7 @@ def test_every_type_round_trips():
         (PacketType.COMMAND, Command(plan[:1], 0.01, math.nan, 0.0)),
         (PacketType.MEASUREMENT, _measurement()),
         (PacketType.SYNC_REPLY, SyncReply(1.0, 2.0)),
+        (PacketType.IMAGE, Image(0.25, np.array([1e-3, -2e-3, -0.05]))),
         (PacketType.SYNC_REQUEST, None),
         (PacketType.EMERGENCY, None),
         (PacketType.BYE, None),
@@ -93,6 +95,18 @@ def test_malformed_datagrams_are_refused_by_kind():
     assert _kind(_recrc(bytes(bad_rows))) == "length"
     nan_plan = encode(PacketType.COMMAND, 1, 2, 3.0, Command(np.full((1, 4), np.nan), 0.01, 1, 0))
     assert _kind(nan_plan) == "value"
+
+
+def test_malformed_images_are_refused_by_kind():
+    image = encode(PacketType.IMAGE, 1, 2, 3.0, Image(1.0, np.zeros(3)))
+    assert _kind(encode(PacketType.IMAGE, 1, 2, 3.0, Image(1.0, np.array([0, np.nan, 0])))) == (
+        "value"
+    )
+    assert _kind(encode(PacketType.IMAGE, 1, 2, 3.0, Image(np.inf, np.zeros(3)))) == "value"
+    # a valid datagram of another type relabelled IMAGE: a body of the wrong size
+    assert _kind(_recrc(image[:5] + bytes([PacketType.BYE]) + image[6:])) == "length"
+    sync = encode(PacketType.SYNC_REPLY, 1, 2, 3.0, SyncReply(1.0, 2.0))
+    assert _kind(_recrc(sync[:5] + bytes([PacketType.IMAGE]) + sync[6:])) == "length"
     # a measurement body one byte short, checksummed as if right
     meas = encode(PacketType.MEASUREMENT, 1, 2, 3.0, _measurement())
     short = meas[: HEADER_BYTES - 4] + struct.pack("!I", len(meas) - HEADER_BYTES - 5)
