@@ -3,7 +3,9 @@
 The robot captures a tip image every ``period_s`` of its own clock (on the physics grid of the
 session, from its first step), with the simulated loop's source and noise model
 (:func:`~needlebot.loop.imaging.tip_imaging`), and holds each back ``delay_s`` before it sends
-it, as a scanner's reconstruction would (:class:`RobotImaging`). The controller keeps what
+it, as a scanner's reconstruction would (:class:`RobotImaging`); a CT image is reconstructed
+in a thread of its own, off the physics' (an image not ready by its due step goes when it is
+ready). The controller keeps what
 arrives and hands the newest image not handed on yet to its controller as
 ``Measurement.tip_m`` at the next control instant (:class:`ImageInbox`).
 """
@@ -12,6 +14,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Any
 
 import numpy as np
@@ -30,12 +33,20 @@ class RobotImaging:
         self.delay_steps = max(int(round(params.delay_s / dt_s)), 0)
         rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(1,)))
         self._source = tip_imaging(params, rng, seed)
-        self._held: deque[tuple[int, Image]] = deque()
+        # one worker: the images are made in capture order (the CT noise is seeded per image)
+        slow = params.source == "ct"
+        self._worker = ThreadPoolExecutor(1, thread_name_prefix="imaging") if slow else None
+        self._held: deque[tuple[int, float, Future[np.ndarray] | np.ndarray]] = deque()
         self.captured = 0
 
     def reset(self) -> None:
         """A new session: its images start at its step 0; none of the old one is sent."""
         self._held.clear()
+
+    def close(self) -> None:
+        """Stop the reconstruction thread (an image under way is dropped)."""
+        if self._worker is not None:
+            self._worker.shutdown(wait=False, cancel_futures=True)
 
     def captures(self, step: int) -> bool:
         """Whether an image is taken at physics step ``step`` of the session."""
@@ -44,22 +55,35 @@ class RobotImaging:
     def capture(self, step: int, t_s: float, tip_m: np.ndarray, blocks_m: np.ndarray) -> None:
         """Take the image of the tip ``tip_m`` (3,) m (blocks ``blocks_m`` (4,) m) at step
         ``step``, robot time ``t_s`` (s); it is due ``delay_steps`` later."""
-        seen = np.asarray(self._source.measure(tip_m, blocks_m), dtype=float)
-        self._held.append((step + self.delay_steps, Image(t_s, seen)))
+        tip, blocks = np.array(tip_m, dtype=float), np.array(blocks_m, dtype=float)
+        if self._worker is not None:
+            seen: Future[np.ndarray] | np.ndarray = self._worker.submit(
+                self._source.measure, tip, blocks
+            )
+        else:
+            seen = np.asarray(self._source.measure(tip, blocks), dtype=float)
+        self._held.append((step + self.delay_steps, t_s, seen))
         self.captured += 1
 
     def due(self, step: int) -> list[Image]:
-        """The images to send at step ``step`` (captured at least the delay before it)."""
+        """The images to send at step ``step`` (captured at least the delay before it, and
+        reconstructed)."""
         out = []
         while self._held and self._held[0][0] <= step:
-            out.append(self._held.popleft()[1])
+            _, t_s, seen = self._held[0]
+            if isinstance(seen, Future):
+                if not seen.done():
+                    break
+                seen = np.asarray(seen.result(), dtype=float)
+            self._held.popleft()
+            out.append(Image(t_s, seen))
         return out
 
     def next_step(self, step: int) -> int:
         """The first step after ``step`` at which an image is taken or due (a chunk of physics
         steps ends there)."""
         nxt = (step // self.period_steps + 1) * self.period_steps
-        if self._held:
+        if self._held:  # one still being reconstructed past its due step: look again next step
             nxt = min(nxt, max(self._held[0][0], step + 1))
         return nxt
 

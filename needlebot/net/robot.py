@@ -341,6 +341,8 @@ class Robot:
             pass
         finally:
             self.sock.close()
+            if self.imaging is not None:
+                self.imaging.close()
         return self.summary()
 
     def summary(self) -> dict:

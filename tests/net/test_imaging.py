@@ -11,6 +11,7 @@ import os
 import socket
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +19,7 @@ import pytest
 
 from needlebot.loop.params import ImagingParams
 from needlebot.net.controller import ControllerParams, NetController
+from needlebot.net.imaging import RobotImaging
 from needlebot.net.robot import Robot, RobotParams
 from needlebot.net.run import spawn_robot, stop_robot
 from needlebot.net.udp import bind_udp, receive_all
@@ -86,6 +88,30 @@ def test_the_robot_sends_an_image_every_period_after_the_delay():
     other = [b.tip_m for h, b in _serve_in_process(4, 200) if h.type == PacketType.IMAGE]
     np.testing.assert_array_equal(again[0], images[0][1].tip_m)  # seeded
     assert not np.array_equal(other[0], again[0])
+
+
+def test_a_ct_image_is_reconstructed_off_the_physics_and_sent_when_ready():
+    """The CT source (tens of ms an image) runs in the scanner's thread; the image is sent at
+    its due step or, when still being reconstructed, at the first step after it is ready."""
+    params = ImagingParams(enabled=True, source="ct", period_s=0.1, delay_s=0.0)
+    scanner = RobotImaging(params, 1e-3, seed=0)
+    plant = Plant()
+    tip = plant.tip_m()
+    try:
+        assert scanner.captures(0) and not scanner.captures(1)
+        scanner.capture(0, 1.0, tip, plant.blocks_m())
+        got, step, deadline = [], 0, time.monotonic() + 60.0
+        while not got and time.monotonic() < deadline:
+            got = scanner.due(step)
+            if not got:
+                assert scanner.next_step(step) == step + 1  # looked for at every step
+                step += 1
+                time.sleep(1e-3)
+        assert len(got) == 1 and got[0].captured_s == 1.0
+        assert np.linalg.norm(got[0].tip_m - tip) < 0.5e-3  # found in the image
+        assert scanner.next_step(step) == 100  # nothing held: the next capture
+    finally:
+        scanner.close()
 
 
 def test_the_controller_hands_each_new_image_on_once_and_drops_bad_ones():
