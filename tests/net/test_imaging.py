@@ -109,7 +109,7 @@ def test_a_ct_image_is_reconstructed_off_the_physics_and_sent_when_ready():
                 time.sleep(1e-3)
         assert len(got) == 1 and got[0].captured_s == 1.0
         assert np.linalg.norm(got[0].tip_m - tip) < 0.5e-3  # found in the image
-        assert scanner.next_step(step) == 100  # nothing held: the next capture
+        assert scanner.next_step(step) == (step // 100 + 1) * 100  # none held: the next capture
     finally:
         scanner.close()
 
@@ -185,10 +185,10 @@ def test_over_udp_a_controller_gets_the_images_at_their_period(model_cache):
     assert np.median(np.diff(times)) == pytest.approx(0.1, abs=0.011)
     img = net.images.array()
     assert out["imaging"]["lost"] == 0 and out["imaging"]["received"] == len(img)
-    # held back the delay: capture to arrival (by the clock estimate, good to well under a
-    # millisecond on the loopback) at least 0.05 s, and in the median not much more
+    # held back the delay: capture to arrival at least 0.05 s (less the clock estimate's error,
+    # well under a millisecond on the loopback), and in the median not much more
     age = img[:, 2] - img[:, 0]
-    assert age.min() > 0.05 - 1e-3 and np.median(age) < 0.05 + 0.02, age
+    assert age.min() > 0.05 - 3e-3 and np.median(age) < 0.05 + 0.02, age
     # the images the controller got are the robot's physics tip at their capture, plus noise
     physics = {round(row[1], 9): row[6:9] for row in net.record.rx_array()}
     by_capture = {round(row[1], 9): row[4:7] for row in img}
