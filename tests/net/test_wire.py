@@ -14,8 +14,11 @@ from needlebot.net.guard import WINDOW, PacketGuard
 from needlebot.net.wire import (
     HEADER_BYTES,
     MAX_DATAGRAM,
+    TO_CONTROLLER,
+    TO_ROBOT,
     Command,
     Hello,
+    Image,
     Measurement,
     PacketType,
     SyncReply,
@@ -40,6 +43,7 @@ def test_every_type_round_trips():
         (PacketType.COMMAND, Command(plan[:1], 0.01, math.nan, 0.0)),
         (PacketType.MEASUREMENT, _measurement()),
         (PacketType.SYNC_REPLY, SyncReply(1.0, 2.0)),
+        (PacketType.IMAGE, Image(0.25, np.array([1e-3, -2e-3, -0.05]))),
         (PacketType.SYNC_REQUEST, None),
         (PacketType.EMERGENCY, None),
         (PacketType.BYE, None),
@@ -91,6 +95,18 @@ def test_malformed_datagrams_are_refused_by_kind():
     assert _kind(_recrc(bytes(bad_rows))) == "length"
     nan_plan = encode(PacketType.COMMAND, 1, 2, 3.0, Command(np.full((1, 4), np.nan), 0.01, 1, 0))
     assert _kind(nan_plan) == "value"
+
+
+def test_malformed_images_are_refused_by_kind():
+    image = encode(PacketType.IMAGE, 1, 2, 3.0, Image(1.0, np.zeros(3)))
+    assert _kind(encode(PacketType.IMAGE, 1, 2, 3.0, Image(1.0, np.array([0, np.nan, 0])))) == (
+        "value"
+    )
+    assert _kind(encode(PacketType.IMAGE, 1, 2, 3.0, Image(np.inf, np.zeros(3)))) == "value"
+    # a valid datagram of another type relabelled IMAGE: a body of the wrong size
+    assert _kind(_recrc(image[:5] + bytes([PacketType.BYE]) + image[6:])) == "length"
+    sync = encode(PacketType.SYNC_REPLY, 1, 2, 3.0, SyncReply(1.0, 2.0))
+    assert _kind(_recrc(sync[:5] + bytes([PacketType.IMAGE]) + sync[6:])) == "length"
     # a measurement body one byte short, checksummed as if right
     meas = encode(PacketType.MEASUREMENT, 1, 2, 3.0, _measurement())
     short = meas[: HEADER_BYTES - 4] + struct.pack("!I", len(meas) - HEADER_BYTES - 5)
@@ -117,3 +133,26 @@ def test_guard_counts_duplicates_and_replays():
     assert guard.dropped == {"duplicate": 1, "replayed": 1}
     # another type keeps its own sequence
     assert guard.accept(header._replace(type=PacketType.SYNC_REQUEST, seq=0))
+
+
+def test_guard_opens_and_admits_only_the_sessions_packets_of_its_direction():
+    """What both processes do with a datagram before they use it (``PacketGuard.open`` and
+    ``admit``): malformed, foreign session, foreign sender, a kind of the other direction."""
+    peer, other = ("127.0.0.1", 1), ("127.0.0.1", 2)
+    guard = PacketGuard()
+    assert guard.open(b"NDLB") is None
+    sync = guard.open(encode(PacketType.SYNC_REPLY, 5, 0, 0.0, SyncReply(1.0, 2.0)))
+    assert sync is not None
+    header = sync[0]
+    assert not guard.admit(header, peer, 5, None, TO_CONTROLLER)  # no session yet
+    assert not guard.admit(header, peer, 6, peer, TO_CONTROLLER)
+    assert not guard.admit(header, other, 5, peer, TO_CONTROLLER)
+    assert not guard.admit(header, peer, 5, peer, TO_ROBOT)  # the robot's own kind coming back
+    assert guard.admit(header, peer, 5, peer, TO_CONTROLLER)
+    assert not guard.admit(header, peer, 5, peer, TO_CONTROLLER)  # and only once
+    assert guard.counts() == {
+        "received": 2,
+        "malformed": 1,
+        "dropped": {"malformed_truncated": 1, "foreign": 4, "duplicate": 1},
+    }
+    assert TO_ROBOT.isdisjoint(TO_CONTROLLER) and TO_ROBOT | TO_CONTROLLER == set(PacketType)
