@@ -118,6 +118,8 @@ def test_a_damaged_journal_is_one_line_naming_the_file(damage, tmp_path):
 
 
 def _start_tune(tmp_path: Path, *extra: str) -> subprocess.Popen:
+    """A tune far longer than a test (10000 trials of 3 s): it ends by the test's signal, never
+    by itself (50 trials once finished on a loaded machine before the signal came)."""
     definition = _definition(tmp_path, duration_s=3.0)
     return subprocess.Popen(
         [
@@ -130,7 +132,7 @@ def _start_tune(tmp_path: Path, *extra: str) -> subprocess.Popen:
             str(tmp_path / "out"),
             "--quiet",
             "--trials",
-            "50",
+            "10000",
             *extra,
         ],
         cwd=tmp_path,
