@@ -26,9 +26,6 @@ class LinkSession:
         dt_s: the physics step (s).
         t0_s: the time (s) of physics step 0.
         u0_rad: (4,) the command held before the first packet arrives (rad).
-        stamp_at_steps: the robot stamps a command packet with the time of the physics step
-            that takes it in (the paper's transport delay, counted in whole physics steps),
-            instead of its arrival time on the link.
         clock: the robot's own clock (:class:`~needlebot.link.clocks.SimClock`), or None: the
             two ends share one.
     """
@@ -41,7 +38,6 @@ class LinkSession:
         dt_s: float,
         t0_s: float,
         u0_rad: np.ndarray,
-        stamp_at_steps: bool = False,
         clock: SimClock | None = None,
     ) -> None:
         self.link = Link(params, seed=seed)
@@ -56,7 +52,6 @@ class LinkSession:
         self._meas_seq = 0
         self._newest = -1
         self._in_force = (-1, -1)
-        self._stamp_at_steps = stamp_at_steps
         self._events_step = -1  # the physics step whose events were processed last
         self.change_steps: list[int] = []
         self.change_values: list[np.ndarray] = []
@@ -102,21 +97,13 @@ class LinkSession:
         self.link.send_command(t_s, seq, plan_rad, period_s, apply_s)
 
     def _events(self, plant: Plant, step: int) -> None:
-        """Deliver the packets due at ``step`` and set the command in force on the plant.
-
-        With ``stamp_at_steps``, a packet that crossed no delay arrives at its sending time
-        exactly, and the others at the time of this step."""
+        """Deliver the packets due at ``step`` and set the command in force on the plant."""
         self._events_step = step
-        t = now = self.time_of(step)
+        t = self.time_of(step)
         robot = self.robot
         for arrival_s, packet in self.link.commands_due(t):
-            if self._stamp_at_steps:
-                if arrival_s <= packet.sent_s:
-                    now = arrival_s = packet.sent_s
-                else:
-                    arrival_s = t
             robot.receive(packet, arrival_s)
-        u = robot.command_at(now)
+        u = robot.command_at(t)
         if u is not None and robot.in_force != self._in_force:
             self._in_force = robot.in_force
             self.applied = u

@@ -4,10 +4,12 @@ At each control instant ``t_k = k * Ts`` the robot samples its sensors and sends
 reading back over the link; the controller gets the newest reading that has arrived (a
 :class:`Measurement`, with the robot's echoes of the command side) and the reference preview;
 its command travels to the robot's playout buffer, which sets it on the motor drivers at the
-physics step (1 ms) it comes due. There is one command path, a link (:mod:`needlebot.link`):
-with ``LoopParams.link = None`` it is the constant command delay ``command_delay_ms`` (and the
-measurement delay and jitter on the way back), commands applied on arrival. The physics steps
-in chunks between the instants at which the command in force may change.
+physics step (1 ms) it comes due. The command path is a link (:mod:`needlebot.link`): with
+``LoopParams.link = None`` the constant command delay ``command_delay_ms`` (and the measurement
+delay and jitter on the way back), commands applied on arrival, taken by a
+:class:`~needlebot.link.constant.ConstantSession` (the results of a
+:class:`~needlebot.link.session.LinkSession` of that link, without its packets and heap). The
+physics steps in chunks between the instants at which the command in force may change.
 
 :class:`Loop` steps like dm_control's ``Environment``: ``reset()``, ``step()`` (one control
 period, a :class:`~needlebot.loop.log.StepRecord`), ``run()`` (the whole
@@ -29,6 +31,7 @@ from needlebot.core.checks import whole_steps as _whole_steps
 from needlebot.core.errors import UserError
 from needlebot.link import ChannelParams, LinkEcho, LinkParams, PlayoutParams
 from needlebot.link.clocks import SimClock
+from needlebot.link.constant import ConstantSession
 from needlebot.link.session import LinkSession
 from needlebot.loop.imaging import tip_imaging
 from needlebot.loop.log import LoopError, LoopLog, StepRecord, empty_log
@@ -159,15 +162,11 @@ class Loop:
         self._log.t_s[:] = (np.arange(self.n) - self.n_lead) * params.ts_s
         self._log.reference_m[:] = self.reference_m[: self.n]
         t_origin = -self.n_lead * params.ts_s  # time of physics step 0
-        self.session = LinkSession(
-            self._link,
-            self._playout,
-            params.seed,
-            plant.timestep_s,
-            t_origin,
-            u0,
-            stamp_at_steps=params.link is None,
-            clock=_clock(params),
+        dt, clock = plant.timestep_s, _clock(params)
+        self.session: LinkSession | ConstantSession = (
+            ConstantSession(self._link, params.seed, dt, t_origin, u0, clock=clock)
+            if params.link is None
+            else LinkSession(self._link, self._playout, params.seed, dt, t_origin, u0, clock=clock)
         )
         self._change_steps: list[int] = [0]
         self._change_values: list[np.ndarray] = [u0.copy()]
