@@ -99,7 +99,11 @@ class PIDSettings:
 
 
 class PID:
-    """Four independent PID loops on the block positions; ``preview_steps = 1``."""
+    """Four independent PID loops on the block positions; ``preview_steps = 1``.
+
+    The per-step arithmetic is on plain floats, axis by axis: the same IEEE operations, in the
+    same order, as numpy's elementwise ones on the 4-vectors (so the same bits), without numpy's
+    per-call cost on arrays of four."""
 
     preview_steps = 1
 
@@ -109,33 +113,31 @@ class PID:
         if not context.m_per_rad > 0:
             raise PIDConfigError(f"m_per_rad must be > 0, got {context.m_per_rad}")
         self.name = name
-        self.settings = settings or PIDSettings()
+        self.settings = s = settings or PIDSettings()
         self.context = context
-        self._ts = float(context.ts_s)
+        self._ts = ts = float(context.ts_s)
         self._rho = float(context.m_per_rad)
-        s = self.settings
-        self._u_min = (
-            np.asarray(context.u_min_rad, float) if s.travel_limits else np.full(4, -np.inf)
-        )
-        self._u_max = (
-            np.asarray(context.u_max_rad, float) if s.travel_limits else np.full(4, np.inf)
-        )
-        self._alpha = s.derivative_tau_s / (s.derivative_tau_s + self._ts)
+        limits = s.travel_limits
+        self._u_min = np.asarray(context.u_min_rad, float).tolist() if limits else [-math.inf] * 4
+        self._u_max = np.asarray(context.u_max_rad, float).tolist() if limits else [math.inf] * 4
+        self._alpha = s.derivative_tau_s / (s.derivative_tau_s + ts)
+        self._slow_m = s.integral_speed_m_s * ts  # block travel per period (m) of a resting block
+        self._bleed = s.tracking_gain_per_s * ts
         self._saturated_steps = 0
         self._steps = 0
         self._ready = False
 
     def reset(self, measurement: Measurement, u0_rad: np.ndarray) -> None:
         """Start at rest at ``measurement.blocks_m`` (4,) holding ``u0_rad`` (4,)."""
-        y = np.asarray(measurement.blocks_m, dtype=float).reshape(4)
+        y = np.asarray(measurement.blocks_m, dtype=float).reshape(4).tolist()
         u0 = np.asarray(u0_rad, dtype=float).reshape(4)
-        self._integral = np.zeros(4)  # ∫e dt (m s)
-        self._d_filt = np.zeros(4)  # filtered derivative (m/s)
-        self._x_prev = y.copy()  # previous derivative input (y or e)
-        self._y_prev = y.copy()  # previous measurement (m)
-        self._rest_time = np.zeros(4)  # how long each block has been (nearly) still (s)
+        self._integral = [0.0] * 4  # ∫e dt (m s)
+        self._d_filt = [0.0] * 4  # filtered derivative (m/s)
+        self._x_prev = list(y)  # previous derivative input (y or e)
+        self._y_prev = list(y)  # previous measurement (m)
+        self._rest_time = [0.0] * 4  # how long each block has been (nearly) still (s)
         self._e_prev_set = False
-        self._p = u0 * self._rho  # velocity form: the integrated commanded position (m)
+        self._p = (u0 * self._rho).tolist()  # velocity form: the integrated commanded position (m)
         self._steps = 0
         self._saturated_steps = 0
         self._ready = True
@@ -144,62 +146,82 @@ class PID:
         """(4,) motor-angle command (rad) from the block measurement and reference row 0."""
         if not self._ready:
             raise RunError(f"{self.name}: step() called before reset()")
-        s, ts = self.settings, self._ts
         ref = np.asarray(reference_m, dtype=float)
-        r = ref.reshape(-1, 4)[0] if ref.ndim > 1 else ref.reshape(4)
-        y = np.asarray(measurement.blocks_m, dtype=float).reshape(4)
+        r = (ref.reshape(-1, 4)[0] if ref.ndim > 1 else ref.reshape(4)).tolist()
+        y = np.asarray(measurement.blocks_m, dtype=float).reshape(4).tolist()
+        first = not self._e_prev_set
+        self._e_prev_set = True
+        u = [0.0] * 4
+        any_saturated = False
+        for i in range(4):
+            ui, saturated = self._axis(i, r[i], y[i], first)
+            u[i] = ui
+            any_saturated = any_saturated or saturated
+        self._steps += 1
+        self._saturated_steps += int(any_saturated)
+        return np.array(u)
+
+    def _axis(self, i: int, r: float, y: float, first: bool) -> tuple[float, bool]:
+        """Axis ``i``'s command (rad) from its reference and measurement (m), its state moved
+        on; and whether the command saturated."""
+        s, ts, rho = self.settings, self._ts, self._rho
         e = r - y
         x = -y if s.derivative_on == "measurement" else e
-        if s.derivative_on == "error" and not self._e_prev_set:
-            self._x_prev = e.copy()  # no derivative kick from the first sample
-        if s.derivative_on == "measurement" and not self._e_prev_set:
-            self._x_prev = -y
-        self._e_prev_set = True
-        self._d_filt = self._alpha * self._d_filt + (1.0 - self._alpha) * (x - self._x_prev) / ts
-        self._x_prev = x
+        if first:
+            self._x_prev[i] = x  # no derivative kick from the first sample
+        alpha = self._alpha
+        d = alpha * self._d_filt[i] + (1.0 - alpha) * (x - self._x_prev[i]) / ts
+        self._d_filt[i] = d
+        self._x_prev[i] = x
         # integral separation: integrate where the error is within the band, or where the block
         # has (nearly) stopped; the servo's own lag during a large move is not an offset to
         # integrate away, but an error the block rests at is
-        slow = np.abs(y - self._y_prev) <= s.integral_speed_m_s * ts
-        self._y_prev = y
-        self._rest_time = np.where(slow, self._rest_time + ts, 0.0)
-        active = (np.abs(e) <= s.integral_band_m) | (self._rest_time >= s.integral_rest_s)
-        integral_new = self._integral + np.where(active, e * ts, 0.0)
-        terms_wo_i = s.kp * e + s.kd * self._d_filt
-
-        def output(integral: np.ndarray) -> np.ndarray:
-            v = terms_wo_i + s.ki * integral
-            if s.form == "position":
-                return (r if s.feedforward else 0.0) + v
-            return self._p + ts * v
-
-        p_unsat = output(integral_new)
-        u_unsat = p_unsat / self._rho
-        u = np.clip(u_unsat, self._u_min, self._u_max)
+        rest = self._rest_time[i] + ts if abs(y - self._y_prev[i]) <= self._slow_m else 0.0
+        self._rest_time[i] = rest
+        self._y_prev[i] = y
+        integral = self._integral[i]
+        active = abs(e) <= s.integral_band_m or rest >= s.integral_rest_s
+        integral_new = integral + (e * ts if active else 0.0)
+        v = s.kp * e + s.kd * d + s.ki * integral_new
+        if s.form == "position":
+            p_unsat = (r if s.feedforward else 0.0) + v
+        else:
+            p_unsat = self._p[i] + ts * v
+        u_unsat = p_unsat / rho
+        u = _clip(u_unsat, self._u_min[i], self._u_max[i])
         excess = u_unsat - u
         saturated = excess != 0.0
         if s.anti_windup == "clamp":
-            # Freeze the integrator on axes saturated with the error pushing further out.
-            windup = saturated & (np.sign(excess) == np.sign(e))
-            self._integral = np.where(windup, self._integral, integral_new)
-        elif s.anti_windup == "back-calculation":
-            self._integral = integral_new
-            if s.ki > 0:
-                bled = integral_new - s.tracking_gain_per_s * ts * excess * self._rho / s.ki
-                # The bleed only shrinks the integral (to zero at most): with a feed-forward
-                # beyond the travel it would otherwise wind the integral up the other way.
-                crossed = np.sign(bled) != np.sign(integral_new)
-                self._integral = np.where(crossed & saturated, 0.0, bled)
+            # Freeze the integrator on an axis saturated with the error pushing further out.
+            outwards = (excess > 0.0 and e > 0.0) or (excess < 0.0 and e < 0.0)
+            self._integral[i] = integral if saturated and outwards else integral_new
+        elif s.anti_windup == "back-calculation" and s.ki > 0:
+            bled = integral_new - self._bleed * excess * rho / s.ki
+            # The bleed only shrinks the integral (to zero at most): with a feed-forward
+            # beyond the travel it would otherwise wind the integral up the other way.
+            crossed = _sign(bled) != _sign(integral_new)
+            self._integral[i] = 0.0 if crossed and saturated else bled
         else:
-            self._integral = integral_new
+            self._integral[i] = integral_new
         if s.form == "velocity":
-            self._p = u * self._rho
-        self._steps += 1
-        self._saturated_steps += int(np.any(saturated))
-        return u
+            self._p[i] = u * rho
+        return u, saturated
 
     def stats(self) -> dict[str, float]:
         return {"steps": float(self._steps), "saturated_steps": float(self._saturated_steps)}
+
+
+def _clip(x: float, low: float, high: float) -> float:
+    """``np.clip`` of one float: a NaN stays NaN, a bound is returned when reached."""
+    if x != x:
+        return x
+    x = x if x > low else low
+    return x if x < high else high
+
+
+def _sign(x: float) -> float:
+    """``np.sign`` of one float: -1, 0 or 1 (a NaN stays NaN)."""
+    return 1.0 if x > 0.0 else -1.0 if x < 0.0 else x if x != x else 0.0
 
 
 def make_pid(context: ControlContext, name: str = "pid", **settings: Any) -> PID:
