@@ -1,6 +1,7 @@
 """The closed loop: the plant and a controller stepped together at the control period
-(:mod:`.closed_loop`), its parameters (:mod:`.params`), its log (:mod:`.log`), reference
-trajectories (:mod:`.reference`) and figures of merit (:mod:`.metrics`)."""
+(:mod:`.closed_loop`), its command path (:mod:`.command_path`), its parameters
+(:mod:`.params`), its log (:mod:`.log`), reference trajectories (:mod:`.reference`) and
+figures of merit (:mod:`.metrics`)."""
 
 from needlebot.loop.closed_loop import (
     ABSURD_COMMAND_FACTOR,
@@ -8,9 +9,9 @@ from needlebot.loop.closed_loop import (
     Hook,
     Loop,
     StepRecord,
-    effective_link,
     run_loop,
 )
+from needlebot.loop.command_path import effective_link
 from needlebot.loop.log import LoopError, LoopLog
 from needlebot.loop.params import MAX_DELAY_MS, ImagingParams, LoopParams
 

@@ -29,10 +29,8 @@ import numpy as np
 from needlebot.controllers.base import Controller, Measurement, PlanningController
 from needlebot.core.checks import whole_steps as _whole_steps
 from needlebot.core.errors import UserError
-from needlebot.link import ChannelParams, LinkEcho, LinkParams, PlayoutParams
-from needlebot.link.clocks import SimClock
-from needlebot.link.constant import ConstantSession
-from needlebot.link.session import LinkSession
+from needlebot.link import LinkEcho
+from needlebot.loop.command_path import open_session
 from needlebot.loop.imaging import tip_imaging
 from needlebot.loop.log import LoopError, LoopLog, StepRecord, empty_log
 from needlebot.loop.params import MAX_DELAY_MS, ImagingParams, LoopParams  # noqa: F401
@@ -46,22 +44,6 @@ MAX_BAD_MEASUREMENTS = 10
 
 #: Called after each logged control instant with (plant, k, t_s); e.g. a video recorder.
 Hook = Callable[[Plant, int, float], None]
-
-
-def effective_link(params: LoopParams) -> tuple[LinkParams, PlayoutParams]:
-    """The link a run goes through and the robot's playout: ``params.link`` with its playout,
-    or, without one, the constant command delay and the measurement delay (+ uniform jitter on
-    ``0..measurement_jitter_ms``) on the way back, applied on arrival."""
-    if params.link is not None:
-        return params.link, params.playout
-    jitter = params.measurement_jitter_ms / 2.0
-    down = ChannelParams(
-        delay_ms=params.measurement_delay_ms + jitter,
-        jitter="uniform" if jitter > 0 else "none",
-        jitter_ms=jitter,
-    )
-    link = LinkParams(uplink=ChannelParams(delay_ms=params.command_delay_ms), downlink=down)
-    return link, PlayoutParams(mode="arrival")
 
 
 class Loop:
@@ -115,7 +97,6 @@ class Loop:
         # without a link (the paper's transport delay) the command goes alone: a plan's later
         # rows are for bridging lost packets, which a constant delay does not lose
         self._sends_plans = isinstance(controller, PlanningController) and params.link is not None
-        self._link, self._playout = effective_link(params)
         self._k = 0
         self._started = False
 
@@ -162,12 +143,7 @@ class Loop:
         self._log.t_s[:] = (np.arange(self.n) - self.n_lead) * params.ts_s
         self._log.reference_m[:] = self.reference_m[: self.n]
         t_origin = -self.n_lead * params.ts_s  # time of physics step 0
-        dt, clock = plant.timestep_s, _clock(params)
-        self.session: LinkSession | ConstantSession = (
-            ConstantSession(self._link, params.seed, dt, t_origin, u0, clock=clock)
-            if params.link is None
-            else LinkSession(self._link, self._playout, params.seed, dt, t_origin, u0, clock=clock)
-        )
+        self.session = open_session(params, plant.timestep_s, t_origin, u0)
         self._change_steps: list[int] = [0]
         self._change_values: list[np.ndarray] = [u0.copy()]
         self.session.change_steps = self._change_steps
@@ -194,11 +170,18 @@ class Loop:
             LoopError: the controller failed or returned a bad command, the physics diverged
                 or went unstable, the encoders stayed broken; its ``log`` has the samples so far.
         """
+        return StepRecord(*self._period())
+
+    def _period(
+        self,
+    ) -> tuple[int, float, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
+        """:meth:`step`'s work; the fields of its record (``run`` makes none)."""
         if not self._started:
             self.reset()
-        if self._k >= self.n:
+        k = self._k
+        if k >= self.n:
             raise UserError(f"the run is over: all {self.n} control instants were stepped")
-        k, t_k = self._k, self.t_s(self._k)
+        t_k = (k - self.n_lead) * self.params.ts_s  # self.t_s(k)
         plant, log = self.plant, self._log
         enc_now, blocks, tip_true = plant.sample()
         enc_now = self._check_encoders(enc_now, blocks, k, t_k)
@@ -223,7 +206,7 @@ class Loop:
         applied = session.apply_now(plant, self._step)
         log.command_applied_rad[k] = applied  # in force over [t_k, t_k + dt)
         self._k = k + 1
-        if k >= self.n_lead:
+        if self.hooks and k >= self.n_lead:
             for hook in self.hooks:
                 hook(plant, k - self.n_lead, t_k)
         if k < self.n - 1:
@@ -236,9 +219,7 @@ class Loop:
                     "parameters (servo gains, armature, timestep)",
                     k + 1,
                 )
-        return StepRecord(
-            k - self.n_lead, t_k, meas.blocks_m, blocks, tip_true, u, applied, solve_s
-        )
+        return k - self.n_lead, t_k, meas.blocks_m, blocks, tip_true, u, applied, solve_s
 
     def run(self) -> LoopLog:
         """Reset, step every control instant, and return the log (the lead-in dropped).
@@ -247,9 +228,9 @@ class Loop:
             LoopError: as :meth:`step`; its ``log`` has the samples recorded so far.
         """
         self.reset()
-        step = self.step
+        period = self._period
         for _ in range(self.n):
-            step()
+            period()
         return self.log(completed=True)
 
     def log(self, completed: bool = False) -> LoopLog:
@@ -389,10 +370,3 @@ def _bad_command(controller: str, t_s: float, u: np.ndarray, limit_rad: float) -
         f"beyond {ABSURD_COMMAND_FACTOR:g} x the travel's largest command ({limit_rad:.6g} rad "
         "in all)"
     )
-
-
-def _clock(params: LoopParams) -> SimClock | None:
-    """The robot's own clock of a run, None when the two ends share one."""
-    if not (params.clock_offset_ms or params.clock_drift_ppm):
-        return None
-    return SimClock(params.clock_offset_ms, params.clock_drift_ppm, params.clock_asymmetry_ms)

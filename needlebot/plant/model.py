@@ -108,6 +108,7 @@ class Plant:
         self._unstable_counts = (
             counts[idx[0] : idx[-1] + 1] if idx == list(range(idx[0], idx[-1] + 1)) else None
         )
+        self._no_warnings = bytes(0 if self._unstable_counts is None else counts[idx].nbytes)
         #: simulated time (s) of the state whose stage 1 (kinematics, velocities) was computed
         #: last by this plant; anything else moving the state makes the two differ
         self._staged_time = float("nan")
@@ -245,7 +246,8 @@ class Plant:
         (bad accelerations, positions or velocities: MuJoCo then resets the state) fired since
         the last :meth:`reset`, and how often."""
         counts = self._unstable_counts
-        if counts is not None and not np.count_nonzero(counts):
+        # the counts' bytes all zero: one comparison, cheaper than any numpy reduction
+        if counts is not None and counts.tobytes() == self._no_warnings:
             return None
         for name, stat in self._unstable:
             if stat.number:

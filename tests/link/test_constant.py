@@ -16,7 +16,7 @@ from needlebot.kinematics import Geometry
 from needlebot.link import ChannelParams, LinkParams, PlayoutParams
 from needlebot.link.constant import ConstantSession
 from needlebot.link.session import LinkSession
-from needlebot.loop import Loop, LoopParams, closed_loop
+from needlebot.loop import Loop, LoopParams, command_path
 from needlebot.loop.reference import paper_sines, sample_times
 from needlebot.plant import Plant
 
@@ -68,7 +68,7 @@ def _run(plant, name, params, monkeypatch=None):
         assert type(loop.session) is ConstantSession
         return log, echoes
     with monkeypatch.context() as patch:
-        patch.setattr(closed_loop, "ConstantSession", _through_link_session)
+        patch.setattr(command_path, "ConstantSession", _through_link_session)
         log = loop.run()
     assert type(loop.session) is LinkSession
     return log, echoes
