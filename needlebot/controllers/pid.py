@@ -123,6 +123,9 @@ class PID:
         self._alpha = s.derivative_tau_s / (s.derivative_tau_s + ts)
         self._slow_m = s.integral_speed_m_s * ts  # block travel per period (m) of a resting block
         self._bleed = s.tracking_gain_per_s * ts
+        self._on_measurement = s.derivative_on == "measurement"
+        self._feedforward = s.form == "position" and s.feedforward
+        self._velocity = s.form == "velocity"
         self._saturated_steps = 0
         self._steps = 0
         self._ready = False
@@ -166,7 +169,7 @@ class PID:
         on; and whether the command saturated."""
         s, ts, rho = self.settings, self._ts, self._rho
         e = r - y
-        x = -y if s.derivative_on == "measurement" else e
+        x = -y if self._on_measurement else e
         if first:
             self._x_prev[i] = x  # no derivative kick from the first sample
         alpha = self._alpha
@@ -183,10 +186,10 @@ class PID:
         active = abs(e) <= s.integral_band_m or rest >= s.integral_rest_s
         integral_new = integral + (e * ts if active else 0.0)
         v = s.kp * e + s.kd * d + s.ki * integral_new
-        if s.form == "position":
-            p_unsat = (r if s.feedforward else 0.0) + v
-        else:
+        if self._velocity:
             p_unsat = self._p[i] + ts * v
+        else:
+            p_unsat = (r if self._feedforward else 0.0) + v
         u_unsat = p_unsat / rho
         u = _clip(u_unsat, self._u_min[i], self._u_max[i])
         excess = u_unsat - u
@@ -203,7 +206,7 @@ class PID:
             self._integral[i] = 0.0 if crossed and saturated else bled
         else:
             self._integral[i] = integral_new
-        if s.form == "velocity":
+        if self._velocity:
             self._p[i] = u * rho
         return u, saturated
 

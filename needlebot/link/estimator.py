@@ -31,10 +31,13 @@ _RX_MEMORY = 64
 
 class _Window:
     """The last ``size`` samples and a cached quantile of them, refreshed every ``_REFRESH``
-    samples. A bounded deque: adding a sample, every control period, is one append."""
+    samples. A bounded deque (adding a sample, every control period, is one append) and the
+    same samples in a numpy ring, which the quantile reads without converting Python floats."""
 
     def __init__(self, size: int, quantile: float) -> None:
         self._buf: deque[float] = deque(maxlen=size)
+        self._ring = np.empty(size)
+        self._next = 0  # the ring's slot for the next sample: its oldest once full
         self.size = size
         self._q = quantile
         self._cache: float | None = None
@@ -42,6 +45,9 @@ class _Window:
 
     def add(self, value: float) -> None:
         self._buf.append(value)
+        i = self._next
+        self._ring[i] = value
+        self._next = i + 1 if i + 1 < self.size else 0
         self._stale += 1
 
     @property
@@ -63,9 +69,12 @@ class _Window:
         if cached is None or self.stale():
             self._stale = 0
             n = len(self._buf)
-            data = np.fromiter(self._buf, dtype=float, count=n)
+            ring, i = self._ring, self._next
+            # oldest first, as in the deque (the selection's input order, hence its result)
+            data = ring[:n].copy() if n < self.size else np.concatenate((ring[i:], ring[:i]))
             kth = min(int(math.ceil(self._q * (n - 1))), n - 1)
-            cached = self._cache = float(np.partition(data, kth)[kth])
+            data.partition(kth)  # np.partition's own selection, in place on the copy
+            cached = self._cache = float(data[kth])
         return cached
 
 

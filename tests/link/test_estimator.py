@@ -73,3 +73,18 @@ def test_a_few_close_samples_are_not_a_steady_delay():
 def test_bad_settings_name_the_field(kwargs, word):
     with pytest.raises(UserError, match=word):
         DelayEstimator(**{"period_s": 0.01, **kwargs})
+
+
+@pytest.mark.parametrize("size", [1, 5, 64])
+def test_a_windows_quantile_is_that_of_its_last_samples_through_wraparound(size):
+    from needlebot.link.estimator import _Window
+
+    window = _Window(size, 0.9)
+    rng = np.random.default_rng(size)
+    samples = rng.normal(0.1, 0.02, 3 * size + 7)
+    for i, value in enumerate(samples):
+        window.add(float(value))
+        window._cache = None  # recompute now, whatever the refresh count
+        last = samples[max(0, i + 1 - size) : i + 1]
+        kth = min(int(np.ceil(0.9 * (len(last) - 1))), len(last) - 1)
+        assert window.quantile() == np.partition(last, kth)[kth], i
