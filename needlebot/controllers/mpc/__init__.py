@@ -1,6 +1,7 @@
 """Model predictive control of the four axes: :mod:`.settings` (``MPCSettings``),
 :mod:`.prediction` (the per-axis prediction matrices), :mod:`.controller` (``MPC``, its fast
-path and QP groups) and :mod:`.naive` (the rebuild-every-step path of the benchmark). The
+path and QP groups) and :mod:`.naive` (the rebuild-every-step path of the benchmark); :mod:`.corecache` builds each
+kind of core once per process and hands out copies. The
 formulation is in ``docs/controllers.md``."""
 
 from needlebot.controllers.mpc.controller import MPC

@@ -39,6 +39,7 @@ import numpy as np
 
 from needlebot.controllers.base import ControlContext, Measurement
 from needlebot.controllers.mpc.controller import MPC
+from needlebot.controllers.mpc.corecache import mpc_core
 from needlebot.controllers.mpc.settings import MPCConfigError, MPCSettings, resolved_delay_s
 from needlebot.core.config import build
 from needlebot.link.estimator import DelayEstimator
@@ -81,7 +82,7 @@ class LinkMPC:
         else:
             self._periods = int(round(d0 / self._ts))
             self._max_periods = self._periods
-            self.core = MPC(replace(context, delay_s=d0), self._core_settings, name=name)
+            self.core = mpc_core(replace(context, delay_s=d0), self._core_settings, name)
             self.preview_steps = self.core.preview_steps
             self.apply_delay_s = d0
         self._estimator = DelayEstimator(self._ts, quantile=settings.delay_quantile, min_samples=3)
@@ -106,7 +107,7 @@ class LinkMPC:
         core = self._cores.get(periods)
         if core is None:
             ctx = replace(self.context, delay_s=periods * self._ts)
-            core = MPC(ctx, self._core_settings, name=self.name)
+            core = mpc_core(ctx, self._core_settings, self.name)
             self._cores[periods] = core
         return core
 
@@ -318,5 +319,5 @@ def make_mpc(context: ControlContext, name: str = "mpc", **settings: Any) -> MPC
     a :class:`LinkMPC` (the delay known or learned, plans sent with the commands)."""
     s = build(MPCSettings, settings, source=f"controller {name!r}")
     if s.delay_compensation == "off":
-        return MPC(context, s, name=name)
+        return mpc_core(context, s, name)
     return LinkMPC(context, s, name=name)

@@ -73,17 +73,10 @@ class FastPath:
             blocks[i] = part[:, cols[i]]
             if pad:  # padded columns point at the constant 1: their weight must be 0
                 blocks[i][:, len(s_idx) : len(s_idx) + pad] = 0.0
-        self._mpc = mpc
         self._blocks = blocks
         self._w_idx = np.concatenate(cols)
-        self._w_ext = mpc._w  # [z, y, 1]: z is the controller's own buffer
-        if len(self._w_ext) != ncol or self._w_ext[one] != 1.0:
+        if len(mpc._w) != ncol or mpc._w[one] != 1.0:
             raise _NotBlockwise  # not the layout this product was built for
-        self._w = np.empty((4, n_col, 1))
-        self._out = np.empty((4, n_row, 1))
-        self._check = self._out[:, : 2 * nc, 0]
-        self._check_abs = np.empty(self._check.shape)
-        self._check_over = np.empty(self._check.shape, dtype=bool)
         src = []
         for i in range(4):
             s_idx, pad, _ = rows[i]
@@ -96,11 +89,35 @@ class FastPath:
         self._src = np.concatenate(src)
         self._dst = np.concatenate(dst).astype(int)
         self._ref_idx = mpc._ref_idx
+        for shared in (self._blocks, self._w_idx, self._src, self._dst):
+            shared.flags.writeable = False  # shared with copies (:meth:`copy_for`)
+        self._bind(mpc)
+
+    def _bind(self, mpc: Any) -> None:
+        """Point at ``mpc``'s buffer and allocate this step's own scratch arrays."""
+        nc, nz = mpc.settings.nc_steps, len(mpc._z)
+        n_row, n_col = self._blocks.shape[1:]
+        self._mpc = mpc
+        self._w_ext = mpc._w  # [z, y, 1]: z is the controller's own buffer
+        self._w = np.empty((4, n_col, 1))
+        self._out = np.empty((4, n_row, 1))
+        self._check = self._out[:, : 2 * nc, 0]
+        self._check_abs = np.empty(self._check.shape)
+        self._check_over = np.empty(self._check.shape, dtype=bool)
         self._z = mpc._z
         self._y_part = self._w_ext[nz : nz + 4]
         self._r_g = mpc._r_g
         self._w_flat = self._w.reshape(-1)
         self._out_flat = self._out.reshape(-1)
+
+    def copy_for(self, mpc: Any) -> FastPath:
+        """This fast path for ``mpc``, a copy of the core it was built for: the same (read-only)
+        blocks and indices, ``mpc``'s buffer and new scratch arrays."""
+        twin = object.__new__(FastPath)
+        twin._blocks, twin._w_idx = self._blocks, self._w_idx
+        twin._src, twin._dst, twin._ref_idx = self._src, self._dst, self._ref_idx
+        twin._bind(mpc)
+        return twin
 
     @classmethod
     def build(cls, mpc: Any) -> FastPath | None:

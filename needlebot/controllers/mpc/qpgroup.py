@@ -53,7 +53,7 @@ class QPGroup:
         self._u_min = mpc._u_min[self.idx]
         self._u_max = mpc._u_max[self.idx]
         self.H = H
-        self.cho = sla.cho_factor(H)
+        self.cho = self._built_cho = sla.cho_factor(H)
         self._G = np.kron(np.eye(k), mpc._L)
         du = mpc._du_max
         self._lb = np.full(k * nc, -du)
@@ -62,16 +62,34 @@ class QPGroup:
         self._ug = np.empty(k * nc)
         self._solver: QPSolver | None = None
         self._new_hessian = False
+        self._built_H = H  # the Hessian the back end is first set up with
+        self._set_up = False
         self._make_solver(np.zeros(k * nc), np.zeros(k))  # set-up cost outside the steps
 
-    def _make_solver(self, g: np.ndarray, u_prev: np.ndarray) -> None:
+    def copy_for(self, mpc: Any) -> QPGroup:
+        """This group, as just built, for ``mpc`` (a copy of the core it belongs to): the same
+        Hessian and constraint matrices, new bounds, and a back end of its own, set up as this
+        one was at its first solve (not before: most copies never solve a QP)."""
+        twin = object.__new__(QPGroup)
+        twin.__dict__.update(self.__dict__)
+        twin.mpc = mpc
+        twin.H, twin.cho = self._built_H, self._built_cho
+        twin._lg, twin._ug = np.empty_like(self._lg), np.empty_like(self._ug)
+        twin._solver = None
+        twin._new_hessian = False
+        twin._set_up = True
+        return twin
+
+    def _make_solver(
+        self, g: np.ndarray, u_prev: np.ndarray, H: np.ndarray | None = None
+    ) -> None:
         mpc = self.mpc
         nc = mpc.settings.nc_steps
         ax = list(self.axes)
         self._lg[:] = np.repeat(mpc._u_min[ax] - u_prev, nc)
         self._ug[:] = np.repeat(mpc._u_max[ax] - u_prev, nc)
         problem = QPProblem(
-            self.H, g, lb=self._lb, ub=self._ub, G=self._G, lg=self._lg, ug=self._ug
+            self.H if H is None else H, g, lb=self._lb, ub=self._ub, G=self._G, lg=self._lg, ug=self._ug
         )
         self._solver = make_solver(mpc.settings.backend, problem, mpc._qp_settings)
         self._new_hessian = False
@@ -89,6 +107,10 @@ class QPGroup:
         mpc = self.mpc
         nc = mpc.settings.nc_steps
         k = len(self.axes)
+        if self._set_up:  # a copy's first solve: its back end set up first as a new group's
+            self._set_up, pending = False, self._new_hessian
+            self._make_solver(np.zeros(k * nc), np.zeros(k), self._built_H)
+            self._new_hessian = pending
         self._lg.reshape(k, nc)[:] = (self._u_min - u_prev)[:, None]
         self._ug.reshape(k, nc)[:] = (self._u_max - u_prev)[:, None]
         mpc._qp_calls += 1
