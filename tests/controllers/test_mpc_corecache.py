@@ -10,8 +10,7 @@ import pytest
 from controllers.surrogate import plant_model as surrogate_plant_model
 from needlebot.controllers import create
 from needlebot.controllers.base import ControlContext
-from needlebot.controllers.mpc import MPCSettings
-from needlebot.controllers.mpc import corecache
+from needlebot.controllers.mpc import MPCSettings, corecache
 from needlebot.kinematics import Geometry
 from needlebot.link import preset
 from needlebot.loop import Loop, LoopParams, run_loop
@@ -103,7 +102,7 @@ def test_two_live_controllers_from_one_template_share_nothing_they_write(plant):
     alone = [_run(plant, name, settings, "bursty-150", seed=s, duration_s=1.0) for s in (3, 4)]
     corecache.clear()
     loops = []
-    for i, s in enumerate((3, 4)):
+    for s in (3, 4):
         ctrl = create(name, _context(plant), **settings)
         params = LoopParams(duration_s=1.0, link=preset("bursty-150"), seed=s)
         loops.append(Loop(Plant(), ctrl, _reference(101, 8e-3), params))

@@ -1,7 +1,7 @@
 """Model predictive control of the four axes: :mod:`.settings` (``MPCSettings``),
 :mod:`.prediction` (the per-axis prediction matrices), :mod:`.controller` (``MPC``, its fast
-path and QP groups) and :mod:`.naive` (the rebuild-every-step path of the benchmark); :mod:`.corecache` builds each
-kind of core once per process and hands out copies. The
+path and QP groups), :mod:`.naive` (the rebuild-every-step path of the benchmark) and
+:mod:`.corecache` (each kind of core built once per process, handed out as copies). The
 formulation is in ``docs/controllers.md``."""
 
 from needlebot.controllers.mpc.controller import MPC

@@ -35,6 +35,7 @@ _WARN_FIRST = 5
 _WARN_EVERY = 100
 #: Relative change of the tip Jacobian that makes the tip-mode Hessian be rebuilt.
 _JAC_REBUILD_RTOL = 1e-3
+_MAX, _MIN, _ANY = np.maximum.reduce, np.minimum.reduce, np.logical_or.reduce
 
 
 # ---------------------------------------------------------------------------------- controller
@@ -292,32 +293,33 @@ class MPC:
             return dU[:, 0]
         self._active_steps += 1
         for group in self._groups:
-            ax = group.idx
-            if not bad[ax].any():
+            ax = group.rows  # a slice: views, not the copies an index array makes
+            if not _ANY(bad[ax]):
                 continue
-            g = g_all if g_all is not None else -group.H @ dU[ax[0]]
+            g = g_all if g_all is not None else -group.H @ dU[ax.start]
             sol = group.solve(g, self._u_prev[ax])
             if sol is None:
                 dU[ax] = 0.0  # fallback: hold the previous command (clipped in _apply)
             else:
-                dU[ax] = sol.reshape(len(ax), nc)
+                dU[ax] = sol.reshape(len(group.axes), nc)
         return dU[:, 0]
 
     def _violations(self, dU: np.ndarray) -> np.ndarray | None:
         """(4,) True for the axes whose planned moves dU (4, Nc) break a Δu or u bound, or None
         when none does."""
-        # Array methods, not np.any/np.clip: these run every step on tiny arrays.
+        # The whole-array test first: it decides the common case with a few reductions, and
+        # when it passes, every axis passes its own test below. The ufuncs' reductions, not
+        # np.max or the array methods (Python wrappers): these run every step on tiny arrays.
         lo, hi = self._travel_room
         travel = dU.cumsum(axis=1)  # u - u_prev over the control horizon
         step_abs = abs(dU)
-        # The whole-array test first: it decides the common case with a few reductions, and
-        # when it passes, every axis passes its own test below.
-        if step_abs.max() <= self._du_max and travel.min() >= lo.max() and travel.max() <= hi.min():
-            return None
-        bad = step_abs.max(axis=1) > self._du_max
-        bad |= travel.min(axis=1) < lo
-        bad |= travel.max(axis=1) > hi
-        return bad if bad.any() else None
+        if _MAX(step_abs, None) <= self._du_max and _MIN(travel, None) >= _MAX(lo):
+            if _MAX(travel, None) <= _MIN(hi):
+                return None
+        bad = _MAX(step_abs, 1) > self._du_max
+        bad |= _MIN(travel, 1) < lo
+        bad |= _MAX(travel, 1) > hi
+        return bad if _ANY(bad) else None
 
     def _apply(self, du0: np.ndarray) -> np.ndarray:
         """Project the first move onto {|Δu| <= du_max} ∩ {u_min <= u_prev + Δu <= u_max}; when
@@ -367,13 +369,8 @@ class MPC:
         self._fallbacks += 1
         n = self._fallbacks
         if n <= _WARN_FIRST or n % _WARN_EVERY == 0:
-            log.warning(
-                "%s: QP back end %r failed (%s); holding the previous command (fallback #%d)",
-                self.name,
-                self.settings.backend,
-                exc,
-                n,
-            )
+            msg = "%s: QP back end %r failed (%s); holding the previous command (fallback #%d)"
+            log.warning(msg, self.name, self.settings.backend, exc, n)
 
 
 def _check_context(context: ControlContext) -> PlantModel:

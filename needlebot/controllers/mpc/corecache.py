@@ -113,8 +113,12 @@ def _by_value(value: Any) -> Any:
 
 def _axis_key(axis: Any) -> tuple:
     """The parts of an ARX axis that a core is built from: a, b, nk and Ts."""
-    return (_by_value(np.asarray(axis.a)), _by_value(np.asarray(axis.b)), int(axis.nk),
-            float(axis.ts_s))
+    return (
+        _by_value(np.asarray(axis.a)),
+        _by_value(np.asarray(axis.b)),
+        int(axis.nk),
+        float(axis.ts_s),
+    )
 
 
 def _freeze(template: MPC) -> None:

@@ -3,12 +3,18 @@ axes (tip tracking), each with its Hessian and a warm-started back end built laz
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
 import scipy.linalg as sla
 
 from needlebot.controllers.qp import QPProblem, QPSolveError, QPSolver, make_solver
+
+
+def _finite(x: np.ndarray) -> bool:
+    """Whether every entry of ``x`` is finite."""
+    return math.isfinite(x.dot(x)) or bool(np.isfinite(x).all())
 
 
 def build_block_groups(mpc: Any) -> None:
@@ -47,11 +53,13 @@ class QPGroup:
     def __init__(self, mpc: Any, axes: tuple[int, ...], H: np.ndarray) -> None:
         self.mpc = mpc
         self.axes = axes
-        self.idx = np.asarray(axes, dtype=int)  # index array, built once (used every step)
+        if tuple(axes) != tuple(range(axes[0], axes[0] + len(axes))):
+            raise ValueError(f"a QP group's axes must be consecutive, got {axes}")
+        self.rows = slice(axes[0], axes[0] + len(axes))  # the axes as a slice (views per step)
         nc = mpc.settings.nc_steps
         k = len(axes)
-        self._u_min = mpc._u_min[self.idx]
-        self._u_max = mpc._u_max[self.idx]
+        self._u_min = mpc._u_min[self.rows].copy()
+        self._u_max = mpc._u_max[self.rows].copy()
         self.H = H
         self.cho = self._built_cho = sla.cho_factor(H)
         self._G = np.kron(np.eye(k), mpc._L)
@@ -60,6 +68,7 @@ class QPGroup:
         self._ub = np.full(k * nc, du)
         self._lg = np.empty(k * nc)
         self._ug = np.empty(k * nc)
+        self._bind_bounds()
         self._solver: QPSolver | None = None
         self._new_hessian = False
         self._built_H = H  # the Hessian the back end is first set up with
@@ -75,21 +84,32 @@ class QPGroup:
         twin.mpc = mpc
         twin.H, twin.cho = self._built_H, self._built_cho
         twin._lg, twin._ug = np.empty_like(self._lg), np.empty_like(self._ug)
+        twin._bind_bounds()
         twin._solver = None
         twin._new_hessian = False
         twin._set_up = True
         return twin
 
-    def _make_solver(
-        self, g: np.ndarray, u_prev: np.ndarray, H: np.ndarray | None = None
-    ) -> None:
+    def _bind_bounds(self) -> None:
+        """(k, Nc) views of the travel rows' bounds, and the travel (k, 1) they start from."""
+        k, nc = len(self.axes), self.mpc.settings.nc_steps
+        self._lg_rows, self._ug_rows = self._lg.reshape(k, nc), self._ug.reshape(k, nc)
+        self._u_min_col, self._u_max_col = self._u_min[:, None], self._u_max[:, None]
+
+    def _make_solver(self, g: np.ndarray, u_prev: np.ndarray, H: np.ndarray | None = None) -> None:
         mpc = self.mpc
         nc = mpc.settings.nc_steps
         ax = list(self.axes)
         self._lg[:] = np.repeat(mpc._u_min[ax] - u_prev, nc)
         self._ug[:] = np.repeat(mpc._u_max[ax] - u_prev, nc)
         problem = QPProblem(
-            self.H if H is None else H, g, lb=self._lb, ub=self._ub, G=self._G, lg=self._lg, ug=self._ug
+            self.H if H is None else H,
+            g,
+            lb=self._lb,
+            ub=self._ub,
+            G=self._G,
+            lg=self._lg,
+            ug=self._ug,
         )
         self._solver = make_solver(mpc.settings.backend, problem, mpc._qp_settings)
         self._new_hessian = False
@@ -111,8 +131,9 @@ class QPGroup:
             self._set_up, pending = False, self._new_hessian
             self._make_solver(np.zeros(k * nc), np.zeros(k), self._built_H)
             self._new_hessian = pending
-        self._lg.reshape(k, nc)[:] = (self._u_min - u_prev)[:, None]
-        self._ug.reshape(k, nc)[:] = (self._u_max - u_prev)[:, None]
+        u_col = u_prev[:, None]
+        np.subtract(self._u_min_col, u_col, out=self._lg_rows)
+        np.subtract(self._u_max_col, u_col, out=self._ug_rows)
         mpc._qp_calls += 1
         try:
             if self._solver is None:
@@ -123,7 +144,9 @@ class QPGroup:
                 P, self._new_hessian = self.H, False
             sol = self._solver.solve(g, self._lb, self._ub, self._lg, self._ug, P=P)
             x = None if sol.x is None else np.asarray(sol.x, dtype=float).reshape(-1)
-            if x is None or x.shape != (k * nc,) or not np.isfinite(x).all():
+            # x.x finite is the cheap sufficient test (a nan or inf in x makes it so); the
+            # exact one only when it fails
+            if x is None or x.shape != (k * nc,) or not _finite(x):
                 got = "no vector" if x is None else f"{x.shape[0]} values"
                 raise QPSolveError(f"back end returned {got}, need {k * nc} finite values")
             return x

@@ -35,6 +35,8 @@ class DaqpSolver(QPSolver):
         self._n = n
         self._bupper = np.empty(n + m)
         self._blower = np.empty(n + m)
+        # the simple and the general rows' parts, clipped into in one call each
+        self._parts = (self._bupper[:n], self._blower[:n], self._bupper[n:], self._blower[n:])
         self._fill_bounds(problem.lb, problem.ub, problem.lg, problem.ug)
         self._model = daqp.Model()
         self._model.settings = {
@@ -52,15 +54,15 @@ class DaqpSolver(QPSolver):
             raise QPError(f"DAQP set-up failed with exit flag {flag}")
 
     def _fill_bounds(self, lb, ub, lg, ug) -> None:
-        n = self._n
-        bu, bl = self._bupper, self._blower
-        bu[:n] = ub
-        bl[:n] = lb
+        bu, bl, gu, gl = self._parts
+        np.minimum(ub, _DAQP_INF, out=bu)
+        np.maximum(lb, -_DAQP_INF, out=bl)
         if lg is not None:
-            bu[n:] = ug
-            bl[n:] = lg
-        np.minimum(bu, _DAQP_INF, out=bu)
-        np.maximum(bl, -_DAQP_INF, out=bl)
+            np.minimum(ug, _DAQP_INF, out=gu)
+            np.maximum(lg, -_DAQP_INF, out=gl)
+        else:  # the rows keep what they held, clipped again (as before)
+            np.minimum(gu, _DAQP_INF, out=gu)
+            np.maximum(gl, -_DAQP_INF, out=gl)
 
     def solve(self, q, lb, ub, lg=None, ug=None, P=None) -> QPSolution:
         t0 = time.perf_counter()
