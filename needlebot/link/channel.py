@@ -118,16 +118,16 @@ class _Stream:
     def __init__(self, rng: np.random.Generator, draw: Any) -> None:
         self._rng = rng
         self._draw = draw
-        self._buf = draw(rng, _BLOCK)
+        self._buf: list[float] = draw(rng, _BLOCK).tolist()  # Python floats, converted once
         self._i = 0
 
     def next(self) -> float:
-        if self._i == _BLOCK:
-            self._buf = self._draw(self._rng, _BLOCK)
-            self._i = 0
-        value = self._buf[self._i]
-        self._i += 1
-        return float(value)
+        i = self._i
+        if i == _BLOCK:
+            self._buf = self._draw(self._rng, _BLOCK).tolist()
+            i = 0
+        self._i = i + 1
+        return self._buf[i]
 
 
 class Channel:
@@ -156,12 +156,17 @@ class Channel:
         self._last_arrival_s = -math.inf
         self.sent = 0
         self.lost = 0
+        # the parameters each packet reads, looked up once (the same values)
+        self._drifts = p.drift_to_ms is not None
+        self._walks = p.walk_ms_per_sqrt_s > 0
+        self._bursts = p.burst_loss > 0
+        self._p_good_to_bad, self._p_bad_to_good = p.p_good_to_bad, p.p_bad_to_good
 
     def delay_ms(self, t_s: float) -> float:
         """Draw the delay (ms) of a packet sent at ``t_s`` (jitter, drift and walk included)."""
         p = self.params
-        base = p.base_delay_ms(t_s)
-        if p.walk_ms_per_sqrt_s > 0:
+        base = p.base_delay_ms(t_s) if self._drifts else p.delay_ms
+        if self._walks:
             if self._walk_t_s is not None:
                 dt = max(t_s - self._walk_t_s, 0.0)
                 self._walk_ms += p.walk_ms_per_sqrt_s * math.sqrt(dt) * self._walk.next()
@@ -178,12 +183,12 @@ class Channel:
     def lost_now(self) -> bool:
         """Draw whether the next packet is lost (independent loss or a bad-state burst)."""
         p = self.params
-        if p.burst_loss > 0:
+        if self._bursts:
             u = self._burst.next()
             if self._bad:
-                self._bad = u >= p.p_bad_to_good
+                self._bad = u >= self._p_bad_to_good
             else:
-                self._bad = u < p.p_good_to_bad
+                self._bad = u < self._p_good_to_bad
         lost = self._bad
         if p.loss > 0 and self._loss.next() < p.loss:
             lost = True
@@ -207,8 +212,10 @@ class Channel:
     def due(self, t_s: float) -> list[tuple[float, Any]]:
         """Every packet arrived by ``t_s`` (s) and not yet taken, as (arrival_s, payload), in
         order of arrival."""
-        out = []
         heap = self._heap
+        if not heap or heap[0][0] > t_s + 1e-12:
+            return []  # the common case: nothing due
+        out = []
         while heap and heap[0][0] <= t_s + 1e-12:
             arrival, _, payload = heapq.heappop(heap)
             out.append((arrival, payload))

@@ -86,15 +86,5 @@ class LinkEcho(NamedTuple):
     @classmethod
     def of(cls, packet: MeasurementPacket, received_s: float) -> LinkEcho:
         """The echo of ``packet`` received at ``received_s`` (s)."""
-        return cls(
-            seq=packet.seq,
-            sent_s=packet.sent_s,
-            received_s=received_s,
-            cmd_seq=packet.cmd_seq,
-            cmd_row=packet.cmd_row,
-            cmd_sent_s=packet.cmd_sent_s,
-            cmd_applied_s=packet.cmd_applied_s,
-            rx_seq=packet.rx_seq,
-            rx_sent_s=packet.rx_sent_s,
-            rx_received_s=packet.rx_received_s,
-        )
+        # positionally: the fields after blocks_m are the echo's, in the same order
+        return cls(packet[0], packet[1], received_s, *packet[3:])

@@ -140,16 +140,10 @@ class Playout:
     def measurement(self, seq: int, t_s: float, blocks_m: np.ndarray) -> MeasurementPacket:
         """A measurement packet of ``blocks_m`` (4,) (m) read at ``t_s`` (s), with the echoes."""
         pkt = self._active
-        rx_seq, rx_sent, rx_at = self._rx
+        if pkt is None:
+            return MeasurementPacket(seq, t_s, blocks_m, -1, -1, math.nan, math.nan, *self._rx)
+        # positionally (seq, sent_s, blocks_m, cmd_seq, cmd_row, cmd_sent_s, cmd_applied_s,
+        # then the rx fields): made every control period
         return MeasurementPacket(
-            seq=seq,
-            sent_s=t_s,
-            blocks_m=blocks_m,
-            cmd_seq=pkt.seq if pkt is not None else -1,
-            cmd_row=self._row if pkt is not None else -1,
-            cmd_sent_s=pkt.sent_s if pkt is not None else math.nan,
-            cmd_applied_s=self._applied_s if pkt is not None else math.nan,
-            rx_seq=rx_seq,
-            rx_sent_s=rx_sent,
-            rx_received_s=rx_at,
+            seq, t_s, blocks_m, pkt.seq, self._row, pkt.sent_s, self._applied_s, *self._rx
         )

@@ -45,6 +45,7 @@ class LinkSession:
         clock: SimClock | None = None,
     ) -> None:
         self.link = Link(params, seed=seed)
+        self._uplink = self.link.uplink  # asked every physics chunk (Link's methods wrap it)
         self.clock = clock
         self._last_step = 0
         if clock is not None:
@@ -107,9 +108,9 @@ class LinkSession:
         With ``stamp_at_steps``, a packet that crossed no delay arrives at its sending time
         exactly, and the others at the time of this step."""
         self._events_step = step
-        t = now = self.time_of(step)
+        t = now = self._t0 + step * self._dt  # time_of(step)
         robot = self.robot
-        for arrival_s, packet in self.link.commands_due(t):
+        for arrival_s, packet in self._uplink.due(t):
             if self._stamp_at_steps:
                 if arrival_s <= packet.sent_s:
                     now = arrival_s = packet.sent_s
@@ -132,13 +133,13 @@ class LinkSession:
     def advance(self, plant: Plant, step: int, end: int) -> int:
         """Step the physics from ``step`` to ``end``, switching the command at the physics step
         of each change (arrival, playout start, plan row). Returns ``end``."""
-        link, robot = self.link, self.robot
+        uplink, robot = self._uplink, self.robot
         while step < end:
             if step != self._events_step:  # apply_now may have processed this step already
                 self._events(plant, step)
-            t = self.time_of(step)
+            t = self._t0 + step * self._dt  # time_of(step)
             nxt = robot.next_change_s(t)
-            arrival = link.next_command_arrival_s()
+            arrival = uplink.next_arrival_s()
             if arrival is not None and arrival < nxt:
                 nxt = arrival
             if math.isfinite(nxt):

@@ -214,6 +214,15 @@ def test_rows_follow_the_schedule_and_the_echo_says_which():
     assert p.next_change_s(0.5) == math.inf
 
 
+def test_an_echo_carries_every_field_of_its_packet_and_its_arrival():
+    packet = MeasurementPacket(7, 1.5, np.ones(4), 3, 2, 1.25, 1.31, 4, 1.4, 1.45)
+    echo = LinkEcho.of(packet, 1.52)
+    assert echo.received_s == 1.52
+    for name in LinkEcho._fields:
+        if name != "received_s":
+            assert getattr(echo, name) == getattr(packet, name), name
+
+
 def test_a_row_starts_exactly_at_its_time():
     p = Playout()
     p.receive(_plan(0, 0.0), 0.0)
