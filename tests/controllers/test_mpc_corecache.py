@@ -145,3 +145,14 @@ def test_the_key_tells_contexts_apart_by_value(plant):
     # a part that cannot be compared by value: no key, the core is built and not cached
     odd = replace(ctx, geometry=[1.0])  # type: ignore[arg-type]
     assert corecache.core_key(odd, s) is None
+
+
+def test_the_templates_kept_are_bounded_and_the_newest_stay(plant, monkeypatch):
+    monkeypatch.setattr(corecache, "_MAX_TEMPLATES", 4)
+    s = MPCSettings(delay_compensation="known", np_steps=20, nc_steps=5)
+    contexts = [_context(plant, delay_s=0.01 * i) for i in range(7)]
+    for ctx in contexts:
+        corecache.mpc_core(ctx, s)
+    assert len(corecache._TEMPLATES) <= 4
+    assert corecache.core_key(contexts[-1], s) in corecache._TEMPLATES
+    assert corecache.core_key(contexts[0], s) not in corecache._TEMPLATES

@@ -22,8 +22,9 @@ from needlebot.controllers.base import ControlContext
 from needlebot.controllers.mpc.controller import MPC
 from needlebot.controllers.mpc.settings import MPCSettings
 
-#: Templates kept per process; the oldest half is dropped beyond this.
-_MAX_TEMPLATES = 256
+#: Templates kept per process (a learned delay's controller uses one per delay it plans at, up
+#: to ``max_delay_ms`` / Ts + 1); the oldest half is dropped beyond this, to bound the memory.
+_MAX_TEMPLATES = 64
 #: The attributes of a core that it writes after its build (allocated anew for every copy, or
 #: plain values set again below); every other array is shared with the template, read-only.
 _OWN = frozenset({"_w", "_z", "_xi", "_s", "_u_prev", "_d", "_r_g", "_travel_room"})
