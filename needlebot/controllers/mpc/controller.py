@@ -229,7 +229,7 @@ class MPC:
             s[self._y_slot] = y
         # z = [s, u_prev, d, r_g]: s, u_prev and d are views of it; r_g, the tracked reference
         # rows (axis-major, 4 Np), is gathered into it
-        np.take(ref.ravel(), self._ref_idx, out=self._r_g)
+        ref.ravel().take(self._ref_idx, out=self._r_g)
         self._travel_room = (self._u_min - self._u_prev, self._u_max - self._u_prev)
         if self.settings.naive:
             du0 = self._naive_step(self._xi, self._r_g, ref)

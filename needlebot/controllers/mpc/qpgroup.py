@@ -68,6 +68,7 @@ class QPGroup:
         self._ub = np.full(k * nc, du)
         self._lg = np.empty(k * nc)
         self._ug = np.empty(k * nc)
+        self._x_shape = (k * nc,)  # the solution's
         self._bind_bounds()
         self._solver: QPSolver | None = None
         self._new_hessian = False
@@ -125,30 +126,32 @@ class QPGroup:
     def solve(self, g: np.ndarray, u_prev: np.ndarray) -> np.ndarray | None:
         """Solve for ΔU (k Nc,) given the linear term and the previous commands; None on failure."""
         mpc = self.mpc
-        nc = mpc.settings.nc_steps
-        k = len(self.axes)
         if self._set_up:  # a copy's first solve: its back end set up first as a new group's
+            k = len(self.axes)
             self._set_up, pending = False, self._new_hessian
-            self._make_solver(np.zeros(k * nc), np.zeros(k), self._built_H)
+            self._make_solver(np.zeros(k * mpc.settings.nc_steps), np.zeros(k), self._built_H)
             self._new_hessian = pending
         u_col = u_prev[:, None]
         np.subtract(self._u_min_col, u_col, out=self._lg_rows)
         np.subtract(self._u_max_col, u_col, out=self._ug_rows)
         mpc._qp_calls += 1
         try:
-            if self._solver is None:
+            solver = self._solver
+            if solver is None:
                 self._make_solver(g, u_prev)
-            assert self._solver is not None
+                solver = self._solver
+                assert solver is not None
             P = None
             if self._new_hessian:
                 P, self._new_hessian = self.H, False
-            sol = self._solver.solve(g, self._lb, self._ub, self._lg, self._ug, P=P)
+            sol = solver.solve(g, self._lb, self._ub, self._lg, self._ug, P=P)
             x = None if sol.x is None else np.asarray(sol.x, dtype=float).reshape(-1)
             # x.x finite is the cheap sufficient test (a nan or inf in x makes it so); the
             # exact one only when it fails
-            if x is None or x.shape != (k * nc,) or not _finite(x):
+            if x is None or x.shape != self._x_shape or not _finite(x):
                 got = "no vector" if x is None else f"{x.shape[0]} values"
-                raise QPSolveError(f"back end returned {got}, need {k * nc} finite values")
+                need = self._x_shape[0]
+                raise QPSolveError(f"back end returned {got}, need {need} finite values")
             return x
         except Exception as exc:  # noqa: BLE001 - any back-end failure must not crash the run
             mpc._fallback(exc)

@@ -67,13 +67,12 @@ class DaqpSolver(QPSolver):
     def solve(self, q, lb, ub, lg=None, ug=None, P=None) -> QPSolution:
         t0 = time.perf_counter()
         self._fill_bounds(lb, ub, lg, ug)
+        model = self._model
         if P is not None:
-            self._model.update(
-                H=np.ascontiguousarray(P), f=q, bupper=self._bupper, blower=self._blower
-            )
+            model.update(H=np.ascontiguousarray(P), f=q, bupper=self._bupper, blower=self._blower)
         else:
-            self._model.update(f=q, bupper=self._bupper, blower=self._blower)
-        x, fval, flag, info = self._model.solve()
+            model.update(f=q, bupper=self._bupper, blower=self._blower)
+        x, fval, flag, info = model.solve()
         dt = time.perf_counter() - t0
         if flag < 1:
             raise QPSolveError(f"DAQP did not find an optimum (exit flag {flag})")
