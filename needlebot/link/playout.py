@@ -70,6 +70,7 @@ class Playout:
         self._delay_s = self.params.playout_delay_ms * 1e-3
         self._arrival = self.params.mode == "arrival"
         self._waiting: list[tuple[int, float, CommandPacket]] = []  # (seq, start_s, packet)
+        self._first_start_s = math.inf  # the earliest start among the waiting packets
         self._active: CommandPacket | None = None
         self._active_start_s = 0.0
         self._row = -1
@@ -89,8 +90,12 @@ class Playout:
             # at the row the schedule has reached
             start = packet.apply_s if packet.apply_s is not None else packet.sent_s + self._delay_s
         self._waiting.append((packet.seq, start, packet))
+        if start < self._first_start_s:
+            self._first_start_s = start
 
     def _promote(self, t_s: float) -> None:
+        if self._first_start_s > t_s + _EPS:
+            return  # none has started (the common case: one look instead of a scan)
         best = None
         for item in self._waiting:
             if item[1] <= t_s + _EPS and (best is None or item[0] > best[0]):
@@ -101,6 +106,7 @@ class Playout:
         self._active_start_s = best[1]
         self._row = -1
         self._waiting = [w for w in self._waiting if w[0] > best[0]]
+        self._first_start_s = min((w[1] for w in self._waiting), default=math.inf)
 
     def command_at(self, t_s: float) -> np.ndarray | None:
         """The (4,) command (rad) in force at ``t_s`` (s), or None before the first packet.
