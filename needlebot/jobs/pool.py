@@ -64,6 +64,9 @@ def single_threaded_blas() -> Any:
     limiter (its ``restore_original_limits()`` undoes it). N workers on N cores each spawning
     BLAS threads for their small matrices mostly wait on each other; the results are the same
     (one thread or several: the same bytes, checked on the shipped experiments)."""
+    # scipy ships its own OpenBLAS, loaded with scipy.linalg: a limit set before that would not
+    # reach it (the MPC's set-up, in scipy, then ran two spinning threads per worker)
+    import scipy.linalg  # noqa: F401
     from threadpoolctl import threadpool_limits
 
     return threadpool_limits(limits=1, user_api="blas")

@@ -298,3 +298,21 @@ def test_bad_jobs_are_rejected(tmp_path: Path, calls: Path) -> None:
         Job("../x", 1)
     with pytest.raises(ValueError, match="cannot be pickled"):
         run_jobs(make_jobs(calls), lambda job: {}, tmp_path, n_jobs=2, progress=False)
+
+
+def test_a_worker_limits_every_blas_to_one_thread_scipy_included() -> None:
+    # scipy's own OpenBLAS is loaded with scipy.linalg; in a fresh process (as a worker is) the
+    # limit must reach it too, whenever the case imports scipy
+    code = (
+        "import numpy\n"
+        "from needlebot.jobs.pool import single_threaded_blas\n"
+        "single_threaded_blas()\n"
+        "import scipy.linalg\n"
+        "from threadpoolctl import threadpool_info\n"
+        "print([i['num_threads'] for i in threadpool_info() if i['user_api'] == 'blas'])\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=120
+    )
+    threads = json.loads(out.stdout.strip().splitlines()[-1])
+    assert len(threads) >= 1 and set(threads) == {1}, threads
