@@ -41,6 +41,7 @@ class LinkSession:
         clock: SimClock | None = None,
     ) -> None:
         self.link = Link(params, seed=seed)
+        self._uplink = self.link.uplink  # asked every physics chunk (Link's methods wrap it)
         self.clock = clock
         self._last_step = 0
         if clock is not None:
@@ -99,9 +100,9 @@ class LinkSession:
     def _events(self, plant: Plant, step: int) -> None:
         """Deliver the packets due at ``step`` and set the command in force on the plant."""
         self._events_step = step
-        t = self.time_of(step)
+        t = self._t0 + step * self._dt  # time_of(step)
         robot = self.robot
-        for arrival_s, packet in self.link.commands_due(t):
+        for arrival_s, packet in self._uplink.due(t):
             robot.receive(packet, arrival_s)
         u = robot.command_at(t)
         if u is not None and robot.in_force != self._in_force:
@@ -119,13 +120,13 @@ class LinkSession:
     def advance(self, plant: Plant, step: int, end: int) -> int:
         """Step the physics from ``step`` to ``end``, switching the command at the physics step
         of each change (arrival, playout start, plan row). Returns ``end``."""
-        link, robot = self.link, self.robot
+        uplink, robot = self._uplink, self.robot
         while step < end:
             if step != self._events_step:  # apply_now may have processed this step already
                 self._events(plant, step)
-            t = self.time_of(step)
+            t = self._t0 + step * self._dt  # time_of(step)
             nxt = robot.next_change_s(t)
-            arrival = link.next_command_arrival_s()
+            arrival = uplink.next_arrival_s()
             if arrival is not None and arrival < nxt:
                 nxt = arrival
             if math.isfinite(nxt):

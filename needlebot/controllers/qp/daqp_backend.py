@@ -35,6 +35,8 @@ class DaqpSolver(QPSolver):
         self._n = n
         self._bupper = np.empty(n + m)
         self._blower = np.empty(n + m)
+        # the simple and the general rows' parts, clipped into in one call each
+        self._parts = (self._bupper[:n], self._blower[:n], self._bupper[n:], self._blower[n:])
         self._fill_bounds(problem.lb, problem.ub, problem.lg, problem.ug)
         self._model = daqp.Model()
         self._model.settings = {
@@ -52,26 +54,25 @@ class DaqpSolver(QPSolver):
             raise QPError(f"DAQP set-up failed with exit flag {flag}")
 
     def _fill_bounds(self, lb, ub, lg, ug) -> None:
-        n = self._n
-        bu, bl = self._bupper, self._blower
-        bu[:n] = ub
-        bl[:n] = lb
+        bu, bl, gu, gl = self._parts
+        np.minimum(ub, _DAQP_INF, out=bu)
+        np.maximum(lb, -_DAQP_INF, out=bl)
         if lg is not None:
-            bu[n:] = ug
-            bl[n:] = lg
-        np.minimum(bu, _DAQP_INF, out=bu)
-        np.maximum(bl, -_DAQP_INF, out=bl)
+            np.minimum(ug, _DAQP_INF, out=gu)
+            np.maximum(lg, -_DAQP_INF, out=gl)
+        else:  # the rows keep what they held, clipped again (as before)
+            np.minimum(gu, _DAQP_INF, out=gu)
+            np.maximum(gl, -_DAQP_INF, out=gl)
 
     def solve(self, q, lb, ub, lg=None, ug=None, P=None) -> QPSolution:
         t0 = time.perf_counter()
         self._fill_bounds(lb, ub, lg, ug)
+        model = self._model
         if P is not None:
-            self._model.update(
-                H=np.ascontiguousarray(P), f=q, bupper=self._bupper, blower=self._blower
-            )
+            model.update(H=np.ascontiguousarray(P), f=q, bupper=self._bupper, blower=self._blower)
         else:
-            self._model.update(f=q, bupper=self._bupper, blower=self._blower)
-        x, fval, flag, info = self._model.solve()
+            model.update(f=q, bupper=self._bupper, blower=self._blower)
+        x, fval, flag, info = model.solve()
         dt = time.perf_counter() - t0
         if flag < 1:
             raise QPSolveError(f"DAQP did not find an optimum (exit flag {flag})")
