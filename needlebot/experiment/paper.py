@@ -13,7 +13,7 @@ from needlebot.experiment.assemble import case_reference
 from needlebot.experiment.result import CaseResult
 from needlebot.experiment.spec import ExperimentConfig
 from needlebot.experiment.summary import YA_STD, groups, mean_sd_text, metric_spread
-from needlebot.experiment.words import delay_model_text
+from needlebot.experiment.words import delay_model_text, seed_list
 from needlebot.loop.metrics import cold_start_floor_std_cm
 
 #: Table 1 as printed in the paper (std of the y_a error, cm; its PID-0 entry is a typo for
@@ -149,7 +149,7 @@ def table1_markdown(
         "",
         "Std (N-1) of the y_a block error over the run, cm (Table 1's figure; the paper's caption",
         "says variance, cm², which is its square), as mean ± sd over the seeds "
-        f"{', '.join(map(str, cfg.case_seeds))} (sensor noise and link draws).",
+        f"{seed_list(cfg.case_seeds)} (sensor noise and link draws).",
         "Cold-start floor: the std if the block stood still up to t = TD (the first command acts",
         "at TD) and tracked the reference exactly afterwards; no controller without a lead-in",
         "can go below it.",

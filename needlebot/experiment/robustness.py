@@ -19,7 +19,7 @@ from needlebot.experiment.summary import (
     YA_STD,
     groups,
 )
-from needlebot.experiment.words import delay_model_text
+from needlebot.experiment.words import delay_model_text, seed_list
 
 ROBUSTNESS_MD = "robustness.md"
 ROBUSTNESS_FIG = "robustness_ya_std.png"
@@ -65,7 +65,7 @@ def robustness_markdown(cfg: ExperimentConfig, summary: list[dict[str, Any]]) ->
     lines = [
         f"# Robustness over seeds: {cfg.name}",
         "",
-        f"Seeds {', '.join(map(str, cfg.case_seeds))} (sensor noise, loop and link draws); "
+        f"Seeds {seed_list(cfg.case_seeds)} (sensor noise, loop and link draws); "
         f"{varied}.",
         lead_text,
         f"y_a error std: the std (N - 1) of the y_a error per run (cm), {window}; median, p95, "

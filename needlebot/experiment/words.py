@@ -1,5 +1,6 @@
 """Controllers in words, for captions and table notes: what a controller is, and the delay its
-prediction runs through (none, told, or learned from the link starting from an initial guess)."""
+prediction runs through (none, told, or learned from the link starting from an initial guess);
+an experiment's seeds in a few words."""
 
 from __future__ import annotations
 
@@ -78,3 +79,20 @@ def controller_text(spec: ControllerSpec) -> str:
         )
         return f"A PID per motor{tuned}, no model of the delay"
     return f"The plug-in controller {spec.registry_name!r}"
+
+
+def seed_list(seeds: tuple[int, ...] | list[int]) -> str:
+    """The seeds as a short list: runs of three or more consecutive seeds as ``a–b``
+    (``0, 1, 2, 3, 7`` -> ``"0–3, 7"``)."""
+    parts: list[str] = []
+    i = 0
+    while i < len(seeds):
+        j = i
+        while j + 1 < len(seeds) and seeds[j + 1] == seeds[j] + 1:
+            j += 1
+        if j - i >= 2:
+            parts.append(f"{seeds[i]}–{seeds[j]}")
+        else:
+            parts.extend(str(s) for s in seeds[i : j + 1])
+        i = j + 1
+    return ", ".join(parts)
