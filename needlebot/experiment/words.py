@@ -35,15 +35,19 @@ def delay_mode(spec: ControllerSpec) -> str:
 
 
 def initial_delay_ms(spec: ControllerSpec) -> float:
-    """Where a learned delay starts (ms): the controller's ``initial_delay_ms``."""
+    """Where a learned delay starts (ms): the controller's ``initial_delay_ms`` (its default:
+    ``max_delay_ms``)."""
     from needlebot.controllers.mpc import MPCSettings
+    from needlebot.controllers.mpc.settings import prior_delay_ms
 
-    return float(spec.settings.get("initial_delay_ms", MPCSettings().initial_delay_ms))
+    names = ("initial_delay_ms", "max_delay_ms")
+    fields = {f: spec.settings[f] for f in names if f in spec.settings}
+    return float(prior_delay_ms(MPCSettings(**fields)))
 
 
 def delay_model_text(spec: ControllerSpec) -> str:
     """The delay in the controller's prediction, for a table cell: ``"none"``, ``"told"`` or
-    ``"learned, from 300 ms"``."""
+    ``"learned, from 500 ms"``."""
     mode = delay_mode(spec)
     if mode == "learned":
         return f"learned, from {initial_delay_ms(spec):g} ms"

@@ -20,11 +20,11 @@ def test_a_link_that_loses_every_command_learns_no_delay(capsys):
     rc = main(["reach", "--tip-mm=5,3,-48", "--loss=1.0", "--duration-s=0.3", "--json"])
     res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert rc == 0 and res["link"]["commands_lost"] == res["link"]["commands_sent"]
-    assert res["delay_learned"] is False and res["delay_estimate_ms"] == 0.0
+    assert res["delay_learned"] is False and res["delay_estimate_ms"] == 500.0
     rc = main(["reach", "--tip-mm=5,3,-48", "--loss=1.0", "--duration-s=0.3"])
     out = capsys.readouterr().out
     assert "learned" not in out and "no echo reached the controller" in out
-    assert "kept the 0 ms it started from" in out
+    assert "kept the 500 ms it started from" in out
 
 
 def test_a_link_that_delivers_says_the_delay_was_learned(capsys):

@@ -163,6 +163,6 @@ def test_robustness_table_names_its_window_lead_in_and_the_learned_delay_start()
     assert "not a static error" in text and "static tip error" not in text.lower().replace(
         "not a static error", ""
     )
-    assert "| mpc | constant 250 ms | 0.5 | learned, from 0 ms | 2 |" in text
+    assert "| mpc | constant 250 ms | 0.5 | learned, from 500 ms | 2 |" in text
     assert f"| pid | constant 250 ms | {cfg.loop.lead_in_s:g} | none | 2 |" in text
     assert "Lead-in: " in text and "0.5 s" in text

@@ -45,7 +45,10 @@ class MPCSettings:
             ``needlebot.controllers.mpc.delay``), ``"known"`` (the context's ``delay_s``, which
             must then be given) or ``"off"`` (none: the paper's MPC).
         initial_delay_ms: ``"learned"``: the delay assumed until the link gives an estimate
-            (ms), 0..``max_delay_ms``.
+            (ms), 0..``max_delay_ms``; None (the default): ``max_delay_ms``, the longest it
+            plans for (a longer assumed delay than the true one only waits in the robot's
+            playout, or, applied on arrival, slows the first response; a shorter one makes the
+            first moves overshoot).
         max_delay_ms: ``"learned"``: the largest delay it will predict through (ms); sets the
             preview the controller asks for.
         delay_quantile: ``"learned"``: the quantile of the uplink delay samples at which the
@@ -77,7 +80,7 @@ class MPCSettings:
     )
     travel_bounds: bool = True
     delay_compensation: Literal["learned", "known", "off"] = "learned"
-    initial_delay_ms: float = field(default=0.0, metadata=bounds(0.0, MAX_DELAY_MS, "ms"))
+    initial_delay_ms: float | None = field(default=None, metadata=bounds(0.0, MAX_DELAY_MS, "ms"))
     max_delay_ms: float = field(default=500.0, metadata=bounds(0.0, MAX_DELAY_MS, "ms"))
     delay_quantile: float = field(default=0.99, metadata=bounds(0.5, 1.0))
     offset_free: bool = True
@@ -96,7 +99,7 @@ class MPCSettings:
                 f"need 1 <= nc_steps <= np_steps, got nc_steps={self.nc_steps}, "
                 f"np_steps={self.np_steps}"
             )
-        if self.initial_delay_ms > self.max_delay_ms:
+        if self.initial_delay_ms is not None and self.initial_delay_ms > self.max_delay_ms:
             raise MPCConfigError(
                 f"need 0 <= initial_delay_ms <= max_delay_ms <= {MAX_DELAY_MS:g} ms, got "
                 f"initial_delay_ms={self.initial_delay_ms}, max_delay_ms={self.max_delay_ms}"
@@ -106,7 +109,7 @@ class MPCSettings:
 def resolved_delay_s(context: ControlContext, settings: MPCSettings) -> float:
     """The fixed delay (s) a core MPC predicts through: 0 for ``"off"``, the context's for
     ``"known"`` (MPCConfigError naming the setting when it is not given), the prior
-    ``initial_delay_ms`` for ``"learned"``."""
+    ``initial_delay_ms`` (else ``max_delay_ms``) for ``"learned"``."""
     mode = settings.delay_compensation
     if mode == "off":
         return 0.0
@@ -118,7 +121,14 @@ def resolved_delay_s(context: ControlContext, settings: MPCSettings) -> float:
                 "the link"
             )
         return float(context.delay_s)
-    return settings.initial_delay_ms * 1e-3
+    return prior_delay_ms(settings) * 1e-3
+
+
+def prior_delay_ms(settings: MPCSettings) -> float:
+    """The delay (ms) a learned-delay MPC assumes before the link's first estimate."""
+    if settings.initial_delay_ms is None:
+        return settings.max_delay_ms
+    return settings.initial_delay_ms
 
 
 def motor_speed_bound_rad_s(context: ControlContext, settings: MPCSettings) -> float:
