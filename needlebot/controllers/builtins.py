@@ -37,6 +37,7 @@ def _preset(make: Callable[..., Controller], name: str, preset: dict[str, object
         return make(context, name=name, **{**preset, **settings})
 
     factory.__name__ = f"make_{name.replace('-', '_')}"
+    factory.preset = dict(preset)  # type: ignore[attr-defined]  # read by a case's resume key
     return factory
 
 

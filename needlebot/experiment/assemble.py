@@ -7,6 +7,7 @@ it is a frozen dataclass, pickled to the worker processes and hashed for the res
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -87,6 +88,7 @@ class CaseSetup:
             )
         }
         plain["model"] = None if self.model is None else self.model.to_dict()
+        plain["controller_defaults"] = controller_defaults(self.controller.registry_name)
         return plain
 
     @property
@@ -105,6 +107,17 @@ class CaseSetup:
         """The delay the controller is told (``delay_known``), or None: it learns the delay from
         the link."""
         return self.case.delay_ms if self.controller.delay_known else None
+
+
+def controller_defaults(name: str) -> dict[str, Any]:
+    """What a controller's result depends on beyond its settings as written: its settings
+    type's defaults and its preset's values (a new default must not resume old results)."""
+    info = registry.info(name)
+    out: dict[str, Any] = {"preset": to_plain(getattr(info.factory, "preset", {}))}
+    settings_type = info.settings_type
+    if settings_type is not None and dataclasses.is_dataclass(settings_type):
+        out["settings_type"] = to_plain(settings_type())
+    return out
 
 
 def case_setup(
