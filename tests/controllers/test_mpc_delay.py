@@ -186,3 +186,19 @@ def test_the_plan_rows_are_the_commands_that_follow():
         err = [np.abs(plans[k][j] - sent_a[k + j]).max() for k in range(50, 140)]
         held = [np.abs(sent_a[k] - sent_a[k + j]).max() for k in range(50, 140)]
         assert np.mean(err) < 0.1 * np.mean(held), j
+
+
+def test_a_long_prior_does_not_move_the_robot_ahead_of_its_reference(plant):
+    """Without a link (commands applied on arrival), a prior longer than the delay (the default
+    500 ms over 250 ms) must not start the move before the reference does: until the first
+    estimate the controller tracks the present row, not the preview at its prior."""
+    ctrl = create("mpc", _context(plant))  # the default prior: 500 ms
+    assert ctrl.delay_estimate_s() == pytest.approx(0.5)
+    ref = hold(np.zeros(4), 101)
+    ref[:, 1] = np.where(np.arange(101) >= 20, 5e-3, 0.0)  # a step of y_a at t = 0.2 s
+    params = LoopParams(duration_s=1.0, lead_in_s=0.0, command_delay_ms=250.0)
+    log = run_loop(plant, ctrl, ref, params)
+    early = log.t_s < 0.2 + 0.25  # before the step's first command can act
+    assert np.abs(log.blocks_m[early, 1]).max() < 0.1e-3
+    assert log.stats["delay_model_ms"] == pytest.approx(250.0)  # learned
+    assert abs(log.blocks_m[-1, 1] - 5e-3) < 0.2e-3  # and the step is made

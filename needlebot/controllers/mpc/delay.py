@@ -92,6 +92,7 @@ class LinkMPC:
         self._blocks = np.zeros(4)
         self._echo_seq = -1
         self._held_back = False
+        self._learned = False  # the first uplink estimate has come
         self._last_plan: np.ndarray | None = None
         self._plans = False
         self._switches = 0
@@ -177,6 +178,7 @@ class LinkMPC:
         )
         self._echo_seq = -1
         self._held_back = False
+        self._learned = False
         self._last_plan = None
         self._plans = False
         for core in self._cores.values():  # the counters are of this run, whichever core
@@ -207,6 +209,15 @@ class LinkMPC:
             if echo.sent_s != measurement.time_s:
                 blocks = self._aged(blocks, measurement.time_s - echo.sent_s)
                 measurement = measurement._replace(blocks_m=blocks)
+        if self._learn and not self._learned:
+            if self._estimator.uplink_s() is None:
+                # no estimate yet and no plans sent (commands applied on arrival, not at their
+                # planned time): a prior longer than the delay would move the robot ahead of its
+                # reference; track the present row only
+                if not self._plans:
+                    reference_m = np.repeat(reference_m[:1], len(reference_m), 0)
+            else:
+                self._learned = True
         core = self.core
         if self._offset_free:
             self._y_model.append(core._s.take(core._y_slot))
