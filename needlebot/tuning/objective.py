@@ -21,6 +21,7 @@ import optuna
 from needlebot.controllers.registry import SearchParam
 from needlebot.core.errors import RunError, UserError
 from needlebot.tuning.definition import Objective
+from needlebot.tuning.interrupt import checkpoint
 from needlebot.tuning.protocol import CaseRunner, ProtocolCase, SettingsRefusedError
 from needlebot.tuning.space import suggest
 
@@ -129,6 +130,7 @@ class TrialObjective:
         settings = {**self.fixed, **suggest(trial, self.space)}
         values: dict[int, float] = {}
         for idx in self.order:
+            checkpoint()  # a requested interrupt, between cases (needlebot.tuning.interrupt)
             case = self.cases[idx]
             try:
                 values[idx] = case_value(self.runner, case, settings, self.objective.metric)

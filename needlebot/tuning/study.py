@@ -31,6 +31,7 @@ from needlebot.core.errors import RunError, UserError
 from needlebot.identification.arx import PlantModel
 from needlebot.jobs.pool import WorkerPool, shared_context
 from needlebot.tuning.definition import Search, TuningDefinition
+from needlebot.tuning.interrupt import checkpoint, deferred_interrupts
 from needlebot.tuning.objective import (
     CaseFailedError,
     Evaluation,
@@ -257,7 +258,10 @@ def run_worker(
     def callback(_study: optuna.Study, trial: optuna.trial.FrozenTrial) -> None:
         report((trial.number, trial.state.name, trial.value))
 
-    while claim():
+    while True:
+        checkpoint()  # a requested interrupt, between trials
+        if not claim():
+            break
         study.optimize(
             objective,
             n_trials=1,
@@ -315,6 +319,16 @@ def run_trials(
     they die with this process, and are stopped on Ctrl-C or SIGTERM); each runs its own first
     trial, then all draw from one budget, so exactly ``trials`` trials start and every worker
     runs one at least."""
+    with deferred_interrupts():
+        _run_trials(prepared, trials, workers, report)
+
+
+def _run_trials(
+    prepared: Prepared,
+    trials: int,
+    workers: int,
+    report: Callable[[TrialEvent], None],
+) -> None:
     workers = min(workers, trials)
     if workers == 1:
         left = [trials]
@@ -349,6 +363,7 @@ def run_trials(
         futures = [pool.submit(_pool_worker, prepared, i) for i in range(1, workers)]
         run_worker(prepared, 0, _SharedBudget(budget).claim, report_own)
         while not all(f.done() for f in futures):
+            checkpoint()
             drain(block=True)
         drain(block=False)
     if crash:
