@@ -285,14 +285,10 @@ class LinkMPC:
             z[core._y_slot] = self._blocks  # the measured outputs the step used
         nc = core.settings.nc_steps
         moves = (core._K @ z).reshape(4, nc)
-        # ufuncs with out= rather than np.clip and fresh temporaries: this runs every period
-        plan = np.cumsum(moves[:, 1:], axis=1)
-        plan += self._last_u[:, None]
+        plan = self._last_u[:, None] + np.cumsum(moves[:, 1:], axis=1)
         out = np.empty((nc, 4))
         out[0] = self._last_u
-        rows = out[1:]
-        np.maximum(plan.T, core._u_min, out=rows)
-        np.minimum(rows, core._u_max, out=rows)
+        out[1:] = np.clip(plan.T, core._u_min, core._u_max)
         self._last_plan = out
         return out
 
