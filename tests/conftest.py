@@ -13,6 +13,7 @@ machine's timing is not the code's), derandomized under CI so that a run is repe
 from __future__ import annotations
 
 import os
+from collections.abc import Iterator
 
 import numpy as np
 import pytest
@@ -21,6 +22,7 @@ from hypothesis import HealthCheck, settings
 from needlebot.experiment.modelstore import CACHE_ENV
 from needlebot.identification.arx import ARXModel, PlantModel
 from needlebot.plant import PlantParams
+from tests.daskprocs import dask_processes
 
 #: Control period of the surrogate models (s).
 SURROGATE_TS_S = 0.01
@@ -74,3 +76,11 @@ def model_cache(tmp_path_factory: pytest.TempPathFactory, monkeypatch: pytest.Mo
     path = tmp_path_factory.getbasetemp() / "needlebot-cache"
     monkeypatch.setenv(CACHE_ENV, str(path))
     return path
+
+
+@pytest.fixture(scope="module")
+def dask_cluster() -> Iterator[tuple[str, dict]]:
+    """(scheduler address, {worker name: process}): a `dask scheduler` and two single-threaded
+    `dask worker` processes (w1, w2) on 127.0.0.1, for the tests of one module."""
+    with dask_processes() as found:
+        yield found

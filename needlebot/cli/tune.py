@@ -31,6 +31,14 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         help="an Optuna RDB URL shared by workers on many machines, e.g. "
         "postgresql://user@host:5432/db (default: a journal file in --out)",
     )
+    p.add_argument(
+        "--cluster",
+        default=None,
+        metavar="ADDRESS",
+        help="run the trials on a Dask cluster: a scheduler address (tcp://host:8786; needs "
+        "--storage on a database server, and this needlebot on every worker) or local[:N] (a "
+        "LocalCluster of N worker processes, default --workers); default: local processes",
+    )
     p.add_argument("--study", default=None, metavar="NAME", help="study name (default: the file's)")
     p.add_argument(
         "--out", type=Path, default=None, help="output folder (default results/<definition name>)"
@@ -53,6 +61,7 @@ def run(args: argparse.Namespace) -> int:
         storage_url=args.storage,
         study_name=args.study,
         progress=not args.quiet,
+        cluster=args.cluster,
     )
     check_options(opts)  # before the heavy imports: a bad count or name fails at once
     path = tuning_file(args.file)

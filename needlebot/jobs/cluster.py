@@ -183,6 +183,14 @@ class DaskExecutor:
             self._cluster = None
 
     @property
+    def client(self) -> Any:
+        """The connected ``distributed.Client`` (inside the ``with`` block), for callers that
+        submit their own tasks (a tune's trials)."""
+        if self._client is None:
+            raise RuntimeError("use the DaskExecutor as a context manager")
+        return self._client
+
+    @property
     def n_workers(self) -> int:
         """The cluster's worker threads now."""
         return max(1, sum(self._client.nthreads().values()))

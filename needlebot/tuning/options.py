@@ -27,6 +27,8 @@ class TuneOptions:
         progress: show a progress bar on stderr.
         up_to: ``trials`` is the study's total of finished trials to reach (a rerun after an
             interruption runs only the missing ones), not the number of trials to add.
+        cluster: run the trials on Dask: a scheduler address (``tcp://host:8786``) or
+            ``local[:N]`` (a LocalCluster of N workers, default ``workers``); None: locally.
     """
 
     out_dir: Path
@@ -36,7 +38,7 @@ class TuneOptions:
     study_name: str | None = None
     progress: bool = True
     up_to: bool = False
-
+    cluster: str | None = None
 
 
 #: Most local worker processes per CPU (a trial keeps one CPU busy; more only share it).
@@ -64,6 +66,39 @@ def check_options(opts: TuneOptions) -> None:
             f"--storage {opts.storage_url!r} is an in-memory SQLite database, which neither the "
             "worker processes nor the summary after the trials can see; give a file, e.g. "
             "sqlite:///results/study.db, or leave --storage out for the journal file"
+        )
+    if opts.cluster is not None:
+        check_cluster_storage(opts.cluster, opts.storage_url, opts.workers)
+
+
+#: SQLAlchemy dialects of database servers (what workers on other machines can reach).
+SERVER_DIALECTS = ("postgresql", "postgres", "mysql", "mariadb", "oracle", "mssql")
+
+
+def check_cluster_storage(cluster: str, storage_url: str | None, workers: int) -> None:
+    """A scheduler address needs a database server all its workers reach (a journal or SQLite
+    file in --out is valid for ``local`` only), and takes no ``--workers``.
+
+    Raises:
+        UserError: a bad ``--cluster``, a file storage for a remote cluster, or ``--workers``.
+    """
+    from needlebot.jobs.executors import check_cluster
+
+    check_cluster(cluster)
+    if cluster == "local" or cluster.startswith("local:"):
+        return
+    dialect = (storage_url or "").partition("://")[0].split("+", 1)[0].lower()
+    if storage_url is None or "://" not in storage_url or dialect not in SERVER_DIALECTS:
+        where = "the journal file in --out" if storage_url is None else repr(storage_url)
+        raise UserError(
+            f"--cluster {cluster} needs --storage on a database server every worker reaches "
+            f"(postgresql://user@host:5432/db or mysql://...), not {where}; a file storage "
+            "is valid for --cluster local only"
+        )
+    if workers != 1:
+        raise UserError(
+            f"--workers {workers} counts local processes; with --cluster {cluster} the "
+            "cluster's workers run the trials (leave --workers out)"
         )
 
 

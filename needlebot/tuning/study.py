@@ -237,11 +237,23 @@ def run_worker(
     report: Callable[[TrialEvent], None],
 ) -> None:
     """Run trials until ``claim()`` says the budget is spent; ``report`` each finished one."""
+    study, objective = trial_setup(prepared, index, open_storage(prepared.storage))
+    while True:
+        checkpoint()  # a requested interrupt, between trials
+        if not claim():
+            break
+        run_one_trial(study, objective, report)
+
+
+def trial_setup(
+    prepared: Prepared, index: int, storage: optuna.storages.BaseStorage
+) -> tuple[optuna.Study, TrialObjective]:
+    """The study on ``storage`` with worker ``index``'s sampler, and the trials' objective."""
     quiet_optuna()
     defn = prepared.definition
     study = optuna.load_study(
         study_name=prepared.study_name,
-        storage=open_storage(prepared.storage),
+        storage=storage,
         sampler=make_sampler(defn.search, worker_seed(prepared, index)),
         pruner=make_pruner(defn.search),
     )
@@ -254,21 +266,28 @@ def run_worker(
         defn.controller.settings,
         defn.objective,
     )
+    return study, objective
+
+
+def run_one_trial(
+    study: optuna.Study, objective: TrialObjective, report: Callable[[TrialEvent], None]
+) -> None:
+    """One trial of ``study`` (a failed case fails the trial only); ``report`` it once finished.
+
+    Raises:
+        KeyboardInterrupt: an interrupt taken at a checkpoint (the trial is marked failed).
+    """
 
     def callback(_study: optuna.Study, trial: optuna.trial.FrozenTrial) -> None:
         report((trial.number, trial.state.name, trial.value))
 
-    while True:
-        checkpoint()  # a requested interrupt, between trials
-        if not claim():
-            break
-        study.optimize(
-            objective,
-            n_trials=1,
-            catch=(CaseFailedError,),
-            callbacks=[callback],
-            gc_after_trial=False,
-        )
+    study.optimize(
+        objective,
+        n_trials=1,
+        catch=(CaseFailedError,),
+        callbacks=[callback],
+        gc_after_trial=False,
+    )
 
 
 class _SharedBudget:

@@ -55,8 +55,13 @@ def tune(
             if math.isfinite(best[0]):
                 bar.set_postfix_str(f"best {best[0]:.5g} (defaults {baseline.value:.5g})")
 
+    where = f"{opts.workers} local process" + ("es" if opts.workers > 1 else "")
     try:
-        if trials:
+        if trials and opts.cluster is not None:
+            from needlebot.tuning.cluster import run_trials_on_cluster
+
+            where = run_trials_on_cluster(prepared, trials, opts.cluster, opts.workers, report)
+        elif trials:
             run_trials(prepared, trials, opts.workers, report)
     finally:
         if bar is not None:
@@ -83,6 +88,8 @@ def tune(
             "pruner": defn.search.pruner,
             "seed": defn.search.seed,
             "workers": opts.workers,
+            "cluster": opts.cluster,
+            "ran_on": where,
             "trials_this_run": trials,
             "wall_time_s": {"prepare": t_prepared - t0, "trials": trial_s},
             "trials_per_minute": 60.0 * trials / trial_s if trials and trial_s > 0 else None,

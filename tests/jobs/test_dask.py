@@ -1,15 +1,10 @@
-"""Cases on a real Dask cluster: a `dask scheduler` and two `dask worker` processes on the
-loopback. The results are those of the local pool byte for byte, a run resumes across the two,
+"""Cases on a real Dask cluster (the `dask_cluster` fixture: a scheduler and two workers on the
+loopback). The results are those of the local pool byte for byte, a run resumes across the two,
 and a worker killed mid-run has its case run again on the other one."""
 
 from __future__ import annotations
 
 import json
-import os
-import signal
-import socket
-import subprocess
-import sys
 import textwrap
 import threading
 import time
@@ -21,8 +16,7 @@ from needlebot.core.errors import UserError
 from needlebot.experiment.run import run_experiment
 from needlebot.experiment.spec import load_experiment
 from needlebot.jobs.executors import check_cluster
-
-ROOT = Path(__file__).resolve().parents[2]
+from tests.daskprocs import free_port, kill_dask
 
 SMALL = textwrap.dedent(
     """
@@ -111,53 +105,6 @@ PLUGIN_STUDY = textwrap.dedent(
 )
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def _start(*args: str) -> subprocess.Popen:
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    return subprocess.Popen(
-        [sys.executable, "-m", "dask", *args],
-        env=env,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-        start_new_session=True,  # its own process group: the nanny and its worker die together
-    )
-
-
-def _kill(proc: subprocess.Popen) -> None:
-    if proc.poll() is None:
-        os.killpg(proc.pid, signal.SIGKILL)
-    proc.wait(timeout=10)
-
-
-@pytest.fixture(scope="module")
-def cluster():
-    """(scheduler address, {worker name: process}): a scheduler and two single-threaded workers
-    on 127.0.0.1, each a process of its own."""
-    from distributed import Client
-
-    address = f"tcp://127.0.0.1:{_free_port()}"
-    port = address.rsplit(":", 1)[1]
-    procs = [_start("scheduler", "--host", "127.0.0.1", "--port", port, "--no-dashboard")]
-    workers = {}
-    try:
-        for name in ("w1", "w2"):
-            workers[name] = _start(
-                "worker", address, "--name", name, "--nthreads", "1", "--no-dashboard",
-                "--host", "127.0.0.1", "--death-timeout", "60",
-            )  # fmt: skip
-        with Client(address, timeout=60) as client:
-            client.wait_for_workers(2, timeout=120)
-        yield address, workers
-    finally:
-        for proc in [*workers.values(), *procs]:
-            _kill(proc)
-
-
 @pytest.fixture(scope="module")
 def small(tmp_path_factory):
     """(experiment file, the local pool's results.json bytes)."""
@@ -181,9 +128,9 @@ def _summary(err: str) -> str:
 
 @pytest.mark.slow
 def test_cluster_results_equal_the_pools_and_resume_across_both(
-    cluster, small, tmp_path, capsys
+    dask_cluster, small, tmp_path, capsys
 ) -> None:
-    address, _ = cluster
+    address, _ = dask_cluster
     path, pooled = small
     out = tmp_path / "out"
     assert _run(path, out, address) == pooled
@@ -205,7 +152,7 @@ def test_cluster_results_equal_the_pools_and_resume_across_both(
 
 
 @pytest.mark.slow
-def test_a_plugin_controller_runs_on_the_workers(cluster, tmp_path, monkeypatch) -> None:
+def test_a_plugin_controller_runs_on_the_workers(dask_cluster, tmp_path, monkeypatch) -> None:
     """A controller from a plug-in file this process imported runs on workers that never saw
     the file: the executor sends its source along."""
     from distributed import Client
@@ -213,7 +160,7 @@ def test_a_plugin_controller_runs_on_the_workers(cluster, tmp_path, monkeypatch)
     from needlebot.controllers import registry
     from needlebot.core import plugins
 
-    address, _ = cluster
+    address, _ = dask_cluster
     source = tmp_path / "nb_dask_plugin.py"
     source.write_text(PLUGIN)
     monkeypatch.setattr(plugins, "_LOADED", [])  # only this test's plug-in is handed on
@@ -235,11 +182,11 @@ def test_a_plugin_controller_runs_on_the_workers(cluster, tmp_path, monkeypatch)
 
 
 @pytest.mark.slow
-def test_a_worker_killed_mid_case_has_its_case_run_elsewhere(cluster, small, tmp_path) -> None:
+def test_a_worker_killed_mid_case_has_its_case_run_elsewhere(dask_cluster, small, tmp_path) -> None:
     """Runs last in this module: it leaves the cluster with one worker."""
     from distributed import Client
 
-    address, workers = cluster
+    address, workers = dask_cluster
     path, pooled = small
     out = tmp_path / "out"
     done: dict[str, object] = {}
@@ -264,7 +211,7 @@ def test_a_worker_killed_mid_case_has_its_case_run_elsewhere(cluster, small, tmp
             busy = [keys for addr, keys in processing.items() if names.get(addr) == "w1"]
             if busy and busy[0] and (out / "runs").is_dir() and any((out / "runs").glob("*.json")):
                 killed_key = busy[0][0]
-                _kill(workers["w1"])  # the nanny and the worker, mid-case
+                kill_dask(workers["w1"])  # the nanny and the worker, mid-case
             else:
                 time.sleep(0.05)
     thread.join(timeout=300)
@@ -293,7 +240,7 @@ def test_an_unreachable_scheduler_is_a_one_line_user_error(monkeypatch, tmp_path
     from needlebot.jobs.runner import Job, run_jobs
 
     monkeypatch.setattr(dask_cluster, "CONNECT_TIMEOUT_S", 1.0)
-    address = f"tcp://127.0.0.1:{_free_port()}"  # nothing listens there
+    address = f"tcp://127.0.0.1:{free_port()}"  # nothing listens there
     with pytest.raises(UserError, match="cannot reach the Dask scheduler") as info:
         run_jobs([Job("a", 1)], _identity, tmp_path, cluster=address, progress=False)
     assert "\n" not in str(info.value)

@@ -1,0 +1,100 @@
+"""``needlebot tune --cluster``: trials as tasks on a real Dask cluster (a `dask scheduler` and
+two `dask worker` processes) sharing a study on a real PostgreSQL server, or on a LocalCluster
+with the journal file; a remote cluster with a file storage is refused; Ctrl-C stops the
+cluster's running trials, which are recorded failed."""
+
+from __future__ import annotations
+
+import signal
+import time
+
+import optuna
+import pytest
+
+from needlebot.cli import main
+from tests.tuning.conftest import TINY
+from tests.tuning.helpers import journal, trials_of, tune_json, tune_process
+
+State = optuna.trial.TrialState
+
+
+@pytest.mark.slow
+def test_trials_run_on_the_cluster_into_one_study_on_postgresql(
+    dask_cluster, postgres_url, tiny_definition, tmp_path, capsys
+):
+    address, _ = dask_cluster
+    out = tmp_path / "out"
+    args = [str(tiny_definition), "--cluster", address, "--storage", postgres_url]
+    args += ["--study", "on-cluster", "--out", str(out)]
+    summary = tune_json(capsys, *args, "--trials", "4")
+    trials = trials_of(postgres_url, "on-cluster")
+    assert sorted(t.number for t in trials) == [0, 1, 2, 3]
+    assert all(t.state in (State.COMPLETE, State.PRUNED) for t in trials)
+    # the trials ran in the two worker processes, not here
+    assert len({t.user_attrs["worker"] for t in trials}) == 2
+    assert summary["n_trials"] == 4 and summary["ran_on"] == f"Dask at {address}"
+    assert summary["best_value"] == min(t.value for t in trials if t.state == State.COMPLETE)
+    assert "[[controllers]]" in (out / "best.toml").read_text()
+    # a rerun resumes the same study
+    assert tune_json(capsys, *args, "--trials", "2")["n_trials"] == 6
+
+
+@pytest.mark.slow
+def test_a_local_cluster_shares_the_journal_file(tiny_definition, tmp_path, capsys, monkeypatch):
+    out = tmp_path / "out"
+    monkeypatch.chdir(tmp_path)  # a relative --out: the workers get the journal's full path
+    args = [str(tiny_definition), "--cluster", "local:2", "--out", "out", "--trials", "3"]
+    summary = tune_json(capsys, *args)
+    assert summary["n_trials"] == 3 and summary["ran_on"] == "a Dask LocalCluster of 2"
+    trials = trials_of(journal(out / "study.journal"), "tiny")
+    assert len(trials) == 3 and all(t.state != State.FAIL for t in trials)
+    assert (out / "best.toml").exists()
+
+
+@pytest.mark.parametrize(
+    "extra, needle",
+    [
+        ([], "not the journal file in --out"),
+        (["--storage", "sqlite:///study.db"], "'sqlite:///study.db'"),
+        (["--storage", "postgresql://u@127.0.0.1:1/db", "--workers", "2"], "--workers 2"),
+        (["--storage", "postgresql://u@127.0.0.1:1/db", "--cluster", "localhost"], "neither"),
+    ],
+)
+def test_a_remote_cluster_needs_a_database_server(extra, needle, tiny_definition, tmp_path, capsys):
+    out = tmp_path / "out"
+    argv = ["tune", str(tiny_definition), "--cluster", "tcp://127.0.0.1:1", "--out", str(out)]
+    assert main([*argv, *extra, "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert needle in err and len(err.splitlines()) == 1
+    assert not out.exists()  # refused before anything ran or was written
+
+
+@pytest.mark.slow
+def test_ctrl_c_stops_the_clusters_running_trials(dask_cluster, postgres_url, tmp_path):
+    address, _ = dask_cluster
+    path = tmp_path / "slow.toml"
+    path.write_text(TINY.format(duration_s=6.0, sampler="random"))  # a case takes a while
+    args = [str(path), "--cluster", address, "--storage", postgres_url, "--study", "stopped"]
+    proc = tune_process(*args, "--out", str(tmp_path / "out"), "--trials", "6")
+    deadline = time.monotonic() + 90.0
+    running: list = []
+    while len(running) < 2 and time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.1)
+        try:
+            running = [t for t in trials_of(postgres_url, "stopped") if t.state == State.RUNNING]
+        except KeyError:  # no study yet
+            continue
+    assert len(running) == 2, "the two workers never both ran a trial"
+    t0 = time.monotonic()
+    proc.send_signal(signal.SIGINT)
+    _out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130
+    assert err.strip() == "needlebot tune: interrupted"
+    trials = trials_of(postgres_url, "stopped")
+    # the running trials stopped at their next case and are recorded failed; none is left
+    # running and no other trial started
+    by_number = {t.number: t for t in trials}
+    assert all(by_number[t.number].state == State.FAIL for t in running)
+    assert not [t for t in trials if t.state == State.RUNNING]
+    assert len(trials) < 6
+    assert time.monotonic() - t0 < 30
