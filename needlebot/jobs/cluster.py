@@ -63,6 +63,22 @@ def _blas_plugin() -> Any:
     return SingleThreadedBLAS()
 
 
+def _sigint_plugin() -> Any:
+    """A worker plugin making a LocalCluster's worker processes ignore SIGINT: a Ctrl-C in the
+    terminal reaches the whole process group, and this process stops the work."""
+    from distributed.diagnostics.plugin import WorkerPlugin
+
+    class IgnoreSigint(WorkerPlugin):
+        def setup(self, worker: Any) -> None:
+            import signal
+            import threading
+
+            if threading.current_thread() is threading.main_thread():
+                signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+    return IgnoreSigint()
+
+
 def _plugin_importer(names: Sequence[str]) -> Any:
     """A worker plugin importing the plug-ins ``names`` (as :func:`needlebot.core.plugins.loaded`
     gives them) on every worker, now and on any that joins later."""
@@ -113,6 +129,9 @@ class DaskExecutor:
                     threads_per_worker=1,
                     processes=True,
                     dashboard_address=None,
+                    # its HTTP routes (health, metrics) on any free port: not 8787, where
+                    # another cluster's would make it warn
+                    scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
                 )
                 self._client = Client(self._cluster)
             else:
@@ -134,6 +153,8 @@ class DaskExecutor:
         try:
             self._check_workers()
             self._client.register_plugin(_blas_plugin(), name="needlebot-blas")
+            if self._cluster is not None:
+                self._client.register_plugin(_sigint_plugin(), name="needlebot-sigint")
             self._import_plugins()
         except BaseException:
             self.__exit__(None, None, None)

@@ -18,7 +18,6 @@ not started yet start none, and the KeyboardInterrupt goes on to the command lin
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 import time
 import uuid
@@ -58,11 +57,6 @@ def run_trials_on_cluster(
     from needlebot.jobs.cluster import DaskExecutor
     from needlebot.jobs.executors import open_executor
 
-    if prepared.storage.journal_path is not None:  # local workers may run in another folder
-        storage = dataclasses.replace(
-            prepared.storage, journal_path=prepared.storage.journal_path.resolve()
-        )
-        prepared = dataclasses.replace(prepared, storage=storage)
     with open_executor(workers, trials, cluster) as executor:
         assert isinstance(executor, DaskExecutor)
         client = executor.client
@@ -140,8 +134,15 @@ def cluster_trial(prepared: Prepared, index: int, stop_name: str) -> TrialEvent 
     from distributed import Event
 
     stop = Event(stop_name)
+
+    def stopped() -> bool:
+        try:
+            return bool(stop.is_set())
+        except Exception:  # noqa: BLE001 - the worker or the scheduler is closing: stop too
+            return True
+
     events: list[TrialEvent] = []
-    with stop_when(stop.is_set):
+    with stop_when(stopped):
         try:
             checkpoint()
             study, objective = trial_setup(prepared, index, _storage(prepared.storage))

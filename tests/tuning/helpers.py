@@ -21,8 +21,9 @@ def tune_json(capsys, *args: str) -> dict:
     return json.loads(capsys.readouterr().out)
 
 
-def tune_process(*args: str) -> subprocess.Popen:
-    """``needlebot tune ... --quiet --json`` as a separate process."""
+def tune_process(*args: str, new_session: bool = False) -> subprocess.Popen:
+    """``needlebot tune ... --quiet --json`` as a separate process (``new_session``: in a
+    process group of its own, as a terminal's foreground job is)."""
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     return subprocess.Popen(
         [sys.executable, "-m", "needlebot", "tune", *args, "--quiet", "--json"],
@@ -31,6 +32,7 @@ def tune_process(*args: str) -> subprocess.Popen:
         text=True,
         env=env,
         cwd=REPO,
+        start_new_session=new_session,
     )
 
 

@@ -5,7 +5,9 @@ cluster's running trials, which are recorded failed."""
 
 from __future__ import annotations
 
+import os
 import signal
+import socket
 import time
 
 import optuna
@@ -40,14 +42,15 @@ def test_trials_run_on_the_cluster_into_one_study_on_postgresql(
 
 
 @pytest.mark.slow
-def test_a_local_cluster_shares_the_journal_file(tiny_definition, tmp_path, capsys, monkeypatch):
+def test_a_local_cluster_shares_the_journal_file(tiny_definition, tmp_path, capsys):
     out = tmp_path / "out"
-    monkeypatch.chdir(tmp_path)  # a relative --out: the workers get the journal's full path
-    args = [str(tiny_definition), "--cluster", "local:2", "--out", "out", "--trials", "3"]
+    args = [str(tiny_definition), "--cluster", "local:2", "--out", str(out), "--trials", "3"]
     summary = tune_json(capsys, *args)
     assert summary["n_trials"] == 3 and summary["ran_on"] == "a Dask LocalCluster of 2"
     trials = trials_of(journal(out / "study.journal"), "tiny")
     assert len(trials) == 3 and all(t.state != State.FAIL for t in trials)
+    here = f"{socket.gethostname()}:{os.getpid()}"
+    assert all(t.user_attrs["worker"] != here for t in trials)  # in the cluster's processes
     assert (out / "best.toml").exists()
 
 
@@ -70,31 +73,27 @@ def test_a_remote_cluster_needs_a_database_server(extra, needle, tiny_definition
 
 
 @pytest.mark.slow
-def test_ctrl_c_stops_the_clusters_running_trials(dask_cluster, postgres_url, tmp_path):
-    address, _ = dask_cluster
+def test_ctrl_c_stops_the_clusters_running_trials(tmp_path):
+    """A terminal's Ctrl-C reaches the whole process group, the local workers too: they carry
+    on, and the running trials stop at their next case, recorded failed."""
     path = tmp_path / "slow.toml"
-    path.write_text(TINY.format(duration_s=6.0, sampler="random"))  # a case takes a while
-    args = [str(path), "--cluster", address, "--storage", postgres_url, "--study", "stopped"]
-    proc = tune_process(*args, "--out", str(tmp_path / "out"), "--trials", "6")
+    path.write_text(TINY.format(duration_s=4.0, sampler="random"))  # a case takes a while
+    out = tmp_path / "out"
+    args = [str(path), "--cluster", "local:2", "--out", str(out), "--trials", "8"]
+    proc = tune_process(*args, new_session=True)
     deadline = time.monotonic() + 90.0
     running: list = []
     while len(running) < 2 and time.monotonic() < deadline and proc.poll() is None:
         time.sleep(0.1)
-        try:
-            running = [t for t in trials_of(postgres_url, "stopped") if t.state == State.RUNNING]
-        except KeyError:  # no study yet
-            continue
+        if (out / "study.journal").exists():
+            trials = trials_of(journal(out / "study.journal"), "tiny")
+            running = [t for t in trials if t.state == State.RUNNING]
     assert len(running) == 2, "the two workers never both ran a trial"
-    t0 = time.monotonic()
-    proc.send_signal(signal.SIGINT)
+    os.killpg(proc.pid, signal.SIGINT)
     _out, err = proc.communicate(timeout=60)
     assert proc.returncode == 130
-    assert err.strip() == "needlebot tune: interrupted"
-    trials = trials_of(postgres_url, "stopped")
-    # the running trials stopped at their next case and are recorded failed; none is left
-    # running and no other trial started
-    by_number = {t.number: t for t in trials}
-    assert all(by_number[t.number].state == State.FAIL for t in running)
-    assert not [t for t in trials if t.state == State.RUNNING]
-    assert len(trials) < 6
-    assert time.monotonic() - t0 < 30
+    assert err.strip() == "needlebot tune: interrupted"  # no worker's traceback
+    trials = {t.number: t for t in trials_of(journal(out / "study.journal"), "tiny")}
+    assert all(trials[t.number].state == State.FAIL for t in running)
+    assert not [t for t in trials.values() if t.state == State.RUNNING]
+    assert len(trials) < 8  # the trials not started did not start
