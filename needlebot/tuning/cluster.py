@@ -50,7 +50,9 @@ def run_trials_on_cluster(
     Raises:
         UserError: the scheduler cannot be reached, or a worker runs other code.
         RunError: a task failed (a worker could not open the storage, or crashed).
-        KeyboardInterrupt: Ctrl-C or SIGTERM (the running trials are stopped first).
+        KeyboardInterrupt: Ctrl-C or SIGTERM.
+
+    On an error or an interrupt the running trials are stopped first.
     """
     from distributed import Event
 
@@ -62,22 +64,23 @@ def run_trials_on_cluster(
         client = executor.client
         token = uuid.uuid4().hex[:8]
         stop = Event(f"needlebot-tune-stop-{token}", client=client)
-        shared = client.scatter(prepared, broadcast=True)
-        futures = [
-            client.submit(
-                cluster_trial,
-                shared,
-                i,
-                stop.name,
-                key=f"needlebot-trial-{prepared.first_trial + i}-{token}",
-                pure=False,
-            )
-            for i in range(trials)
-        ]
+        futures: list[Any] = []
         try:
             with deferred_interrupts():
+                shared = client.scatter(prepared, broadcast=True)
+                futures = [
+                    client.submit(
+                        cluster_trial,
+                        shared,
+                        i,
+                        stop.name,
+                        key=f"needlebot-trial-{prepared.first_trial + i}-{token}",
+                        pure=False,
+                    )
+                    for i in range(trials)
+                ]
                 _collect(futures, report)
-        except KeyboardInterrupt:
+        except BaseException:  # an interrupt, or a failed task: stop the others' trials too
             stop.set()
             _stop_running(client, futures)
             raise
