@@ -45,7 +45,8 @@ def run_trials_on_cluster(
     report: Callable[[TrialEvent], None],
 ) -> str:
     """Run ``trials`` new trials as Dask tasks on ``cluster`` (``local[:N]``: N defaults to
-    ``workers``); ``report`` each finished one. Returns the executor's label.
+    ``workers``); ``report`` each finished one. Returns where they ran, e.g. ``"Dask at
+    tcp://host:8786 (2 workers, 2 threads)"``.
 
     Raises:
         UserError: the scheduler cannot be reached, or a worker runs other code.
@@ -84,7 +85,7 @@ def run_trials_on_cluster(
             stop.set()
             _stop_running(client, futures)
             raise
-        return executor.label
+        return f"{executor.label} ({executor.status()})"
 
 
 def _collect(futures: list[Any], report: Callable[[TrialEvent], None]) -> None:

@@ -55,7 +55,8 @@ def tune(
             if math.isfinite(best[0]):
                 bar.set_postfix_str(f"best {best[0]:.5g} (defaults {baseline.value:.5g})")
 
-    where = f"{opts.workers} local process" + ("es" if opts.workers > 1 else "")
+    n_local = max(1, min(opts.workers, trials))
+    where = f"{n_local} local process" + ("es" if n_local > 1 else "")
     try:
         if trials and opts.cluster is not None:
             from needlebot.tuning.cluster import run_trials_on_cluster

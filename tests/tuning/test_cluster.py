@@ -34,7 +34,8 @@ def test_trials_run_on_the_cluster_into_one_study_on_postgresql(
     assert all(t.state in (State.COMPLETE, State.PRUNED) for t in trials)
     # the trials ran in the two worker processes, not here
     assert len({t.user_attrs["worker"] for t in trials}) == 2
-    assert summary["n_trials"] == 4 and summary["ran_on"] == f"Dask at {address}"
+    assert summary["n_trials"] == 4
+    assert summary["ran_on"] == f"Dask at {address} (2 workers, 2 threads)"
     assert summary["best_value"] == min(t.value for t in trials if t.state == State.COMPLETE)
     assert "[[controllers]]" in (out / "best.toml").read_text()
     # a rerun resumes the same study
@@ -46,7 +47,8 @@ def test_a_local_cluster_shares_the_journal_file(tiny_definition, tmp_path, caps
     out = tmp_path / "out"
     args = [str(tiny_definition), "--cluster", "local:2", "--out", str(out), "--trials", "3"]
     summary = tune_json(capsys, *args)
-    assert summary["n_trials"] == 3 and summary["ran_on"] == "a Dask LocalCluster of 2"
+    assert summary["n_trials"] == 3
+    assert summary["ran_on"] == "a Dask LocalCluster of 2 (2 workers, 2 threads)"
     trials = trials_of(journal(out / "study.journal"), "tiny")
     assert len(trials) == 3 and all(t.state != State.FAIL for t in trials)
     here = f"{socket.gethostname()}:{os.getpid()}"
