@@ -65,7 +65,10 @@ def test_a_local_cluster_shares_the_journal_file(tiny_definition, tmp_path, caps
         (["--storage", "postgresql://u@127.0.0.1:1/db", "--cluster", "localhost"], "neither"),
     ],
 )
-def test_a_remote_cluster_needs_a_database_server(extra, needle, tiny_definition, tmp_path, capsys):
+def test_a_remote_cluster_needs_a_database_server(
+    extra, needle, tiny_definition, tmp_path, capsys, monkeypatch
+):
+    monkeypatch.chdir(tmp_path)  # were the check broken, its SQLite file would land here
     out = tmp_path / "out"
     argv = ["tune", str(tiny_definition), "--cluster", "tcp://127.0.0.1:1", "--out", str(out)]
     assert main([*argv, *extra, "--quiet"]) == 2
