@@ -8,6 +8,7 @@ blocks' travel (the reference's clip) is marked."""
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -139,16 +140,37 @@ def _panel(
     ax.grid(alpha=0.3)
 
 
+def plotted_series(cfg: ExperimentConfig, arrays: Mapping[str, np.ndarray]) -> dict[str, Any]:
+    """What figures 8-10 and the overlay draw of one case, from its logged arrays (``t_s``
+    (N,) s, ``reference_m`` and ``blocks_m`` (N, 4) m, ``tip_m`` (N, 3) m): ``t_s``, block a's
+    y ``ya_cm`` and its reference ``ya_ref_cm``, the tip's z ``tip_z_cm`` and its reference's
+    ``tip_z_ref_cm``, and ``ya_error_cm`` = reference - block, each (N,) in cm: new arrays, so
+    the case's logs can be dropped."""
+    ref, blocks = arrays["reference_m"], arrays["blocks_m"]
+    return {
+        "t_s": arrays["t_s"],
+        "ya_cm": blocks[:, 1] * 100,
+        "ya_ref_cm": ref[:, 1] * 100,
+        "tip_z_cm": arrays["tip_m"][:, 2] * 100,
+        "tip_z_ref_cm": cfg.geometry.forward(ref)[:, 2] * 100,
+        "ya_error_cm": (ref[:, 1] - blocks[:, 1]) * 100,
+    }
+
+
 def paper_figures(
     cfg: ExperimentConfig,
     out: Path,
     cases: list[Case],
     results: list[CaseResult],
-    arrays: list[dict[str, np.ndarray]],
+    arrays: Iterable[Mapping[str, np.ndarray]],
     authors_dir: Path | None,
 ) -> dict[str, Path]:
     """Figures 8-10 of the paper for our complete cases (one seed's runs: the first), and the
-    overlay on the authors' runs when their data is there. Each file is written atomically."""
+    overlay on the authors' runs when their data is there. Each file is written atomically.
+
+    ``arrays``: per case, its logged arrays (or anything, say ``{}``, for an incomplete case),
+    taken one case at a time (an iterator may load them) and kept only as
+    :func:`plotted_series`."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -163,14 +185,14 @@ def _paper_figures(
     out: Path,
     cases: list[Case],
     results: list[CaseResult],
-    arrays: list[dict[str, np.ndarray]],
+    arrays: Iterable[Mapping[str, np.ndarray]],
     authors_dir: Path | None,
     plt: Any,
 ) -> dict[str, Path]:
     delays = sorted({c.delay_ms for c in cases})
     labels = list(dict.fromkeys(c.label for c in cases))
     by_case = {
-        (c.label, c.delay_ms): a
+        (c.label, c.delay_ms): plotted_series(cfg, a)
         for c, r, a in zip(cases, results, arrays, strict=True)
         if r.complete
     }
@@ -220,19 +242,18 @@ def _paper_figures(
             grid(
                 "Block a, y (paper Fig. 8)",
                 "y_a (cm)",
-                lambda a: a["blocks_m"][:, 1] * 100,
-                ref=lambda a: a["reference_m"][:, 1] * 100,
+                lambda a: a["ya_cm"],
+                ref=lambda a: a["ya_ref_cm"],
             ),
             "fig8_ya_trajectories.png",
         )
     }
-    geom = cfg.geometry
     files["fig9"] = save(
         grid(
             "Needle tip z (paper Fig. 9)",
             "tip z (cm)",
-            lambda a: a["tip_m"][:, 2] * 100,
-            ref=lambda a: geom.forward(a["reference_m"])[:, 2] * 100,
+            lambda a: a["tip_z_cm"],
+            ref=lambda a: a["tip_z_ref_cm"],
         ),
         "fig9_tip_z.png",
     )
@@ -240,7 +261,7 @@ def _paper_figures(
         grid(
             "Error of block a, y: reference - block (paper Fig. 10)",
             "y_a error (cm)",
-            lambda a: (a["reference_m"][:, 1] - a["blocks_m"][:, 1]) * 100,
+            lambda a: a["ya_error_cm"],
             error=True,
         ),
         "fig10_ya_error.png",
@@ -263,7 +284,8 @@ def authors_overlay(
     plt: Any,
 ) -> Any:
     """Our y_a under the paper's MPC and PID (and the headline case) next to the authors'
-    logged runs, the travel marked: our blocks stop at it, the authors' simulated PID did not."""
+    logged runs, the travel marked: our blocks stop at it, the authors' simulated PID did not.
+    ``by_case``: (label, delay_ms) -> :func:`plotted_series`."""
     with np.load(runs) as z:
         authors = {k: z[k] for k in z.files}
     wanted = ["mpc-paper", "pid-paper"] + ([head] if head else [])
@@ -298,7 +320,7 @@ def authors_overlay(
                     suffix += " (stops at the travel)"
                 ax.plot(
                     a["t_s"],
-                    a["blocks_m"][:, 1] * 100,
+                    a["ya_cm"],
                     label=f"ours: {label}{suffix}",
                     markevery=mark_every(a["t_s"], labels.index(label), len(labels)),
                     zorder=5,

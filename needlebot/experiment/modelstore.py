@@ -1,10 +1,12 @@
 """Identify the plant, or reuse a model identified before: the only identification path.
 
-A store folder holds ``model.json``, ``identification.json`` (``{"key", "summary"}``) and the
-figures of :data:`needlebot.identification.figures.FIGURE_FILES` (paper Figs. 6 and 7), every
-file written atomically. The key is a hash of everything the identification depends on; a folder
-whose key differs, or whose files cannot be read, is identified again (a damaged file is named in a
-warning). ``needlebot reach`` and the bench keep one store per plant in the user cache
+A store folder holds ``model.json``, ``identification.json`` (``{"key", "code", "summary"}``)
+and the figures of :data:`needlebot.identification.figures.FIGURE_FILES` (paper Figs. 6 and 7),
+every file written atomically. The key is a hash of everything the identification's settings
+say; ``code`` the :func:`~needlebot.core.fingerprint.code_fingerprint` of the code that
+identified it. A folder whose key differs, or whose files cannot be read, is identified again (a
+damaged file is named in a warning), and so is one identified by other code (one line says
+so). ``needlebot reach`` and the bench keep one store per plant in the user cache
 (:func:`cache_dir`); an experiment keeps its own in ``<out>/identification``.
 """
 
@@ -25,6 +27,7 @@ import numpy as np
 from needlebot.core import atomic
 from needlebot.core.config import stable_hash, to_dict
 from needlebot.core.errors import UserError
+from needlebot.core.fingerprint import WHAT_DIFFERS, code_fingerprint
 from needlebot.core.outputs import check_output_dir
 from needlebot.experiment.spec import ExperimentConfig
 from needlebot.identification.arx import PlantModel
@@ -140,8 +143,9 @@ def load_stored(
     folder: Path, key: str, log: Log, m_per_rad: float | None = None
 ) -> tuple[PlantModel, dict] | None:
     """The stored (model, summary) in ``folder`` for ``key``, or None (absent, other key, or
-    damaged or unusable, see :func:`model_problem`: then a warning on stderr names the file).
-    ``m_per_rad``: the plant's lead-screw ratio (m/rad) the model's gains are checked against."""
+    damaged or unusable, see :func:`model_problem`: then a warning on stderr names the file;
+    or identified by other code: then one line to ``log`` says so). ``m_per_rad``: the plant's
+    lead-screw ratio (m/rad) the model's gains are checked against."""
     summary_path = folder / SUMMARY_FILE
     model_path = folder / MODEL_FILE
     if not summary_path.exists():
@@ -154,6 +158,12 @@ def load_stored(
         _warn(summary_path, exc)
         return None
     if stored.get("key") != key:
+        return None
+    if stored.get("code") != code_fingerprint():
+        log(
+            f"identification: the model stored in {folder} was identified by other code "
+            f"({WHAT_DIFFERS}): identifying again"
+        )
         return None
     try:
         model = PlantModel.from_dict(json.loads(model_path.read_text(encoding="utf-8")))
@@ -176,7 +186,9 @@ def write_identification(result: IdentificationResult, folder: Path, key: str) -
     summary.pop("wall_time_s", None)  # timing is not part of the deterministic record
     files.update(save_figures(result, folder))
     atomic.write_json(files["model"], result.model.to_dict())
-    atomic.write_json(files["details"], {"key": key, "summary": summary})
+    atomic.write_json(
+        files["details"], {"key": key, "code": code_fingerprint(), "summary": summary}
+    )
     return files
 
 
@@ -193,6 +205,7 @@ def identify(
     inputs = ModelInputs.of(cfg)
     folder = Path(folder)
     key = inputs.key()
+    code_fingerprint()  # of the sources now, before identifying (cached for the record)
     if resume:
         stored = load_stored(folder, key, log, inputs.plant.m_per_rad)
         if stored is not None:

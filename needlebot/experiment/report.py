@@ -13,6 +13,7 @@ import contextlib
 import csv
 import io
 import math
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -50,6 +51,8 @@ REPORT_FILES = (
     "fig10_ya_error.png",
     "overlay_authors.png",
 )
+#: A case's logged arrays (name -> array), read when a figure needs them.
+ArraysOf = Callable[[Case], Mapping[str, np.ndarray]]
 
 
 def remove_report(out: Path) -> None:
@@ -64,13 +67,14 @@ def write_report(
     out: Path,
     cases: list[Case],
     results: list[CaseResult],
-    arrays: list[dict[str, np.ndarray]],
+    arrays_of: ArraysOf,
     identification: dict | None,
     tuned: dict[str, dict],
 ) -> dict[str, Path]:
-    """Write every report file for the experiment; returns {name: path}."""
+    """Write every report file for the experiment; returns {name: path}. ``arrays_of(case)``:
+    a case's logged arrays, asked for only where a figure draws the case, one case at a time."""
     try:
-        return _write(cfg, out, cases, results, arrays, identification, tuned)
+        return _write(cfg, out, cases, results, arrays_of, identification, tuned)
     except BaseException:
         remove_report(out)
         raise
@@ -81,7 +85,7 @@ def _write(
     out: Path,
     cases: list[Case],
     results: list[CaseResult],
-    arrays: list[dict[str, np.ndarray]],
+    arrays_of: ArraysOf,
     identification: dict | None,
     tuned: dict[str, dict],
 ) -> dict[str, Path]:
@@ -109,7 +113,7 @@ def _write(
                     out,
                     [cases[i] for i in shown],
                     [results[i] for i in shown],
-                    [arrays[i] for i in shown],
+                    (arrays_of(cases[i]) if results[i].complete else {} for i in shown),
                     authors_dir,
                 )
             )

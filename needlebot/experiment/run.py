@@ -18,11 +18,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from needlebot.controllers import registry
 from needlebot.core import atomic
 from needlebot.core.errors import UserError
+from needlebot.core.fingerprint import code_fingerprint
 from needlebot.experiment.assemble import (
     CaseSetup,
     build_controller,
@@ -40,7 +39,8 @@ from needlebot.experiment.spec import Case, ExperimentConfig, cases
 from needlebot.experiment.video import write_video
 from needlebot.identification.arx import PlantModel
 from needlebot.jobs.executors import check_cluster
-from needlebot.jobs.runner import ARRAYS_KEY, Job, run_jobs_report
+from needlebot.jobs.records import load_arrays
+from needlebot.jobs.runner import ARRAYS_KEY, RUNS_DIR, Job, run_jobs_report
 
 LOCK_FILE = ".needlebot.lock"
 IDENTIFICATION_DIR = "identification"
@@ -192,12 +192,9 @@ def _run(cfg: ExperimentConfig, out: Path, video: bool, how: _Runs, log: Log) ->
         resume=resume,
         progress=how.progress,
         desc=cfg.name,
+        arrays=False,  # the report reads a case's arrays only where a figure draws it
     )
-    stored = report.results
-    results = [
-        CaseResult.from_record({k: v for k, v in r.items() if k != ARRAYS_KEY}) for r in stored
-    ]
-    arrays: list[dict[str, np.ndarray]] = [r.get(ARRAYS_KEY) or {} for r in stored]
+    results = [CaseResult.from_record(r) for r in report.results]
     t_runs = time.perf_counter()
     ran = set(report.ran)
     sim = simulated_s(
@@ -205,7 +202,10 @@ def _run(cfg: ExperimentConfig, out: Path, video: bool, how: _Runs, log: Log) ->
         [r.samples for c, r in zip(all_cases, results, strict=True) if c.key in ran],
     )
     figures = bound(sim, rtf, _physics_workers(report.n_workers, how.cluster), t_runs - t_probe)
-    files = write_report(cfg, out, all_cases, results, arrays, ident_summary, tuned)
+    runs_dir = out / RUNS_DIR
+    files = write_report(
+        cfg, out, all_cases, results, lambda c: load_arrays(runs_dir, c.key), ident_summary, tuned
+    )
     t_report = time.perf_counter()
     wall = {
         "identification_s": t_ident - t0,
@@ -218,7 +218,12 @@ def _run(cfg: ExperimentConfig, out: Path, video: bool, how: _Runs, log: Log) ->
         files["video"] = write_video(cfg, model, tuned, log=log, jobs=n_jobs, results=results)
     wall["video_s"] = time.perf_counter() - t_report
     wall["total_s"] = time.perf_counter() - t0
-    timing = {"wall_time_s": wall, **figures, "executor": report.executor}
+    timing = {
+        "wall_time_s": wall,
+        **figures,
+        "executor": report.executor,
+        "code_fingerprint": code_fingerprint(),  # of every case's result (not in results.json)
+    }
     files["timing"] = atomic.write_json(
         out / TIMING_JSON, {**timing, **timing_table(all_cases, results)}
     )

@@ -1,52 +1,32 @@
 """Jobs on a Dask distributed cluster: an existing one (``tcp://host:8786``) or a LocalCluster.
 
 Every worker must run the same needlebot and the same numerical libraries as this process (a
-case's result depends on them): on connecting, each worker's :func:`code_fingerprint` is
-compared with ours and a worker that differs, or cannot import needlebot, is refused with a
-one-line error. Each call is a separate task with a unique key (never deduplicated, never
-cached by the scheduler); a worker that dies mid-task has its task run again on another worker
-by the scheduler (up to its ``allowed-failures``, then the job fails with ``KilledWorker``).
-Results come back to this process, which writes the files. This process's plug-ins
-(:mod:`needlebot.core.plugins`) are imported on every worker, a file plug-in from its source
-sent along (a remote worker need not have the file); a module plug-in must be installed there.
+case's result depends on them): on connecting, each worker's
+:func:`~needlebot.core.fingerprint.code_fingerprint` is compared with ours and a worker that
+differs, or cannot import needlebot, is refused with a one-line error. Each call is a separate
+task with a unique key (never deduplicated, never cached by the scheduler); a worker that dies
+mid-task has its task run again on another worker by the scheduler (up to its
+``allowed-failures``, then the job fails with ``KilledWorker``). Results come back to this
+process, which writes the files. This process's plug-ins (:mod:`needlebot.core.plugins`) are
+imported on every worker, a file plug-in from its source sent along (a remote worker need not
+have the file); a module plug-in must be installed there.
 """
 
 from __future__ import annotations
 
-import hashlib
-import importlib.metadata
 import uuid
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
 from needlebot.core.errors import RunError, UserError
+from needlebot.core.fingerprint import LIBRARIES, code_fingerprint
 
 #: One completed call, as :data:`needlebot.jobs.executors.Completion`.
 Completion = tuple[int, Any, BaseException | None]
 #: Seconds to wait for the scheduler to answer, and for a first worker to join it.
 CONNECT_TIMEOUT_S = 20.0
 WORKER_WAIT_S = 60.0
-#: Libraries whose version can change a case's figures.
-_LIBRARIES = ("numpy", "scipy", "mujoco", "daqp", "osqp", "qpsolvers", "filterpy")
-
-
-def code_fingerprint() -> str:
-    """SHA-256 of needlebot's Python sources and the numerical libraries' versions here: equal
-    on two machines, the same case gives the same result on both."""
-    import needlebot
-
-    digest = hashlib.sha256()
-    root = Path(needlebot.__file__).parent
-    for path in sorted(root.rglob("*.py")):
-        digest.update(path.relative_to(root).as_posix().encode())
-        digest.update(path.read_bytes())
-    for name in _LIBRARIES:
-        try:
-            digest.update(f"{name}={importlib.metadata.version(name)}".encode())
-        except importlib.metadata.PackageNotFoundError:
-            digest.update(f"{name}=none".encode())
-    return digest.hexdigest()
 
 
 def _blas_plugin() -> Any:
@@ -152,7 +132,7 @@ class DaskExecutor:
             if value != ours:
                 raise UserError(
                     f"Dask worker {worker} runs another needlebot or other numerical "
-                    f"libraries than this machine ({', '.join(_LIBRARIES)}): its results "
+                    f"libraries than this machine ({', '.join(LIBRARIES)}): its results "
                     "would differ; install the same versions on every worker"
                 )
 

@@ -100,7 +100,7 @@ class PoolExecutor:
         assert self._pool is not None, "use the executor as a context manager"
         futures: dict[Future, int] = {self._pool.submit(fn, *a): i for i, a in enumerate(calls)}
         for future in as_completed(futures):
-            i = futures[future]
+            i = futures.pop(future)  # a done future holds its value: dropped once handed on
             try:
                 yield i, future.result(), None
             except BrokenProcessPool as exc:

@@ -3,19 +3,23 @@ executor puts it) and how the runner's side writes and reads it back.
 
 Each job's result is ``runs/<key>.json``::
 
-    {"key": ..., "config_hash": stable_hash(key data), "config": key data,
-     "elapsed_s": wall time of the worker call (s), "arrays": [names] | null, "result": {...}}
+    {"key": ..., "config_hash": stable_hash(key data), "code": code fingerprint,
+     "config": key data, "elapsed_s": wall time of the worker call (s),
+     "arrays": [names] | null, "result": {...}}
 
 with the arrays the worker returned under :data:`ARRAYS_KEY` in ``<key>.npz`` (written first:
-the ``.json`` marks a complete result). A failed job leaves ``<key>.error.json`` instead. Only
-the process that runs the jobs writes these files, once per job, each through
-:mod:`~needlebot.core.atomic`: a worker that dies mid-job (and whose job is run again
-elsewhere) never leaves a file behind.
+the ``.json`` marks a complete result). ``code`` is the
+:func:`~needlebot.core.fingerprint.code_fingerprint` of the process that wrote the record (its
+workers run the same code, see :mod:`.cluster`): a result of other code is not reused
+(:func:`stored_state`). A failed job leaves ``<key>.error.json`` instead. Only the process that
+runs the jobs writes these files, once per job, each through :mod:`~needlebot.core.atomic`: a
+worker that dies mid-job (and whose job is run again elsewhere) never leaves a file behind.
 """
 
 from __future__ import annotations
 
 import contextlib
+import enum
 import json
 import sys
 import time
@@ -30,6 +34,7 @@ import numpy as np
 
 from needlebot.core import atomic
 from needlebot.core.config import to_plain
+from needlebot.core.fingerprint import code_fingerprint
 from needlebot.core.outputs import disk_full
 
 #: Reserved result key: a mapping name -> array saved as ``<key>.npz`` rather than in the JSON.
@@ -134,7 +139,8 @@ def _unlink(path: Path) -> None:
 
 def store(runs_dir: Path, outcome: Outcome, config_hash: str, key_data: Any) -> str | None:
     """Write a job's files from its outcome (the runner's side); its one-line failure or None.
-    A result that cannot be written (say, an object array) is recorded as the job's failure."""
+    A result that cannot be written (say, an object array) is recorded as the job's failure.
+    The record carries this process's code fingerprint."""
     if outcome.failure is not None:
         record_failure(runs_dir, outcome.key, config_hash, outcome.failure, outcome.elapsed_s)
         return outcome.failure.one_line
@@ -147,6 +153,7 @@ def store(runs_dir: Path, outcome: Outcome, config_hash: str, key_data: Any) -> 
         record = {
             "key": key,
             "config_hash": config_hash,
+            "code": code_fingerprint(),
             "config": to_plain(key_data),
             "elapsed_s": outcome.elapsed_s,
             "arrays": None if outcome.arrays is None else list(outcome.arrays),
@@ -178,6 +185,7 @@ def record_failure(
         {
             "key": key,
             "config_hash": config_hash,
+            "code": code_fingerprint(),
             "type": failure.type,
             "message": failure.message,
             "traceback": failure.traceback,
@@ -193,16 +201,20 @@ def _warn(path: Path, exc: BaseException) -> None:
     )
 
 
-def load_result(
-    runs_dir: str | Path, key: str, config_hash: str | None = None, *, warn: bool = False
-) -> dict | None:
-    """The stored result of job ``key`` (arrays under :data:`ARRAYS_KEY`), or None.
+class Stored(enum.Enum):
+    """What a job's stored files hold for the job as it is now (:func:`stored_state`)."""
 
-    None when there is no complete result file, it is unreadable (``warn``: a warning names the
-    damaged file), its arrays are missing, or (when ``config_hash`` is given) it was computed
-    for another payload.
-    """
-    runs_dir = Path(runs_dir)
+    #: a complete result of the same key data, computed by this code: reusable.
+    REUSABLE = "reusable"
+    #: a complete result of the same key data, computed by other code (or by a needlebot that
+    #: did not record its code): to be computed again.
+    OTHER_CODE = "other code"
+    #: nothing usable: no file, a damaged one, or a result of other key data.
+    ABSENT = "absent"
+
+
+def _read_record(runs_dir: Path, key: str, warn: bool) -> dict | None:
+    """The parsed ``<key>.json`` when it holds a result record, else None."""
     path = result_path(runs_dir, key)
     try:
         record = json.loads(path.read_text(encoding="utf-8"))
@@ -214,18 +226,87 @@ def load_result(
         if warn:
             _warn(path, exc)
         return None
+    return record
+
+
+def _read_arrays(
+    runs_dir: Path, key: str, names: list[str], warn: bool, keep: bool
+) -> dict[str, np.ndarray] | None:
+    """The arrays ``names`` of ``<key>.npz`` (each read, so a damaged file shows; an empty dict
+    unless ``keep``), or None when the file is missing or damaged."""
+    npz_path = arrays_path(runs_dir, key)
+    try:
+        with np.load(npz_path, allow_pickle=False) as npz:
+            stored = {}
+            for name in names:
+                array = npz[name]
+                if keep:
+                    stored[name] = array
+    except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+        if warn:
+            _warn(npz_path, exc)
+        return None
+    return stored
+
+
+def load_arrays(runs_dir: str | Path, key: str) -> dict[str, np.ndarray]:
+    """The arrays stored with job ``key``'s result (name -> array; empty when it has none).
+
+    Raises:
+        OSError, ValueError, KeyError: the files are missing or damaged.
+    """
+    runs_dir = Path(runs_dir)
+    record = json.loads(result_path(runs_dir, key).read_text(encoding="utf-8"))
+    names = record.get("arrays") or []
+    if not names:
+        return {}
+    with np.load(arrays_path(runs_dir, key), allow_pickle=False) as npz:
+        return {name: npz[name] for name in names}
+
+
+def stored_state(runs_dir: str | Path, key: str, config_hash: str) -> Stored:
+    """Whether job ``key``'s stored result can be reused for key data hashing to
+    ``config_hash`` by this code (a damaged file is named in a warning, and is ABSENT)."""
+    runs_dir = Path(runs_dir)
+    record = _read_record(runs_dir, key, True)
+    if record is None or record.get("config_hash") != config_hash:
+        return Stored.ABSENT
+    if record.get("code") != code_fingerprint():
+        return Stored.OTHER_CODE
+    names = record.get("arrays")
+    if names and _read_arrays(runs_dir, key, names, True, keep=False) is None:
+        return Stored.ABSENT
+    return Stored.REUSABLE
+
+
+def load_result(
+    runs_dir: str | Path,
+    key: str,
+    config_hash: str | None = None,
+    *,
+    warn: bool = False,
+    arrays: bool = True,
+) -> dict | None:
+    """The stored result of job ``key`` (its arrays under :data:`ARRAYS_KEY` when ``arrays``),
+    or None.
+
+    None when there is no complete result file, it is unreadable (``warn``: a warning names the
+    damaged file), its arrays are missing, or (when ``config_hash`` is given) it was computed
+    for another payload. Without ``arrays`` the arrays are still read (and checked) one at a
+    time, but not kept: memory for one job's result, not its logs.
+    """
+    runs_dir = Path(runs_dir)
+    record = _read_record(runs_dir, key, warn)
+    if record is None:
+        return None
     if config_hash is not None and record.get("config_hash") != config_hash:
         return None
     result = dict(record["result"])
     names = record.get("arrays")
     if names:
-        npz_path = arrays_path(runs_dir, key)
-        try:
-            with np.load(npz_path, allow_pickle=False) as npz:
-                stored = {name: npz[name] for name in names}
-        except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile) as exc:
-            if warn:
-                _warn(npz_path, exc)
+        stored = _read_arrays(runs_dir, key, names, warn, keep=arrays)
+        if stored is None:
             return None
-        result[ARRAYS_KEY] = stored
+        if arrays:
+            result[ARRAYS_KEY] = stored
     return result

@@ -8,7 +8,9 @@ The workers only compute (:func:`~.records.compute`); this process writes each j
 ``out_dir/runs/<key>.json`` (and ``<key>.npz``, or ``<key>.error.json``) as its result comes
 back (:mod:`.records` gives the format), so the files are the same whichever executor
 (:mod:`.executors`) ran the job, and a run on one resumes a run on another. A stored file that
-cannot be read is recomputed with a warning naming it.
+cannot be read is recomputed with a warning naming it; a stored result computed by other code
+(another :func:`~needlebot.core.fingerprint.code_fingerprint`: needlebot's sources or the
+numerical libraries differ) is recomputed, and one line says how many.
 
 Local worker processes die with their parent: each sets ``PR_SET_PDEATHSIG`` (Linux) and
 watches the parent's pid.
@@ -31,17 +33,20 @@ from typing import Any
 from needlebot.core import atomic
 from needlebot.core.config import stable_hash, to_plain
 from needlebot.core.errors import RunError
+from needlebot.core.fingerprint import WHAT_DIFFERS, code_fingerprint
 from needlebot.core.outputs import disk_full
 from needlebot.jobs.executors import Executor, InlineExecutor, open_executor
 from needlebot.jobs.pool import check_picklable
 from needlebot.jobs.records import (
     ARRAYS_KEY,
     Failure,
+    Stored,
     compute,
     load_result,
     one_line,
     record_failure,
     store,
+    stored_state,
 )
 
 __all__ = ["ARRAYS_KEY", "Job", "JobsFailed", "JobsReport", "load_result", "run_jobs"]
@@ -111,6 +116,8 @@ class JobsReport:
     Attributes:
         results: one dict per job, in job order, as stored (see :func:`run_jobs`).
         ran: the keys of the jobs computed in this call (the others were resumed).
+        other_code: the keys of those among them whose stored result of the same key data was
+            computed by other code.
         executor: where they ran (e.g. ``"2 local processes"``).
         n_workers: calls that could run at once.
         elapsed_s: wall time of the call (s).
@@ -118,6 +125,7 @@ class JobsReport:
 
     results: list[dict]
     ran: list[str] = field(default_factory=list)
+    other_code: list[str] = field(default_factory=list)
     executor: str = ""
     n_workers: int = 1
     elapsed_s: float = 0.0
@@ -155,6 +163,23 @@ def _key_hashes(jobs: Sequence[Job]) -> tuple[dict[str, Any], dict[str, str]]:
     return plain, hashes
 
 
+def _to_do(
+    jobs: list[Job], runs_dir: Path, hashes: dict[str, str], resume: bool
+) -> tuple[list[Job], list[str]]:
+    """The jobs to compute (every one without ``resume``, else those without a reusable stored
+    result), and the keys of those whose stored result was computed by other code."""
+    if not resume:
+        return list(jobs), []
+    todo, other_code = [], []
+    for job in jobs:
+        state = stored_state(runs_dir, job.key, hashes[job.key])
+        if state is not Stored.REUSABLE:
+            todo.append(job)
+        if state is Stored.OTHER_CODE:
+            other_code.append(job.key)
+    return todo, other_code
+
+
 def run_jobs_report(
     jobs: Sequence[Job],
     worker: Callable[[Job], dict],
@@ -165,6 +190,7 @@ def run_jobs_report(
     resume: bool = True,
     progress: bool = True,
     desc: str = "",
+    arrays: bool = True,
 ) -> JobsReport:
     """Run ``worker(job)`` for every job, writing each result to ``out_dir/runs/``.
 
@@ -177,11 +203,15 @@ def run_jobs_report(
         n_jobs: local worker processes; 1 runs inline in this process, 0 uses every CPU.
         cluster: run on Dask instead: ``"local[:N]"`` or a scheduler address
             (:mod:`.executors`); None: the local pool.
-        resume: skip jobs whose result file exists for the same key data.
+        resume: skip jobs whose result file exists for the same key data and was computed by
+            this code (the same :func:`~needlebot.core.fingerprint.code_fingerprint`).
         progress: show a progress bar on stderr (only when stderr is a terminal). A one-line
             summary (run / resumed / failed counts, where, wall time) is printed to stderr
             always.
         desc: label for the progress bar and the summary line.
+        arrays: the results hold their arrays (under :data:`ARRAYS_KEY`); False: they do not
+            (read one job at a time with :func:`~.records.load_arrays` where needed), so the
+            memory does not grow with the jobs' arrays.
 
     Returns:
         The report; its ``results`` hold one dict per job, in job order, as stored (read back
@@ -201,9 +231,15 @@ def run_jobs_report(
     runs_dir.mkdir(parents=True, exist_ok=True)
     atomic.remove_stale_temps(runs_dir)
     plain, hashes = _key_hashes(jobs)
-    todo = [
-        j for j in jobs if not (resume and load_result(runs_dir, j.key, hashes[j.key], warn=True))
-    ]
+    code_fingerprint()  # of the sources now, before any job runs (cached for the records)
+    todo, other_code = _to_do(jobs, runs_dir, hashes, resume)
+    label = f"{desc}: " if desc else ""
+    if other_code:
+        print(
+            f"{label}resume: {len(other_code)} stored results were computed by other code "
+            f"({WHAT_DIFFERS}): recomputing them",
+            file=sys.stderr,
+        )
     n_resumed = len(jobs) - len(todo)
     failures: dict[str, str] = {}
     start = time.perf_counter()
@@ -231,14 +267,13 @@ def run_jobs_report(
         if job.key in failures:
             results.append(None)
             continue
-        loaded = load_result(runs_dir, job.key, hashes[job.key], warn=True)
+        loaded = load_result(runs_dir, job.key, hashes[job.key], warn=True, arrays=arrays)
         if loaded is None:  # written moments ago: only an outside deletion gets here
             failures[job.key] = "result file missing after the job completed"
         results.append(loaded)
 
     elapsed = time.perf_counter() - start
     n_failed = len(failures)
-    label = f"{desc}: " if desc else ""
     print(
         f"{label}{len(jobs)} jobs: {len(todo) - n_failed} run, {n_resumed} resumed, "
         f"{n_failed} failed in {elapsed:.1f} s on {where} ({runs_dir})",
@@ -248,7 +283,7 @@ def run_jobs_report(
         ordered = {j.key: failures[j.key] for j in jobs if j.key in failures}
         raise JobsFailed(ordered, results, runs_dir)
     ran = [j.key for j in todo]
-    return JobsReport(results, ran, where, n_workers, elapsed)  # type: ignore[arg-type]
+    return JobsReport(results, ran, other_code, where, n_workers, elapsed)  # type: ignore[arg-type]
 
 
 def _run_all(

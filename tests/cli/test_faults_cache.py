@@ -10,6 +10,7 @@ from pathlib import Path
 
 import pytest
 
+from needlebot.core.fingerprint import code_fingerprint
 from needlebot.experiment.modelstore import (
     CACHE_ENV,
     MODEL_FILE,
@@ -33,7 +34,8 @@ QUICK = ModelInputs(identification=dataclasses.replace(IdentificationParams(), d
 def _store(folder: Path, model_dict: dict, key: str = "k") -> None:
     folder.mkdir(parents=True, exist_ok=True)
     (folder / MODEL_FILE).write_text(json.dumps(model_dict))
-    (folder / SUMMARY_FILE).write_text(json.dumps({"key": key, "summary": {}}))
+    record = {"key": key, "code": code_fingerprint(), "summary": {}}
+    (folder / SUMMARY_FILE).write_text(json.dumps(record))
 
 
 def _tampered(change) -> dict:

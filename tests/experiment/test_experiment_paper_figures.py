@@ -7,7 +7,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from needlebot.experiment.figures import headline_label, line_styles, mark_every, paper_figures
+from needlebot.experiment.figures import (
+    headline_label,
+    line_styles,
+    mark_every,
+    paper_figures,
+    plotted_series,
+)
 from needlebot.experiment.result import CaseResult
 from needlebot.experiment.spec import Case, load_experiment
 
@@ -102,7 +108,8 @@ def test_overlay_says_our_pid_stops_at_the_travel(tmp_path):
             "d0ms__y1_pid_cm": 2.6 * np.sin(t),
         },
     )
-    ours = {("pid-paper", 0.0): _run_arrays(t, np.clip(0.026 * np.sin(t), -0.02, 0.02))}
+    arrays = _run_arrays(t, np.clip(0.026 * np.sin(t), -0.02, 0.02))
+    ours = {("pid-paper", 0.0): plotted_series(cfg, arrays)}
     labels = ["pid-paper"]
     fig = authors_overlay(path, [0.0], labels, ours, line_styles(cfg, labels), None, 2.0, plt)
     texts = [fig._suptitle.get_text()] + [
