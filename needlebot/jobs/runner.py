@@ -164,10 +164,12 @@ def _key_hashes(jobs: Sequence[Job]) -> tuple[dict[str, Any], dict[str, str]]:
 
 
 def _to_do(
-    jobs: list[Job], runs_dir: Path, hashes: dict[str, str], resume: bool
+    jobs: list[Job], runs_dir: Path, hashes: dict[str, str], resume: bool, label: str
 ) -> tuple[list[Job], list[str]]:
     """The jobs to compute (every one without ``resume``, else those without a reusable stored
-    result), and the keys of those whose stored result was computed by other code."""
+    result), and the keys of those whose stored result was computed by other code (one line on
+    stderr says how many)."""
+    code_fingerprint()  # of the sources now, before any job runs (cached for the records)
     if not resume:
         return list(jobs), []
     todo, other_code = [], []
@@ -177,6 +179,12 @@ def _to_do(
             todo.append(job)
         if state is Stored.OTHER_CODE:
             other_code.append(job.key)
+    if other_code:
+        print(
+            f"{label}resume: {len(other_code)} stored results were computed by other code "
+            f"({WHAT_DIFFERS}): recomputing them",
+            file=sys.stderr,
+        )
     return todo, other_code
 
 
@@ -231,15 +239,8 @@ def run_jobs_report(
     runs_dir.mkdir(parents=True, exist_ok=True)
     atomic.remove_stale_temps(runs_dir)
     plain, hashes = _key_hashes(jobs)
-    code_fingerprint()  # of the sources now, before any job runs (cached for the records)
-    todo, other_code = _to_do(jobs, runs_dir, hashes, resume)
     label = f"{desc}: " if desc else ""
-    if other_code:
-        print(
-            f"{label}resume: {len(other_code)} stored results were computed by other code "
-            f"({WHAT_DIFFERS}): recomputing them",
-            file=sys.stderr,
-        )
+    todo, other_code = _to_do(jobs, runs_dir, hashes, resume, label)
     n_resumed = len(jobs) - len(todo)
     failures: dict[str, str] = {}
     start = time.perf_counter()

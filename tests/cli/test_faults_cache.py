@@ -31,10 +31,10 @@ M_PER_RAD = PlantParams().m_per_rad
 QUICK = ModelInputs(identification=dataclasses.replace(IdentificationParams(), duration_s=5.0))
 
 
-def _store(folder: Path, model_dict: dict, key: str = "k") -> None:
+def _store(folder: Path, model_dict: dict, key: str = "k", code: str | None = None) -> None:
     folder.mkdir(parents=True, exist_ok=True)
     (folder / MODEL_FILE).write_text(json.dumps(model_dict))
-    record = {"key": key, "code": code_fingerprint(), "summary": {}}
+    record = {"key": key, "code": code or code_fingerprint(), "summary": {}}
     (folder / SUMMARY_FILE).write_text(json.dumps(record))
 
 
@@ -48,6 +48,16 @@ def test_a_good_stored_model_is_reused(tmp_path, capsys):
     _store(tmp_path, surrogate_plant_model().to_dict())
     assert load_stored(tmp_path, "k", print, M_PER_RAD) is not None
     assert capsys.readouterr().err == ""
+
+
+def test_a_model_identified_by_other_code_is_identified_again(tmp_path):
+    _store(tmp_path, surrogate_plant_model().to_dict(), code="0" * 64)
+    said: list[str] = []
+    assert load_stored(tmp_path, "k", said.append, M_PER_RAD) is None
+    assert said == [
+        f"identification: the model stored in {tmp_path} was identified by other code "
+        "(needlebot sources or numerical libraries differ): identifying again"
+    ]
 
 
 @pytest.mark.parametrize(

@@ -57,6 +57,23 @@ def run(tmp_path, text):
     return out, json.loads((out / "results.json").read_text())
 
 
+def test_the_report_reads_only_the_drawn_cases_arrays(tmp_path, monkeypatch):
+    import needlebot.experiment.run as run_module
+
+    read: list[str] = []
+
+    def load_arrays(runs_dir, key):
+        read.append(key)
+        return real(runs_dir, key)
+
+    real = run_module.load_arrays
+    monkeypatch.setattr(run_module, "load_arrays", load_arrays)
+    out, _ = run(tmp_path, TINY)
+    # the paper figures draw the first seed's constant-delay runs: one per controller
+    assert sorted(read) == ["open-loop_0ms_seed0", "pid-paper_50ms_seed0"]
+    assert (out / "fig8_ya_trajectories.png").exists()
+
+
 def test_seeds_and_mismatch_give_a_summary_with_spread(tmp_path):
     out, results = run(tmp_path, TINY)
     assert results["seeds"] == [0, 1, 2]
