@@ -7,13 +7,16 @@ it says otherwise).
 The study runs with one worker and a seeded sampler, so it is deterministic; it lives in
 ``<out>/tuning/<label>/`` (Optuna's journal file, study.json, best.toml, plots), so a rerun into
 the same folder reuses the trials already run and an interrupted one runs only the missing
-ones. ``<out>/tuning.json`` holds, per controller, the settings used, the study's summary and
-the baseline (the controller's default settings on the same objective). The best trial's
-settings are used when they beat the defaults, else the defaults.
+ones. Its ``code.json`` holds the :func:`~needlebot.core.fingerprint.code_fingerprint` of the
+needlebot that runs its trials (written before the first): a study run by other code is started
+again, one line saying so. ``<out>/tuning.json`` holds, per controller, the settings used, the
+study's summary and the baseline (the controller's default settings on the same objective).
+The best trial's settings are used when they beat the defaults, else the defaults.
 """
 
 from __future__ import annotations
 
+import json
 import shutil
 from collections.abc import Callable
 from pathlib import Path
@@ -22,6 +25,7 @@ from typing import TYPE_CHECKING, Any
 from needlebot.controllers import registry
 from needlebot.core import atomic
 from needlebot.core.errors import UserError
+from needlebot.core.fingerprint import WHAT_DIFFERS, code_fingerprint
 from needlebot.experiment.spec import ControllerSpec, ExperimentConfig
 from needlebot.identification.arx import PlantModel
 
@@ -31,6 +35,8 @@ if TYPE_CHECKING:
 TUNING_FILE = "tuning.json"
 #: Folder of the studies in the output folder, one sub-folder per tuned controller.
 TUNING_DIR = "tuning"
+#: In a study's folder: the code fingerprint of the needlebot that runs its trials.
+CODE_FILE = "code.json"
 
 
 def tunable_info(spec: ControllerSpec) -> registry.ControllerInfo:
@@ -73,6 +79,22 @@ def tuning_definition(cfg: ExperimentConfig, spec: ControllerSpec) -> TuningDefi
     )
 
 
+def _for_this_code(folder: Path, log: Callable[[str], None]) -> None:
+    """Remove the study in ``folder`` if other code ran its trials (or a needlebot that did not
+    record its code), saying so; then record this code as the one running them."""
+    path = folder / CODE_FILE
+    if folder.is_dir() and any(p.name != CODE_FILE for p in folder.iterdir()):
+        try:
+            stored = json.loads(path.read_text(encoding="utf-8")).get("code")
+        except (OSError, ValueError, AttributeError):
+            stored = None
+        if stored != code_fingerprint():
+            log(f"  the study in {folder} was run by other code ({WHAT_DIFFERS}): tuning again")
+            shutil.rmtree(folder, ignore_errors=True)
+    folder.mkdir(parents=True, exist_ok=True)
+    atomic.write_json(path, {"code": code_fingerprint()})
+
+
 def _study(
     defn: TuningDefinition,
     folder: Path,
@@ -87,11 +109,13 @@ def _study(
     opts = TuneOptions(out_dir=folder, trials=defn.trials, progress=False, up_to=True)
     if not resume:
         shutil.rmtree(folder, ignore_errors=True)
+    _for_this_code(folder, log)
     try:
         return run_study(defn, opts, log, model)
     except StudyMismatchError:
         log(f"  the experiment changed since the study in {folder}: tuning again")
         shutil.rmtree(folder, ignore_errors=True)
+        _for_this_code(folder, log)
         return run_study(defn, opts, log, model)
 
 

@@ -11,7 +11,8 @@ import pytest
 
 from needlebot.core.config import ConfigError
 from needlebot.core.errors import UserError
-from needlebot.experiment.pretune import TUNING_DIR, TUNING_FILE
+from needlebot.core.fingerprint import code_fingerprint
+from needlebot.experiment.pretune import CODE_FILE, TUNING_DIR, TUNING_FILE
 from needlebot.experiment.run import run_experiment
 from needlebot.experiment.spec import load_experiment
 from tests.tuning.helpers import journal, trials_of
@@ -94,6 +95,22 @@ def test_a_rerun_resumes_the_study_in_the_output_folder(tmp_path):
     assert any("the experiment changed" in line for line in log)
     stored = trials_of(journal(out / TUNING_DIR / "pid-tuned" / "study.journal"), "pid-tuned")
     assert len(stored) == 4  # the old study is gone, the new one has its own 4 trials
+
+
+@pytest.mark.slow
+def test_a_study_run_by_other_code_is_run_again(tmp_path):
+    out = tmp_path / "out"
+    first, _ = _run(tmp_path, out, trials=2)
+    code = out / TUNING_DIR / "pid-tuned" / CODE_FILE
+    assert json.loads(code.read_text()) == {"code": code_fingerprint()}
+    code.write_text(json.dumps({"code": "0" * 64}))
+    again, log = _run(tmp_path, out, trials=2)
+    assert [line for line in log if "other code" in line] == [
+        f"  the study in {out / TUNING_DIR / 'pid-tuned'} was run by other code (needlebot "
+        "sources or numerical libraries differ): tuning again"
+    ]
+    assert again["study"]["trials_this_run"] == 2 and again["settings"] == first["settings"]
+    assert json.loads(code.read_text()) == {"code": code_fingerprint()}
 
 
 def _refused(tmp_path: Path, text: str) -> str:
