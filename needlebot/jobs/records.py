@@ -253,7 +253,7 @@ def load_arrays(runs_dir: str | Path, key: str) -> dict[str, np.ndarray]:
     """The arrays stored with job ``key``'s result (name -> array; empty when it has none).
 
     Raises:
-        OSError, ValueError, KeyError: the files are missing or damaged.
+        OSError, ValueError, KeyError, zipfile.BadZipFile: the files are missing or damaged.
     """
     runs_dir = Path(runs_dir)
     record = json.loads(result_path(runs_dir, key).read_text(encoding="utf-8"))
