@@ -18,6 +18,7 @@ from pathlib import Path
 import pytest
 
 from needlebot.core.errors import UserError
+from needlebot.core.fingerprint import code_fingerprint
 from needlebot.experiment.run import run_experiment
 from needlebot.experiment.spec import load_experiment
 from needlebot.jobs.executors import check_cluster
@@ -193,6 +194,9 @@ def test_cluster_results_equal_the_pools_and_resume_across_both(
     assert timing["executor"] == f"Dask at {address}" and timing["workers"] == 2
     assert timing["simulated_s"] == pytest.approx(8 * 2.0)
     assert 0 < timing["efficiency"] < 1
+    # the workers run this code (else refused), and the records say which: the command's
+    records = [json.loads(p.read_text()) for p in (out / "runs").glob("*.json")]
+    assert len(records) == 8 and {r["code"] for r in records} == {code_fingerprint()}
 
     # a run cut short on the cluster (three cases lost) is finished by the local pool ...
     for key in ("pid_jittery-250_seed1", "pid-paper_50ms_seed0", "pid-paper_50ms_seed3"):
@@ -201,7 +205,8 @@ def test_cluster_results_equal_the_pools_and_resume_across_both(
     assert "5 resumed" in _summary(capsys.readouterr().err)
     # ... and a complete one is resumed whole by the cluster
     assert _run(path, out, address) == pooled
-    assert "0 run, 8 resumed" in _summary(capsys.readouterr().err)
+    err = capsys.readouterr().err
+    assert "0 run, 8 resumed" in _summary(err) and "other code" not in err
 
 
 @pytest.mark.slow
