@@ -194,6 +194,7 @@ def _run(cfg: ExperimentConfig, out: Path, video: bool, how: _Runs, log: Log) ->
         desc=cfg.name,
         arrays=False,  # the report reads a case's arrays only where a figure draws it
     )
+    del job_list  # each job's key data (a few kB a case): not needed by the report
     results = [CaseResult.from_record(r) for r in report.results]
     t_runs = time.perf_counter()
     ran = set(report.ran)
