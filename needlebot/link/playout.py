@@ -30,6 +30,8 @@ from needlebot.core.limits import MAX_DELAY_MS
 from needlebot.link.packets import CommandPacket, MeasurementPacket
 
 _EPS = 1e-9
+#: Fraction of a period before a row's end within which the row is found again by arithmetic.
+_ROW_MARGIN = 1e-6
 PlayoutMode = Literal["arrival", "playout"]
 
 
@@ -76,6 +78,12 @@ class Playout:
         self._row = -1
         self._applied_s = math.nan
         self._rx = Received()
+        self._in_force = (-1, -1)
+        # the row found last at _row_from_s (s) holds until _row_until_s; it ends at _next_row_s
+        self._row_from_s = math.inf
+        self._row_until_s = -math.inf
+        self._next_row_s = math.inf
+        self._u = np.zeros(4)
 
     def receive(self, packet: CommandPacket, arrival_s: float) -> None:
         """Take in a packet that arrived at ``arrival_s`` (s); older than the one in force (or a
@@ -94,8 +102,6 @@ class Playout:
             self._first_start_s = start
 
     def _promote(self, t_s: float) -> None:
-        if self._first_start_s > t_s + _EPS:
-            return  # none has started (the common case: one look instead of a scan)
         best = None
         for item in self._waiting:
             if item[1] <= t_s + _EPS and (best is None or item[0] > best[0]):
@@ -105,24 +111,35 @@ class Playout:
         self._active = best[2]
         self._active_start_s = best[1]
         self._row = -1
+        self._row_until_s = -math.inf
         self._waiting = [w for w in self._waiting if w[0] > best[0]]
         self._first_start_s = min((w[1] for w in self._waiting), default=math.inf)
 
     def command_at(self, t_s: float) -> np.ndarray | None:
         """The (4,) command (rad) in force at ``t_s`` (s), or None before the first packet.
         Times must not decrease between calls."""
-        if self._waiting:
+        if self._first_start_s <= t_s + _EPS:  # a waiting packet has started
             self._promote(t_s)
+        if self._row_from_s <= t_s < self._row_until_s:  # the common case: the row found last
+            return self._u
         pkt = self._active
         if pkt is None:
             return None
-        k = len(pkt.plan_rad)
-        row = int((t_s - self._active_start_s) / pkt.period_s + _EPS)
+        plan, start, period = pkt.plan_rad, self._active_start_s, pkt.period_s
+        k = len(plan)
+        row = int((t_s - start) / period + _EPS)
         row = min(max(row, 0), k - 1)
         if row != self._row:
             self._row = row
             self._applied_s = t_s
-        return pkt.plan_rad[row]
+            self._in_force = (pkt.seq, row)
+        # times before this bound give the same row (the margin is far above the rounding of
+        # the row's arithmetic, far below a physics step): a later call can skip the arithmetic
+        self._next_row_s = start + (row + 1) * period if row + 1 < k else math.inf
+        self._row_from_s = t_s
+        self._row_until_s = self._next_row_s - _ROW_MARGIN * period
+        self._u = plan[row]
+        return self._u
 
     def next_change_s(self, t_s: float) -> float:
         """Earliest time after ``t_s`` at which the command in force may change (s; inf: none
@@ -130,9 +147,12 @@ class Playout:
         nxt = math.inf
         pkt = self._active
         if pkt is not None:
-            row = int((t_s - self._active_start_s) / pkt.period_s + _EPS)
-            if row + 1 < len(pkt.plan_rad):
-                nxt = self._active_start_s + (row + 1) * pkt.period_s
+            if self._row_from_s <= t_s < self._row_until_s:  # in the row found last: its end
+                nxt = self._next_row_s
+            else:
+                row = int((t_s - self._active_start_s) / pkt.period_s + _EPS)
+                if row + 1 < len(pkt.plan_rad):
+                    nxt = self._active_start_s + (row + 1) * pkt.period_s
         for _, start, _ in self._waiting:
             if t_s + _EPS < start < nxt:
                 nxt = start
@@ -141,7 +161,7 @@ class Playout:
     @property
     def in_force(self) -> tuple[int, int]:
         """(seq, row) of the command in force, (-1, -1) before the first."""
-        return (self._active.seq, self._row) if self._active is not None else (-1, -1)
+        return self._in_force
 
     def measurement(self, seq: int, t_s: float, blocks_m: np.ndarray) -> MeasurementPacket:
         """A measurement packet of ``blocks_m`` (4,) (m) read at ``t_s`` (s), with the echoes."""

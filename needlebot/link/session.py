@@ -10,6 +10,7 @@ import numpy as np
 
 from needlebot.link import Link, LinkEcho, LinkParams, Playout, PlayoutParams
 from needlebot.link.clocks import SimClock
+from needlebot.link.packets import CommandPacket
 from needlebot.plant import Plant
 
 #: Tolerance (in physics steps) when an event time is turned into the step that carries it.
@@ -41,7 +42,8 @@ class LinkSession:
         clock: SimClock | None = None,
     ) -> None:
         self.link = Link(params, seed=seed)
-        self._uplink = self.link.uplink  # asked every physics chunk (Link's methods wrap it)
+        # the channels, asked every period or physics chunk (Link's methods wrap them)
+        self._uplink, self._downlink = self.link.uplink, self.link.downlink
         self.clock = clock
         self._last_step = 0
         if clock is not None:
@@ -74,13 +76,13 @@ class LinkSession:
                 rx_received_s=packet.rx_received_s + e,
             )
         self._meas_seq += 1
-        self.link.send_measurement(packet)
+        self._downlink.send(packet.sent_s, packet)  # Link.send_measurement
 
     def receive(self, t_s: float) -> tuple[np.ndarray, LinkEcho] | None:
         """The newest measurement arrived at the controller by ``t_s`` (its blocks (4,) m and
         its echo), or None when nothing newer than the last one has arrived."""
         best = None
-        for arrival_s, packet in self.link.measurements_due(t_s):
+        for arrival_s, packet in self._downlink.due(t_s):  # Link.measurements_due
             if packet.seq > self._newest:
                 self._newest = packet.seq
                 best = (arrival_s, packet)
@@ -95,7 +97,8 @@ class LinkSession:
         """Send a command plan (k, 4) rad at ``t_s``."""
         if self.clock is not None and apply_s is not None:
             apply_s -= self.clock.error_s(t_s)  # the robot's clock is not the controller's
-        self.link.send_command(t_s, seq, plan_rad, period_s, apply_s)
+        # Link.send_command
+        self._uplink.send(t_s, CommandPacket(seq, t_s, plan_rad, period_s, apply_s))
 
     def _events(self, plant: Plant, step: int) -> None:
         """Deliver the packets due at ``step`` and set the command in force on the plant."""
@@ -108,7 +111,12 @@ class LinkSession:
         if u is not None and robot.in_force != self._in_force:
             self._in_force = robot.in_force
             self.applied = u
-            plant.set_command(u)
+            # the plan's rows are unchecked: four finite angles go straight to the drivers (a
+            # finite |u|^2 is the cheap sufficient test), anything else through the checks
+            if u.shape == (4,) and u.dot(u) < math.inf:
+                plant.set_checked_command(u)
+            else:
+                plant.set_command(u)
             self.change_steps.append(step)
             self.change_values.append(u)
 

@@ -80,6 +80,9 @@ class Plant:
             )
         self._nut_q = nut_qpos_addresses(m)
         self._tissue = TissueForce(m, self.params.tissue) if self.params.drive_limits else None
+        if self._tissue is not None:
+            self._tissue.bind(self.data)
+        self._dt = float(m.opt.timestep)  # (MjModel.opt makes a new wrapper at every look)
         self._slide_q = np.array([m.joint(f"slide_{a}").qposadr[0] for a in AXES])
         self._rotor_q = np.array([m.joint(f"rotor_{a}").qposadr[0] for a in AXES])
         self._rotor_dof = np.array([m.joint(f"rotor_{a}").dofadr[0] for a in AXES])
@@ -219,27 +222,49 @@ class Plant:
         its ``mj_step2``, with the commands set in between; the physics is that of ``mj_step``,
         without a second kinematics pass per control period to read the tip.
         """
-        if type(n) is not int and int(n) != n or n < 1:
+        if type(n) is not int:
+            if int(n) != n:
+                raise UserError(f"step: n must be a positive integer, got {n!r}")
+            n = int(n)
+        if n < 1:
             raise UserError(f"step: n must be a positive integer, got {n!r}")
         m, d, tissue = self.model, self.data, self._tissue
-        if d.time != self._staged_time:  # moved outside the plant: stage the state first
+        t_s = d.time
+        if t_s != self._staged_time:  # moved outside the plant: stage the state first
             mujoco.mj_step1(m, d)
-        n = int(n)
-        hold = n if tissue is None else tissue.hold_steps  # the tissue force is held per chunk
-        left = n
-        while left > 0:
-            if tissue is not None:
-                tissue.apply(d)
-            chunk = left if left < hold else hold
-            rest = chunk
-            if left == n:  # the call's first step: its stage 1 is done
-                mujoco.mj_step2(m, d)
-                rest -= 1
-            if rest:
-                mujoco.mj_step(m, d, nstep=rest)
-            left -= chunk
+        # the tissue force is recomputed every hold_steps from the call's first step on; a call
+        # ending (with a step of slack for the rounding of time) before it starts has none to do
+        if tissue is None or t_s + (n + 1) * self._dt < tissue.start_s:
+            mujoco.mj_step2(m, d)
+            if n > 1:
+                mujoco.mj_step(m, d, nstep=n - 1)
+        else:
+            self._step_held(n, tissue)
         mujoco.mj_step1(m, d)
         self._staged_time = d.time
+
+    def _step_held(self, n: int, tissue: TissueForce) -> None:
+        """:meth:`step`'s ``n`` steps with the tissue force recomputed every ``hold_steps``."""
+        m, d = self.model, self.data
+        hold, start_s, apply = tissue.hold_steps, tissue.start_s, tissue.apply_bound
+        t_s = d.time
+        if t_s >= start_s:
+            apply(t_s)
+        mujoco.mj_step2(m, d)  # the call's first step: its stage 1 is done
+        if n <= hold:
+            if n > 1:
+                mujoco.mj_step(m, d, nstep=n - 1)
+            return
+        if hold > 1:
+            mujoco.mj_step(m, d, nstep=hold - 1)
+        left = n - hold
+        while left > 0:
+            t_s = d.time
+            if t_s >= start_s:
+                apply(t_s)
+            chunk = left if left < hold else hold
+            mujoco.mj_step(m, d, nstep=chunk)
+            left -= chunk
 
     def instability(self) -> str | None:
         """None while the physics is sound; otherwise which of MuJoCo's instability warnings

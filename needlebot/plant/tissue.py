@@ -18,6 +18,7 @@ steps, not every step, to keep Python out of the inner loop).
 from __future__ import annotations
 
 import math
+import struct
 from dataclasses import dataclass, field
 
 import mujoco
@@ -25,6 +26,9 @@ import numpy as np
 
 from needlebot.core.checks import bounds, check_fields
 from needlebot.core.limits import MAX_DURATION_S, MAX_FORCE_N
+
+#: Writes a wrench (force (3,) N, moment (3,) N m) as six native doubles into a buffer.
+_PACK_WRENCH = struct.Struct("=6d").pack_into
 
 
 @dataclass(frozen=True)
@@ -74,19 +78,31 @@ class TissueForce:
         self._hold_steps = max(int(round(params.update_period_s / model.opt.timestep)), 1)
         # views into the MjData last stepped (its buffers never move): bound once, read per update
         self._bound: mujoco.MjData | None = None
-        self._tip_xpos = self._needle_xmat = self._needle_xipos = self._xfrc = np.zeros(0)
+        self._tip_xpos = self._needle_xmat = self._needle_xipos = np.zeros(0)
+        self._xfrc = memoryview(bytearray(0))
+        # the parameters each update reads, looked up once
+        self._axial_n = params.axial_n
+        self._stiffness = params.lateral_stiffness_n_per_m
+        self._max_n = params.lateral_max_n
 
     def reset(self, data: mujoco.MjData) -> None:
         """Forget the anchor (a new run) and clear the applied force."""
         self._anchor = None
         data.xfrc_applied[self._needle] = 0.0
 
-    def _bind(self, data: mujoco.MjData) -> None:
+    def bind(self, data: mujoco.MjData) -> None:
+        """Read and write ``data`` from now on (:meth:`apply` binds the data it is given)."""
         self._bound = data
         self._tip_xpos = data.site_xpos[self._tip]
         self._needle_xmat = data.xmat[self._needle]
         self._needle_xipos = data.xipos[self._needle]
-        self._xfrc = data.xfrc_applied[self._needle]
+        # the wrench row as raw doubles: struct writes six floats faster than numpy takes a tuple
+        self._xfrc = memoryview(data.xfrc_applied[self._needle])
+
+    @property
+    def start_s(self) -> float:
+        """Plant time (s) from which the force acts (``TissueParams.start_s``)."""
+        return self.params.start_s
 
     @property
     def hold_steps(self) -> int:
@@ -104,20 +120,19 @@ class TissueForce:
     ) -> tuple[float, float, float]:
         """The force (N) on a tip at (tx, ty, tz) (m) of a needle along (ax, ay, az) at ``t_s``."""
         # plain floats: numpy's per-call overhead on 3-vectors would dominate the step
-        p = self.params
-        if self._anchor is None:
-            self._anchor = (tx, ty, tz)
-        f = p.axial_n(t_s)
+        a = self._anchor
+        if a is None:
+            a = self._anchor = (tx, ty, tz)
+        f = self._axial_n(t_s)
         fx, fy, fz = f * ax, f * ay, f * az
-        if p.lateral_stiffness_n_per_m > 0:
-            a = self._anchor
+        k = self._stiffness
+        if k > 0:
             ox, oy, oz = tx - a[0], ty - a[1], tz - a[2]
             along = ox * ax + oy * ay + oz * az
             ox, oy, oz = ox - along * ax, oy - along * ay, oz - along * az
-            k = p.lateral_stiffness_n_per_m
             size = k * math.sqrt(ox * ox + oy * oy + oz * oz)
-            if size > p.lateral_max_n:
-                k *= p.lateral_max_n / size
+            if size > self._max_n:
+                k *= self._max_n / size
             fx, fy, fz = fx - k * ox, fy - k * oy, fz - k * oz
         return fx, fy, fz
 
@@ -126,15 +141,19 @@ class TissueForce:
         of mass) for the state in ``data``'s kinematics into ``xfrc_applied``; held until the
         next call (the plant calls it every :attr:`hold_steps`)."""
         if data is not self._bound:
-            self._bind(data)
+            self.bind(data)
         t_s = data.time
         if t_s >= self.params.start_s:
-            self._apply_bound(t_s)
+            self.apply_bound(t_s)
 
-    def _apply_bound(self, t_s: float) -> None:
+    def apply_bound(self, t_s: float) -> None:
+        """:meth:`apply` on the bound data at its time ``t_s`` (s), known to be past
+        ``start_s``."""
         tx, ty, tz = self._tip_xpos.tolist()
         _, _, ax, _, _, ay, _, _, az = self._needle_xmat.tolist()  # needle +z: tip to hub
         fx, fy, fz = self._force(tx, ty, tz, ax, ay, az, t_s)
         cx, cy, cz = self._needle_xipos.tolist()
         rx, ry, rz = tx - cx, ty - cy, tz - cz
-        self._xfrc[:] = (fx, fy, fz, ry * fz - rz * fy, rz * fx - rx * fz, rx * fy - ry * fx)
+        _PACK_WRENCH(
+            self._xfrc, 0, fx, fy, fz, ry * fz - rz * fy, rz * fx - rx * fz, rx * fy - ry * fx
+        )
