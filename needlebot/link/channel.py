@@ -161,38 +161,43 @@ class Channel:
         self._walks = p.walk_ms_per_sqrt_s > 0
         self._bursts = p.burst_loss > 0
         self._p_good_to_bad, self._p_bad_to_good = p.p_good_to_bad, p.p_bad_to_good
+        self._delay_ms, self._reorder_p, self._loss_p, self._fifo = (
+            p.delay_ms, p.reorder, p.loss, p.fifo
+        )
 
     def delay_ms(self, t_s: float) -> float:
         """Draw the delay (ms) of a packet sent at ``t_s`` (jitter, drift and walk included)."""
-        p = self.params
-        base = p.base_delay_ms(t_s) if self._drifts else p.delay_ms
+        base = self.params.base_delay_ms(t_s) if self._drifts else self._delay_ms
         if self._walks:
-            if self._walk_t_s is not None:
-                dt = max(t_s - self._walk_t_s, 0.0)
-                self._walk_ms += p.walk_ms_per_sqrt_s * math.sqrt(dt) * self._walk.next()
-                low, high = p.walk_min_ms - base, p.walk_max_ms - base
-                self._walk_ms = min(max(self._walk_ms, low), high)
-            self._walk_t_s = t_s
-            base += self._walk_ms
+            base = self._walk_base_ms(t_s, base)
         if self._jitter is not None:
             base += self._jitter.next()
-        if p.reorder > 0 and self._reorder.next() < p.reorder:
-            base += p.reorder_delay_ms
+        if self._reorder_p > 0 and self._reorder.next() < self._reorder_p:
+            base += self.params.reorder_delay_ms
         return base if base > 0.0 else 0.0
+
+    def _walk_base_ms(self, t_s: float, base_ms: float) -> float:
+        """``base_ms`` plus the random walk advanced to ``t_s`` (ms)."""
+        p = self.params
+        if self._walk_t_s is not None:
+            dt = max(t_s - self._walk_t_s, 0.0)
+            self._walk_ms += p.walk_ms_per_sqrt_s * math.sqrt(dt) * self._walk.next()
+            low, high = p.walk_min_ms - base_ms, p.walk_max_ms - base_ms
+            self._walk_ms = min(max(self._walk_ms, low), high)
+        self._walk_t_s = t_s
+        return base_ms + self._walk_ms
 
     def lost_now(self) -> bool:
         """Draw whether the next packet is lost (independent loss or a bad-state burst)."""
-        p = self.params
         if self._bursts:
             u = self._burst.next()
             if self._bad:
                 self._bad = u >= self._p_bad_to_good
             else:
                 self._bad = u < self._p_good_to_bad
-        lost = self._bad
-        if p.loss > 0 and self._loss.next() < p.loss:
-            lost = True
-        return lost
+        if self._loss_p > 0 and self._loss.next() < self._loss_p:
+            return True
+        return self._bad
 
     def send(self, t_s: float, payload: Any) -> float | None:
         """Send ``payload`` at ``t_s`` (s); its arrival time (s), or None if it is lost."""
@@ -202,7 +207,7 @@ class Channel:
             self.lost += 1
             return None
         arrival = t_s + delay * 1e-3
-        if self.params.fifo and arrival < self._last_arrival_s:
+        if self._fifo and arrival < self._last_arrival_s:
             arrival = self._last_arrival_s
         self._last_arrival_s = arrival
         heapq.heappush(self._heap, (arrival, self._count, payload))

@@ -11,6 +11,10 @@ from typing import NamedTuple
 
 import numpy as np
 
+#: Makes a named tuple of the tuple of all its fields, as its generated ``__new__`` does, without
+#: that wrapper's cost (as much as the tuple's): for the packets made every control period.
+new_tuple = tuple.__new__
+
 
 class CommandPacket(NamedTuple):
     """Controller -> robot: a short plan of motor-angle commands.
@@ -87,4 +91,4 @@ class LinkEcho(NamedTuple):
     def of(cls, packet: MeasurementPacket, received_s: float) -> LinkEcho:
         """The echo of ``packet`` received at ``received_s`` (s)."""
         # positionally: the fields after blocks_m are the echo's, in the same order
-        return cls(packet[0], packet[1], received_s, *packet[3:])
+        return new_tuple(cls, (packet[0], packet[1], received_s) + packet[3:])

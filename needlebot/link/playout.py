@@ -27,7 +27,7 @@ import numpy as np
 from needlebot.core.checks import bounds, check_fields
 from needlebot.core.errors import UserError
 from needlebot.core.limits import MAX_DELAY_MS
-from needlebot.link.packets import CommandPacket, MeasurementPacket
+from needlebot.link.packets import CommandPacket, MeasurementPacket, new_tuple
 
 _EPS = 1e-9
 #: Fraction of a period before a row's end within which the row is found again by arithmetic.
@@ -88,7 +88,7 @@ class Playout:
     def receive(self, packet: CommandPacket, arrival_s: float) -> None:
         """Take in a packet that arrived at ``arrival_s`` (s); older than the one in force (or a
         duplicate): ignored."""
-        self._rx = Received(packet.seq, packet.sent_s, arrival_s)
+        self._rx = new_tuple(Received, (packet.seq, packet.sent_s, arrival_s))
         if self._active is not None and packet.seq <= self._active.seq:
             return
         if self._arrival:
@@ -102,18 +102,26 @@ class Playout:
             self._first_start_s = start
 
     def _promote(self, t_s: float) -> None:
-        best = None
-        for item in self._waiting:
-            if item[1] <= t_s + _EPS and (best is None or item[0] > best[0]):
-                best = item
-        if best is None:
-            return
+        """Put the newest started packet in force (called once the earliest start has come)."""
+        waiting = self._waiting
+        if len(waiting) == 1:  # the common case: the one waiting packet has started
+            best = waiting[0]
+            self._waiting = []
+            self._first_start_s = math.inf
+        else:
+            found = None
+            for item in waiting:
+                if item[1] <= t_s + _EPS and (found is None or item[0] > found[0]):
+                    found = item
+            if found is None:
+                return
+            best = found
+            self._waiting = [w for w in waiting if w[0] > best[0]]
+            self._first_start_s = min((w[1] for w in self._waiting), default=math.inf)
         self._active = best[2]
         self._active_start_s = best[1]
         self._row = -1
         self._row_until_s = -math.inf
-        self._waiting = [w for w in self._waiting if w[0] > best[0]]
-        self._first_start_s = min((w[1] for w in self._waiting), default=math.inf)
 
     def command_at(self, t_s: float) -> np.ndarray | None:
         """The (4,) command (rad) in force at ``t_s`` (s), or None before the first packet.
@@ -170,6 +178,7 @@ class Playout:
             return MeasurementPacket(seq, t_s, blocks_m, -1, -1, math.nan, math.nan, *self._rx)
         # positionally (seq, sent_s, blocks_m, cmd_seq, cmd_row, cmd_sent_s, cmd_applied_s,
         # then the rx fields): made every control period
-        return MeasurementPacket(
-            seq, t_s, blocks_m, pkt.seq, self._row, pkt.sent_s, self._applied_s, *self._rx
+        return new_tuple(
+            MeasurementPacket,
+            (seq, t_s, blocks_m, pkt.seq, self._row, pkt.sent_s, self._applied_s) + self._rx,
         )

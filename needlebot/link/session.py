@@ -10,7 +10,7 @@ import numpy as np
 
 from needlebot.link import Link, LinkEcho, LinkParams, Playout, PlayoutParams
 from needlebot.link.clocks import SimClock
-from needlebot.link.packets import CommandPacket
+from needlebot.link.packets import CommandPacket, new_tuple
 from needlebot.plant import Plant
 
 #: Tolerance (in physics steps) when an event time is turned into the step that carries it.
@@ -98,7 +98,7 @@ class LinkSession:
         if self.clock is not None and apply_s is not None:
             apply_s -= self.clock.error_s(t_s)  # the robot's clock is not the controller's
         # Link.send_command
-        self._uplink.send(t_s, CommandPacket(seq, t_s, plan_rad, period_s, apply_s))
+        self._uplink.send(t_s, new_tuple(CommandPacket, (seq, t_s, plan_rad, period_s, apply_s)))
 
     def _events(self, plant: Plant, step: int) -> None:
         """Deliver the packets due at ``step`` and set the command in force on the plant."""

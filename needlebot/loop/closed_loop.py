@@ -30,6 +30,7 @@ from needlebot.controllers.base import Controller, Measurement, PlanningControll
 from needlebot.core.checks import whole_steps as _whole_steps
 from needlebot.core.errors import UserError
 from needlebot.link import LinkEcho
+from needlebot.link.packets import new_tuple
 from needlebot.loop.command_path import open_session
 from needlebot.loop.imaging import tip_imaging
 from needlebot.loop.log import LoopError, LoopLog, StepRecord, empty_log
@@ -41,6 +42,7 @@ ABSURD_COMMAND_FACTOR = 10.0
 #: Consecutive non-finite encoder samples after which the run gives up (the last good reading
 #: is held until then, as a drive would).
 MAX_BAD_MEASUREMENTS = 10
+_INF = float("inf")
 
 #: Called after each logged control instant with (plant, k, t_s); e.g. a video recorder.
 Hook = Callable[[Plant, int, float], None]
@@ -77,6 +79,7 @@ class Loop:
         self.hooks: list[Hook] = list(hooks)
         dt = plant.timestep_s
         self._n_sub = _whole_steps(params.ts_s, dt, "control period ts_s")
+        self._ts_s = params.ts_s
         for name in ("command_delay_ms", "measurement_delay_ms", "measurement_jitter_ms"):
             _whole_steps(getattr(params, name) * 1e-3, dt, name, allow_zero=True)
         ref = np.asarray(reference_m, dtype=float)
@@ -181,10 +184,13 @@ class Loop:
         k = self._k
         if k >= self.n:
             raise UserError(f"the run is over: all {self.n} control instants were stepped")
-        t_k = (k - self.n_lead) * self.params.ts_s  # self.t_s(k)
+        t_k = (k - self.n_lead) * self._ts_s  # self.t_s(k)
         plant, log = self.plant, self._log
         enc_now, blocks, tip_true = plant.sample()
-        enc_now = self._check_encoders(enc_now, blocks, k, t_k)
+        if enc_now.dot(enc_now) < _INF and not self._bad["consecutive"]:
+            self._last_good = enc_now  # the common case of _check_encoders: all finite, as before
+        else:
+            enc_now = self._check_encoders(enc_now, blocks, k, t_k)
         meas = self._measure(k, t_k, enc_now, tip_true, blocks)
         log.measured_m[k] = meas.blocks_m
         log.blocks_m[k] = blocks
@@ -202,7 +208,7 @@ class Loop:
             apply_s = None if delay is None else t_k + float(delay)
         else:
             plan, apply_s = u[None, :], None
-        session.send(t_k, k, plan, self.params.ts_s, apply_s)
+        session.send(t_k, k, plan, self._ts_s, apply_s)
         applied = session.apply_now(plant, self._step)
         log.command_applied_rad[k] = applied  # in force over [t_k, t_k + dt)
         self._k = k + 1
@@ -287,7 +293,7 @@ class Loop:
             queue.append((k + self._img_delay, imaging.measure(tip_true, blocks)))
         while queue and queue[0][0] <= k:  # empty without imaging
             tip_meas = queue.popleft()[1]
-        return Measurement(t_k, self._measured.copy(), tip_meas, echo)
+        return new_tuple(Measurement, (t_k, self._measured.copy(), tip_meas, echo))
 
     def _control(self, k: int, t_k: float, meas: Measurement) -> tuple[np.ndarray, float]:
         """The controller's command (4,) rad for instant ``k``, checked, and its solve time."""

@@ -14,6 +14,7 @@ Both are applied by editing a :class:`mujoco.MjSpec` of the XML before compiling
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import mujoco
@@ -99,8 +100,9 @@ class Plant:
         contiguous = bool(np.array_equal(act, np.arange(act[0], act[0] + 4)))
         self._ctrl = self.data.ctrl[act[0] : act[0] + 4] if contiguous else None
         # encoder noise drawn in blocks from self.rng (the same sequence as one draw per sample)
-        self._noise = np.zeros((0, 4))
-        self._noise_next = 0
+        self._noise = self._noise_scaled = np.zeros((_NOISE_BLOCK, 4))
+        self._noise_next = _NOISE_BLOCK  # none drawn yet
+        self._noise_std = math.nan  # the std of _noise_scaled
         # MuJoCo's warning counters, as views bound once (read after every physics chunk): the
         # instability warnings' counts, as one contiguous slice when their indices are adjacent
         self._unstable = [
@@ -317,10 +319,16 @@ class Plant:
 
     def _encode(self, y: np.ndarray) -> np.ndarray:
         s = self.sensors
-        if s.encoder_noise_m > 0:
-            y = y + self._next_noise(s.encoder_noise_m)
-        if s.encoder_resolution_m > 0:
-            # rint: the same as np.round(., 0) (half to even), without its Python wrapper
+        std = s.encoder_noise_m
+        if std > 0:
+            y = y + self._next_noise(std)  # a new array: the steps below may work in place
+            res = s.encoder_resolution_m
+            if res > 0:
+                # rint: the same as np.round(., 0) (half to even), without its Python wrapper
+                np.divide(y, res, out=y)
+                np.rint(y, out=y)
+                y *= res
+        elif s.encoder_resolution_m > 0:
             y = y / s.encoder_resolution_m
             np.rint(y, out=y)
             y *= s.encoder_resolution_m
@@ -329,9 +337,14 @@ class Plant:
     def _next_noise(self, std_m: float) -> np.ndarray:
         """(4,) Gaussian encoder noise of std ``std_m`` (m): the next row of a block of standard
         normals drawn from ``self.rng``, the same sequence as one ``normal(0, std, 4)`` per row."""
-        if self._noise_next >= len(self._noise):
+        i = self._noise_next
+        if i >= _NOISE_BLOCK:
             self._noise = self.rng.standard_normal((_NOISE_BLOCK, 4))
-            self._noise_next = 0
-        row = self._noise[self._noise_next]
-        self._noise_next += 1
-        return std_m * row  # normal(0, std) is 0 + std * standard_normal, bit for bit
+            self._noise_std = math.nan
+            i = 0
+        if std_m != self._noise_std:
+            # normal(0, std) is 0 + std * standard_normal, bit for bit: scaled once per block
+            self._noise_scaled = std_m * self._noise
+            self._noise_std = std_m
+        self._noise_next = i + 1
+        return self._noise_scaled[i]
