@@ -101,6 +101,7 @@ class Plant:
         self._ctrl = self.data.ctrl[act[0] : act[0] + 4] if contiguous else None
         # encoder noise drawn in blocks from self.rng (the same sequence as one draw per sample)
         self._noise = self._noise_scaled = np.zeros((_NOISE_BLOCK, 4))
+        self._noise_rows: list[list[float]] = []
         self._noise_next = _NOISE_BLOCK  # none drawn yet
         self._noise_std = math.nan  # the std of _noise_scaled
         # MuJoCo's warning counters, as views bound once (read after every physics chunk): the
@@ -312,16 +313,48 @@ class Plant:
         call: what the loop records at a control instant. The encoders draw noise as
         :meth:`encoders_m` does."""
         blocks = self._qpos.take(self._slide_q)  # a copy
-        encoders = self._encode(blocks)
+        s = self.sensors
+        std, res = s.encoder_noise_m, s.encoder_resolution_m
+        if std > 0 and res > 0:
+            encoders = self._encode_floats(blocks, std, res)
+        else:
+            encoders = self._encode(blocks)
         if self.data.time != self._staged_time:
             mujoco.mj_kinematics(self.model, self.data)
         return encoders, blocks, self._tip_xpos.copy()
+
+    def _encode_floats(self, blocks: np.ndarray, std_m: float, res_m: float) -> np.ndarray:
+        """:meth:`_encode` of ``blocks`` (4,) m with noise of std ``std_m`` and resolution
+        ``res_m`` (m), in plain floats: the same operations, value by value, as numpy's on four
+        values (whose per-call cost is many times the arithmetic's)."""
+        i = self._noise_row(std_m)
+        n0, n1, n2, n3 = self._noise_rows[i]
+        b0, b1, b2, b3 = blocks.tolist()
+        x0, x1, x2, x3 = (b0 + n0) / res_m, (b1 + n1) / res_m, (b2 + n2) / res_m, (b3 + n3) / res_m
+        try:
+            # round: half to even as np.rint, but an int; a zero takes x's sign as rint's does
+            r0, r1, r2, r3 = round(x0), round(x1), round(x2), round(x3)
+        except (ValueError, OverflowError):  # a non-finite block: numpy's way, the same draw
+            y = blocks + self._noise_scaled[i]
+            np.divide(y, res_m, out=y)
+            np.rint(y, out=y)
+            y *= res_m
+            return y
+        return np.array(
+            (
+                r0 * res_m if r0 else math.copysign(0.0, x0) * res_m,
+                r1 * res_m if r1 else math.copysign(0.0, x1) * res_m,
+                r2 * res_m if r2 else math.copysign(0.0, x2) * res_m,
+                r3 * res_m if r3 else math.copysign(0.0, x3) * res_m,
+            )
+        )
 
     def _encode(self, y: np.ndarray) -> np.ndarray:
         s = self.sensors
         std = s.encoder_noise_m
         if std > 0:
-            y = y + self._next_noise(std)  # a new array: the steps below may work in place
+            i = self._noise_row(std)  # (before _noise_scaled is read: it may draw a new block)
+            y = y + self._noise_scaled[i]  # a new array: the steps below may work in place
             res = s.encoder_resolution_m
             if res > 0:
                 # rint: the same as np.round(., 0) (half to even), without its Python wrapper
@@ -334,9 +367,11 @@ class Plant:
             y *= s.encoder_resolution_m
         return y
 
-    def _next_noise(self, std_m: float) -> np.ndarray:
-        """(4,) Gaussian encoder noise of std ``std_m`` (m): the next row of a block of standard
-        normals drawn from ``self.rng``, the same sequence as one ``normal(0, std, 4)`` per row."""
+    def _noise_row(self, std_m: float) -> int:
+        """The index of the next row of Gaussian encoder noise of std ``std_m`` (m) in
+        ``_noise_scaled`` (4,) and ``_noise_rows`` (its floats): the next row of a block of
+        standard normals drawn from ``self.rng``, the same sequence as one ``normal(0, std, 4)``
+        per row."""
         i = self._noise_next
         if i >= _NOISE_BLOCK:
             self._noise = self.rng.standard_normal((_NOISE_BLOCK, 4))
@@ -345,6 +380,7 @@ class Plant:
         if std_m != self._noise_std:
             # normal(0, std) is 0 + std * standard_normal, bit for bit: scaled once per block
             self._noise_scaled = std_m * self._noise
+            self._noise_rows = self._noise_scaled.tolist()
             self._noise_std = std_m
         self._noise_next = i + 1
-        return self._noise_scaled[i]
+        return i

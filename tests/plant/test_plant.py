@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import mujoco
 import numpy as np
 import pytest
@@ -200,6 +202,24 @@ def test_set_checked_command_sets_what_set_command_sets(plant: Plant) -> None:
     np.testing.assert_array_equal(plant.data.ctrl[plant._act], beta)
     plant.set_command(-beta)
     np.testing.assert_array_equal(plant.data.ctrl[plant._act], -beta)
+
+
+def test_sample_encodes_in_floats_what_numpy_encodes_to_the_bit() -> None:
+    """sample()'s plain-float quantisation is encoders_m()'s numpy one, byte for byte: the
+    signed zeros of readings within half a resolution of 0, and a non-finite block."""
+    q = np.array([0.0, 2e-7, -2e-7, 0.003])  # noise of 1e-7 about 0: readings +-0.0 and +-1e-6
+    sensors = SensorParams(encoder_resolution_m=1e-6, encoder_noise_m=3e-7)
+    a, b = Plant(IDEAL, sensors=sensors, seed=5), Plant(IDEAL, sensors=sensors, seed=5)
+    for p in (a, b):
+        p.reset(q)
+    got = [a.sample()[0] for _ in range(300)]
+    want = [b.encoders_m() for _ in range(300)]
+    assert np.array(got).tobytes() == np.array(want).tobytes()
+    assert {math.copysign(1.0, v) for v in np.array(got).ravel() if v == 0} == {-1.0, 1.0}
+    for p in (a, b):
+        p.data.qpos[p._slide_q[1]] = np.nan
+    enc = a.sample()[0]
+    assert enc.tobytes() == b.encoders_m().tobytes() and np.isnan(enc[1])
 
 
 def test_sample_reads_what_the_single_readings_read() -> None:
