@@ -128,22 +128,22 @@ class LinkSession:
     def advance(self, plant: Plant, step: int, end: int) -> int:
         """Step the physics from ``step`` to ``end``, switching the command at the physics step
         of each change (arrival, playout start, plan row). Returns ``end``."""
-        uplink, robot = self._uplink, self.robot
+        uplink, robot, physics = self._uplink, self.robot, plant.step
+        t0, dt = self._t0, self._dt
         while step < end:
             if step != self._events_step:  # apply_now may have processed this step already
                 self._events(plant, step)
-            t = self._t0 + step * self._dt  # time_of(step)
-            nxt = robot.next_change_s(t)
+            nxt = robot.next_change_s(t0 + step * dt)  # at time_of(step)
             arrival = uplink.next_arrival_s()
             if arrival is not None and arrival < nxt:
                 nxt = arrival
-            if math.isfinite(nxt):
-                nxt_step = int(math.ceil((nxt - self._t0) / self._dt - _STEP_EPS))
-                chunk = min(end, max(nxt_step, step + 1)) - step
-            else:
-                chunk = end - step
-            plant.step(chunk)
-            step += chunk
+            stop = end
+            if nxt < math.inf:  # (not inf, nor nan)
+                nxt_step = int(math.ceil((nxt - t0) / dt - _STEP_EPS))
+                if nxt_step < end:
+                    stop = nxt_step if nxt_step > step else step + 1
+            physics(stop - step)
+            step = stop
         self._last_step = step
         return step
 

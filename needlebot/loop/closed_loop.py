@@ -79,7 +79,7 @@ class Loop:
         self.hooks: list[Hook] = list(hooks)
         dt = plant.timestep_s
         self._n_sub = _whole_steps(params.ts_s, dt, "control period ts_s")
-        self._ts_s = params.ts_s
+        self._ts_s, self._live_reference = params.ts_s, params.live_reference
         for name in ("command_delay_ms", "measurement_delay_ms", "measurement_jitter_ms"):
             _whole_steps(getattr(params, name) * 1e-3, dt, name, allow_zero=True)
         ref = np.asarray(reference_m, dtype=float)
@@ -305,7 +305,7 @@ class Loop:
             ref = self.reference_m
             rows = (
                 np.repeat(ref[k : k + 1], self.preview, 0)
-                if self.params.live_reference
+                if self._live_reference
                 else ref[k : k + self.preview]
             )
             u = np.asarray(controller.step(meas, rows), dtype=float)
