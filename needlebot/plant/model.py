@@ -240,7 +240,7 @@ class Plant:
         if tissue is None or t_s + (n + 1) * self._dt < tissue.start_s:
             mujoco.mj_step2(m, d)
             if n > 1:
-                mujoco.mj_step(m, d, nstep=n - 1)
+                mujoco.mj_step(m, d, n - 1)
         else:
             self._step_held(n, tissue)
         mujoco.mj_step1(m, d)
@@ -256,17 +256,17 @@ class Plant:
         mujoco.mj_step2(m, d)  # the call's first step: its stage 1 is done
         if n <= hold:
             if n > 1:
-                mujoco.mj_step(m, d, nstep=n - 1)
+                mujoco.mj_step(m, d, n - 1)
             return
         if hold > 1:
-            mujoco.mj_step(m, d, nstep=hold - 1)
+            mujoco.mj_step(m, d, hold - 1)
         left = n - hold
         while left > 0:
             t_s = d.time
             if t_s >= start_s:
                 apply(t_s)
             chunk = left if left < hold else hold
-            mujoco.mj_step(m, d, nstep=chunk)
+            mujoco.mj_step(m, d, chunk)
             left -= chunk
 
     def instability(self) -> str | None:
