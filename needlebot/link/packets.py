@@ -16,6 +16,13 @@ import numpy as np
 new_tuple = tuple.__new__
 
 
+def sum_sq4(v: np.ndarray) -> float:
+    """|v|^2 of a (4,) array (a command, a reading) in plain floats: the cheap finiteness test
+    of the values made every control period (a numpy call on four values costs more)."""
+    a, b, c, d = v.tolist()
+    return float(a * a + b * b + c * c + d * d)
+
+
 class CommandPacket(NamedTuple):
     """Controller -> robot: a short plan of motor-angle commands.
 

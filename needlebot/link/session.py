@@ -10,7 +10,7 @@ import numpy as np
 
 from needlebot.link import Link, LinkEcho, LinkParams, Playout, PlayoutParams
 from needlebot.link.clocks import SimClock
-from needlebot.link.packets import CommandPacket, new_tuple
+from needlebot.link.packets import CommandPacket, new_tuple, sum_sq4
 from needlebot.plant import Plant
 
 #: Tolerance (in physics steps) when an event time is turned into the step that carries it.
@@ -113,7 +113,7 @@ class LinkSession:
             self.applied = u
             # the plan's rows are unchecked: four finite angles go straight to the drivers (a
             # finite |u|^2 is the cheap sufficient test), anything else through the checks
-            if u.shape == (4,) and u.dot(u) < math.inf:
+            if u.shape == (4,) and sum_sq4(u) < math.inf:
                 plant.set_checked_command(u)
             else:
                 plant.set_command(u)

@@ -30,7 +30,7 @@ from needlebot.controllers.base import Controller, Measurement, PlanningControll
 from needlebot.core.checks import whole_steps as _whole_steps
 from needlebot.core.errors import UserError
 from needlebot.link import LinkEcho
-from needlebot.link.packets import new_tuple
+from needlebot.link.packets import new_tuple, sum_sq4
 from needlebot.loop.command_path import open_session
 from needlebot.loop.imaging import tip_imaging
 from needlebot.loop.log import LoopError, LoopLog, StepRecord, empty_log
@@ -187,7 +187,7 @@ class Loop:
         t_k = (k - self.n_lead) * self._ts_s  # self.t_s(k)
         plant, log = self.plant, self._log
         enc_now, blocks, tip_true = plant.sample()
-        if enc_now.dot(enc_now) < _INF and not self._bad["consecutive"]:
+        if sum_sq4(enc_now) < _INF and not self._bad["consecutive"]:
             self._last_good = enc_now  # the common case of _check_encoders: all finite, as before
         else:
             enc_now = self._check_encoders(enc_now, blocks, k, t_k)
@@ -319,8 +319,8 @@ class Loop:
         solve_s = time.perf_counter() - t0
         limit = self._u_absurd
         # one test for NaN, inf and the absurd: a NaN compares False; |u|^2 within the limit's
-        # square is the cheap sufficient test, the maximum the exact one
-        if u.shape != (4,) or not (u.dot(u) <= limit * limit or abs(u).max() <= limit):
+        # square (in plain floats) is the cheap sufficient test, the maximum the exact one
+        if u.shape != (4,) or not (sum_sq4(u) <= limit * limit or abs(u).max() <= limit):
             log.command_sent_rad[k] = np.nan
             raise self._error(_bad_command(log.controller, t_k, u, limit), k + 1)
         return u, solve_s

@@ -111,8 +111,11 @@ class Plant:
         ]
         idx = sorted(int(getattr(mujoco.mjtWarning, n)) for n in _UNSTABLE_WARNINGS)
         counts = self.data.warning.number
+        # as a memoryview: its tobytes() skips numpy's method dispatch
         self._unstable_counts = (
-            counts[idx[0] : idx[-1] + 1] if idx == list(range(idx[0], idx[-1] + 1)) else None
+            memoryview(counts[idx[0] : idx[-1] + 1])
+            if idx == list(range(idx[0], idx[-1] + 1))
+            else None
         )
         self._no_warnings = bytes(0 if self._unstable_counts is None else counts[idx].nbytes)
         #: simulated time (s) of the state whose stage 1 (kinematics, velocities) was computed
