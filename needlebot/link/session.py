@@ -108,8 +108,9 @@ class LinkSession:
         for arrival_s, packet in self._uplink.due(t):
             robot.receive(packet, arrival_s)
         u = robot.command_at(t)
-        if u is not None and robot.in_force != self._in_force:
-            self._in_force = robot.in_force
+        in_force = robot.in_force
+        if u is not None and in_force != self._in_force:
+            self._in_force = in_force
             self.applied = u
             # the plan's rows are unchecked: four finite angles go straight to the drivers (a
             # finite |u|^2 is the cheap sufficient test), anything else through the checks

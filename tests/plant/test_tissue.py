@@ -1,5 +1,6 @@
 """The needle-tissue force: its profile, and the servo resisting it."""
 
+import mujoco
 import numpy as np
 import pytest
 
@@ -97,3 +98,59 @@ def test_the_tissue_force_is_on_by_default_during_the_insertion():
     # just before the puncture: the axial force is at (about) its peak
     force = np.linalg.norm(plant.data.xfrc_applied[needle, :3])
     assert 0.8 * p.tissue.axial_peak_n < force < p.tissue.axial_peak_n + p.tissue.lateral_max_n
+
+
+def _old_step(plant: Plant, n: int) -> None:
+    """Plant.step as it was: the force recomputed (from start_s on) at every hold_steps from the
+    call's first step, mj_step2 first (its stage 1 done by the call before), mj_step1 last."""
+    m, d, tissue = plant.model, plant.data, plant._tissue
+    left = n
+    while left > 0:
+        tissue.apply(d)
+        chunk = min(left, tissue.hold_steps)
+        rest = chunk
+        if left == n:
+            mujoco.mj_step2(m, d)
+            rest -= 1
+        if rest:
+            mujoco.mj_step(m, d, nstep=rest)
+        left -= chunk
+    mujoco.mj_step1(m, d)
+
+
+def test_the_chunked_step_is_the_old_one_to_the_bit_across_the_start():
+    """The held force skipped before start_s and recomputed every hold from each call's first
+    step: the same state bits as the step that asked the force at every hold, for calls of any
+    length before, across and after the force's start."""
+    tissue = TissueParams(start_s=0.0237, rise_s=0.01, lateral_stiffness_n_per_m=2000.0)
+    params = PlantParams(drive_limits=True, tissue=tissue)
+    a, b = Plant(params), Plant(params)
+    rng = np.random.default_rng(4)
+    for p in (a, b):
+        p.reset(np.array([0.001, -0.002, 0.0005, 0.001]))
+    for _ in range(40):
+        n = int(rng.integers(1, 13))
+        u = a.motor_angles_rad() + rng.normal(0.0, 0.5, 4)
+        for p in (a, b):
+            p.set_command(u)
+        a.step(n)
+        _old_step(b, n)
+        assert a.data.qpos.tobytes() == b.data.qpos.tobytes()
+        assert a.data.xfrc_applied.tobytes() == b.data.xfrc_applied.tobytes()
+    assert np.abs(a.data.xfrc_applied).max() > 0  # the force did act
+
+
+def test_the_written_wrench_is_the_force_and_its_moment_about_the_centre_of_mass():
+    tissue = TissueParams(start_s=0.0, rise_s=1e-3, lateral_stiffness_n_per_m=2000.0)
+    plant = Plant(PlantParams(drive_limits=True, tissue=tissue))
+    plant.set_command(plant.motor_angles_rad() + 2.0)
+    plant.step(40)
+    d, t = plant.data, plant._tissue
+    t.apply(d)
+    force = t.force_n(d)
+    needle = plant.model.body("needle").id
+    r = d.site_xpos[plant.model.site("tip").id] - d.xipos[needle]
+    wrench = d.xfrc_applied[needle]
+    np.testing.assert_array_equal(wrench[:3], force)
+    np.testing.assert_allclose(wrench[3:], np.cross(r, force), rtol=1e-12, atol=1e-15)
+    assert np.linalg.norm(force) > 0.1
