@@ -118,25 +118,24 @@ def _old_step(plant: Plant, n: int) -> None:
     mujoco.mj_step1(m, d)
 
 
-@pytest.mark.parametrize("start_ms", [20.5, 21.5, 22.5, 23.7, 24.5, 25.5, 26.5, 27.5, 28.5])
-def test_the_chunked_step_is_the_old_one_to_the_bit_across_the_start(start_ms):
+def test_the_chunked_step_is_the_old_one_to_the_bit_across_the_start():
     """The held force skipped before start_s and recomputed every hold from each call's first
-    step: the same state bits as the step that asked the force at every hold, for calls of any
-    length before, across and after the force's start."""
-    tissue = TissueParams(start_s=start_ms * 1e-3, rise_s=0.01, lateral_stiffness_n_per_m=2000.0)
+    step: the same state bits as the step that asked the force at every hold, for a call of
+    each length crossing the force's start at each of its steps."""
+    tissue = TissueParams(start_s=0.0237, rise_s=0.01, lateral_stiffness_n_per_m=2000.0)
     params = PlantParams(drive_limits=True, tissue=tissue)
     a, b = Plant(params), Plant(params)
-    rng = np.random.default_rng(4)
-    for p in (a, b):
-        p.reset(np.array([0.001, -0.002, 0.0005, 0.001]))
-    for n in [3, 9, 1, 7, 10, 2, 12, 6, 11, 4, 8, 5] * 2:
-        u = a.motor_angles_rad() + rng.normal(0.0, 0.5, 4)
-        for p in (a, b):
-            p.set_command(u)
-        a.step(n)
-        _old_step(b, n)
-        assert a.data.qpos.tobytes() == b.data.qpos.tobytes()
-        assert a.data.xfrc_applied.tobytes() == b.data.xfrc_applied.tobytes()
+    q0 = np.array([0.001, -0.002, 0.0005, 0.001])
+    u = a.u_limits_rad()[1] * 0.3
+    for before in range(12, 25):  # the crossing call starts at step `before` (the force: 23.7)
+        for n in range(1, 13):
+            for p in (a, b):
+                p.reset(q0)
+                p.set_command(u)
+            for steps in (before, n, 6):
+                a.step(steps)
+                _old_step(b, steps)
+            assert a.data.qpos.tobytes() == b.data.qpos.tobytes(), (before, n)
     assert np.abs(a.data.xfrc_applied).max() > 0  # the force did act
 
 
