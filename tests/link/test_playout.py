@@ -162,3 +162,82 @@ def test_link_is_seeded():
     c = _run(preset("jittery-250"), None, 1.0, seed=3)[1]
     np.testing.assert_array_equal(a, b)
     assert not np.array_equal(np.nan_to_num(a), np.nan_to_num(c))
+
+
+class _Arithmetic:
+    """The playout's rule computed afresh at every call (no cached row, a scan of every waiting
+    packet): what ``Playout``'s shortcuts must reproduce."""
+
+    def __init__(self, params):
+        self.arrival, self.delay_s = params.mode == "arrival", params.playout_delay_ms * 1e-3
+        self.waiting, self.active, self.start, self.row, self.applied = [], None, 0.0, -1, None
+
+    def receive(self, packet, arrival_s):
+        if self.active is not None and packet.seq <= self.active.seq:
+            return
+        late = packet.apply_s if packet.apply_s is not None else packet.sent_s + self.delay_s
+        self.waiting.append((packet.seq, arrival_s if self.arrival else late, packet))
+
+    def command_at(self, t):
+        started = [w for w in self.waiting if w[1] <= t + 1e-9]
+        if started:
+            best = max(started, key=lambda w: w[0])
+            self.active, self.start, self.row = best[2], best[1], -1
+            self.waiting = [w for w in self.waiting if w[0] > best[0]]
+        if self.active is None:
+            return None
+        k = len(self.active.plan_rad)
+        row = min(max(int((t - self.start) / self.active.period_s + 1e-9), 0), k - 1)
+        if row != self.row:
+            self.row, self.applied = row, t
+        return self.active.plan_rad[row]
+
+    def next_change_s(self, t):
+        nxt = np.inf
+        if self.active is not None:
+            row = int((t - self.start) / self.active.period_s + 1e-9)
+            if row + 1 < len(self.active.plan_rad):
+                nxt = self.start + (row + 1) * self.active.period_s
+        starts = [w[1] for w in self.waiting if t + 1e-9 < w[1] < nxt]
+        return min(starts, default=nxt)
+
+
+@pytest.mark.parametrize(
+    "playout", [PlayoutParams("arrival"), PlayoutParams("playout"), PlayoutParams("playout", 60.0)]
+)
+def test_the_playout_finds_what_the_arithmetic_of_every_call_finds(playout):
+    """Over a jittery, reordering link with plans of 1 to 6 rows (some planned to apply at a
+    time of their own), every physics step's command, row in force, time of its application
+    and next change are the plain arithmetic's."""
+    link = Link(
+        LinkParams(
+            uplink=ChannelParams(
+                delay_ms=40.0, jitter="uniform", jitter_ms=30.0, reorder=0.2, reorder_delay_ms=25.0
+            )
+        ),
+        seed=3,
+    )
+    play, ref = Playout(playout), _Arithmetic(playout)
+    rng = np.random.default_rng(8)
+    changes, last = 0, play.in_force
+    for step in range(3000):
+        t = step * DT
+        if step % 10 == 0:
+            rows = int(rng.integers(1, 7))
+            apply_s = t + 0.045 if rng.random() < 0.5 else None
+            plan = rng.normal(size=(rows, 4))
+            link.send_command(t, step // 10, plan, TS, apply_s)
+        for arrival, pkt in link.commands_due(t):
+            play.receive(pkt, arrival)
+            ref.receive(pkt, arrival)
+        for when in (t, t + 0.3 * DT):  # a second look within the step (as robot_sample's)
+            u, want = play.command_at(when), ref.command_at(when)
+            assert (u is None) == (want is None)
+            if want is not None:
+                assert u is not None and u.tobytes() == want.tobytes()
+                assert play.in_force == (ref.active.seq, ref.row)
+                assert play.measurement(0, when, np.zeros(4)).cmd_applied_s == ref.applied
+            assert play.next_change_s(when) == ref.next_change_s(when)
+        changes += play.in_force != last
+        last = play.in_force
+    assert changes > 200  # rows and packets took over many times
