@@ -139,3 +139,28 @@ def test_due_returns_arrivals_in_order_and_only_once():
 def test_bad_parameters_name_the_field(kwargs, field):
     with pytest.raises(UserError, match=field):
         ChannelParams(**kwargs)
+
+
+def test_each_packet_draws_its_burst_loss_jitter_and_hold_back_from_its_own_stream():
+    """The documented draws, packet by packet, from the channel's five seeded streams (each a
+    run of one generator, however the channel blocks its draws): the burst chain's step and the
+    independent loss drawn for every packet, lost or not, the jitter and the hold-back too."""
+    p = ChannelParams(
+        delay_ms=20.0, jitter="uniform", jitter_ms=5.0, loss=0.2, burst_loss=0.3,
+        burst_length=3.0, reorder=0.3, reorder_delay_ms=7.0,
+    )  # fmt: skip
+    seed = np.random.SeedSequence(12)
+    channel = Channel(p, seed)
+    n = 1500  # past a block's end
+    r_jit, r_loss, r_burst, r_reord, _ = (np.random.default_rng(s) for s in seed.spawn(5))
+    jitter, loss_u = r_jit.uniform(-5.0, 5.0, n), r_loss.random(n)
+    burst_u, reorder_u = r_burst.random(n), r_reord.random(n)
+    bad, lost = False, 0
+    for i in range(n):
+        t = i * 0.01
+        delay = 20.0 + jitter[i] + (7.0 if reorder_u[i] < 0.3 else 0.0)
+        bad = burst_u[i] >= p.p_bad_to_good if bad else burst_u[i] < p.p_good_to_bad
+        want = None if bad or loss_u[i] < 0.2 else t + delay * 1e-3
+        assert channel.send(t, i) == want
+        lost += want is None
+    assert 0.3 * n < lost < 0.6 * n and channel.lost == lost
