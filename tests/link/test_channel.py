@@ -149,10 +149,10 @@ def test_each_packet_draws_its_burst_loss_jitter_and_hold_back_from_its_own_stre
         delay_ms=20.0, jitter="uniform", jitter_ms=5.0, loss=0.2, burst_loss=0.3,
         burst_length=3.0, reorder=0.3, reorder_delay_ms=7.0,
     )  # fmt: skip
-    seed = np.random.SeedSequence(12)
-    channel = Channel(p, seed)
+    channel = Channel(p, np.random.SeedSequence(12))
     n = 1500  # past a block's end
-    r_jit, r_loss, r_burst, r_reord, _ = (np.random.default_rng(s) for s in seed.spawn(5))
+    streams = np.random.SeedSequence(12).spawn(5)
+    r_jit, r_loss, r_burst, r_reord, _ = (np.random.default_rng(s) for s in streams)
     jitter, loss_u = r_jit.uniform(-5.0, 5.0, n), r_loss.random(n)
     burst_u, reorder_u = r_burst.random(n), r_reord.random(n)
     bad, lost = False, 0
