@@ -23,7 +23,7 @@ from needlebot.core.errors import UserError
 from needlebot.link.channel import Channel, ChannelParams
 from needlebot.link.clocks import SimClock
 from needlebot.link.link import LinkParams
-from needlebot.link.packets import LinkEcho
+from needlebot.link.packets import LinkEcho, new_tuple
 from needlebot.plant import Plant
 
 #: A measurement is due at the controller when it arrived by then plus this (s), as a Channel's.
@@ -105,9 +105,10 @@ class ConstantSession:
         delay_ms = fixed if fixed is not None else self._down.delay_ms(sent)
         arrival = sent + delay_ms * 1e-3
         row = 0 if seq_cmd >= 0 else -1
-        echo = LinkEcho(
-            self._meas_seq, sent, arrival, seq_cmd, row, sent_cmd, applied_cmd,
-            seq_cmd, sent_cmd, received,
+        echo = new_tuple(
+            LinkEcho,
+            (self._meas_seq, sent, arrival, seq_cmd, row, sent_cmd, applied_cmd,
+             seq_cmd, sent_cmd, received),
         )  # fmt: skip
         self._meas_seq += 1
         self._flight_down.append((arrival, encoders_m, echo))
