@@ -10,6 +10,7 @@ import numpy as np
 
 from needlebot.link import Link, LinkEcho, LinkParams, Playout, PlayoutParams
 from needlebot.link.clocks import SimClock
+from needlebot.link.packets import CommandPacket, new_tuple, sum_sq4
 from needlebot.plant import Plant
 
 #: Tolerance (in physics steps) when an event time is turned into the step that carries it.
@@ -41,7 +42,8 @@ class LinkSession:
         clock: SimClock | None = None,
     ) -> None:
         self.link = Link(params, seed=seed)
-        self._uplink = self.link.uplink  # asked every physics chunk (Link's methods wrap it)
+        # the channels, asked every period or physics chunk (Link's methods wrap them)
+        self._uplink, self._downlink = self.link.uplink, self.link.downlink
         self.clock = clock
         self._last_step = 0
         if clock is not None:
@@ -74,13 +76,13 @@ class LinkSession:
                 rx_received_s=packet.rx_received_s + e,
             )
         self._meas_seq += 1
-        self.link.send_measurement(packet)
+        self._downlink.send(packet.sent_s, packet)  # Link.send_measurement
 
     def receive(self, t_s: float) -> tuple[np.ndarray, LinkEcho] | None:
         """The newest measurement arrived at the controller by ``t_s`` (its blocks (4,) m and
         its echo), or None when nothing newer than the last one has arrived."""
         best = None
-        for arrival_s, packet in self.link.measurements_due(t_s):
+        for arrival_s, packet in self._downlink.due(t_s):  # Link.measurements_due
             if packet.seq > self._newest:
                 self._newest = packet.seq
                 best = (arrival_s, packet)
@@ -95,7 +97,8 @@ class LinkSession:
         """Send a command plan (k, 4) rad at ``t_s``."""
         if self.clock is not None and apply_s is not None:
             apply_s -= self.clock.error_s(t_s)  # the robot's clock is not the controller's
-        self.link.send_command(t_s, seq, plan_rad, period_s, apply_s)
+        # Link.send_command
+        self._uplink.send(t_s, new_tuple(CommandPacket, (seq, t_s, plan_rad, period_s, apply_s)))
 
     def _events(self, plant: Plant, step: int) -> None:
         """Deliver the packets due at ``step`` and set the command in force on the plant."""
@@ -105,10 +108,16 @@ class LinkSession:
         for arrival_s, packet in self._uplink.due(t):
             robot.receive(packet, arrival_s)
         u = robot.command_at(t)
-        if u is not None and robot.in_force != self._in_force:
-            self._in_force = robot.in_force
+        in_force = robot.in_force
+        if u is not None and in_force != self._in_force:
+            self._in_force = in_force
             self.applied = u
-            plant.set_command(u)
+            # the plan's rows are unchecked: four finite angles go straight to the drivers (a
+            # finite |u|^2 is the cheap sufficient test), anything else through the checks
+            if u.shape == (4,) and sum_sq4(u) < math.inf:
+                plant.set_checked_command(u)
+            else:
+                plant.set_command(u)
             self.change_steps.append(step)
             self.change_values.append(u)
 
@@ -120,22 +129,22 @@ class LinkSession:
     def advance(self, plant: Plant, step: int, end: int) -> int:
         """Step the physics from ``step`` to ``end``, switching the command at the physics step
         of each change (arrival, playout start, plan row). Returns ``end``."""
-        uplink, robot = self._uplink, self.robot
+        uplink, robot, physics = self._uplink, self.robot, plant.step
+        t0, dt = self._t0, self._dt
         while step < end:
             if step != self._events_step:  # apply_now may have processed this step already
                 self._events(plant, step)
-            t = self._t0 + step * self._dt  # time_of(step)
-            nxt = robot.next_change_s(t)
+            nxt = robot.next_change_s(t0 + step * dt)  # at time_of(step)
             arrival = uplink.next_arrival_s()
             if arrival is not None and arrival < nxt:
                 nxt = arrival
-            if math.isfinite(nxt):
-                nxt_step = int(math.ceil((nxt - self._t0) / self._dt - _STEP_EPS))
-                chunk = min(end, max(nxt_step, step + 1)) - step
-            else:
-                chunk = end - step
-            plant.step(chunk)
-            step += chunk
+            stop = end
+            if nxt < math.inf:  # (not inf, nor nan)
+                nxt_step = int(math.ceil((nxt - t0) / dt - _STEP_EPS))
+                if nxt_step < end:
+                    stop = nxt_step if nxt_step > step else step + 1
+            physics(stop - step)
+            step = stop
         self._last_step = step
         return step
 

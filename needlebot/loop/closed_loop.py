@@ -30,6 +30,7 @@ from needlebot.controllers.base import Controller, Measurement, PlanningControll
 from needlebot.core.checks import whole_steps as _whole_steps
 from needlebot.core.errors import UserError
 from needlebot.link import LinkEcho
+from needlebot.link.packets import new_tuple, sum_sq4
 from needlebot.loop.command_path import open_session
 from needlebot.loop.imaging import tip_imaging
 from needlebot.loop.log import LoopError, LoopLog, StepRecord, empty_log
@@ -41,6 +42,7 @@ ABSURD_COMMAND_FACTOR = 10.0
 #: Consecutive non-finite encoder samples after which the run gives up (the last good reading
 #: is held until then, as a drive would).
 MAX_BAD_MEASUREMENTS = 10
+_INF = float("inf")
 
 #: Called after each logged control instant with (plant, k, t_s); e.g. a video recorder.
 Hook = Callable[[Plant, int, float], None]
@@ -77,6 +79,7 @@ class Loop:
         self.hooks: list[Hook] = list(hooks)
         dt = plant.timestep_s
         self._n_sub = _whole_steps(params.ts_s, dt, "control period ts_s")
+        self._ts_s, self._live_reference = params.ts_s, params.live_reference
         for name in ("command_delay_ms", "measurement_delay_ms", "measurement_jitter_ms"):
             _whole_steps(getattr(params, name) * 1e-3, dt, name, allow_zero=True)
         ref = np.asarray(reference_m, dtype=float)
@@ -181,10 +184,13 @@ class Loop:
         k = self._k
         if k >= self.n:
             raise UserError(f"the run is over: all {self.n} control instants were stepped")
-        t_k = (k - self.n_lead) * self.params.ts_s  # self.t_s(k)
+        t_k = (k - self.n_lead) * self._ts_s  # self.t_s(k)
         plant, log = self.plant, self._log
         enc_now, blocks, tip_true = plant.sample()
-        enc_now = self._check_encoders(enc_now, blocks, k, t_k)
+        if sum_sq4(enc_now) < _INF and not self._bad["consecutive"]:
+            self._last_good = enc_now  # the common case of _check_encoders: all finite, as before
+        else:
+            enc_now = self._check_encoders(enc_now, blocks, k, t_k)
         meas = self._measure(k, t_k, enc_now, tip_true, blocks)
         log.measured_m[k] = meas.blocks_m
         log.blocks_m[k] = blocks
@@ -202,7 +208,7 @@ class Loop:
             apply_s = None if delay is None else t_k + float(delay)
         else:
             plan, apply_s = u[None, :], None
-        session.send(t_k, k, plan, self.params.ts_s, apply_s)
+        session.send(t_k, k, plan, self._ts_s, apply_s)
         applied = session.apply_now(plant, self._step)
         log.command_applied_rad[k] = applied  # in force over [t_k, t_k + dt)
         self._k = k + 1
@@ -287,7 +293,7 @@ class Loop:
             queue.append((k + self._img_delay, imaging.measure(tip_true, blocks)))
         while queue and queue[0][0] <= k:  # empty without imaging
             tip_meas = queue.popleft()[1]
-        return Measurement(t_k, self._measured.copy(), tip_meas, echo)
+        return new_tuple(Measurement, (t_k, self._measured.copy(), tip_meas, echo))
 
     def _control(self, k: int, t_k: float, meas: Measurement) -> tuple[np.ndarray, float]:
         """The controller's command (4,) rad for instant ``k``, checked, and its solve time."""
@@ -299,7 +305,7 @@ class Loop:
             ref = self.reference_m
             rows = (
                 np.repeat(ref[k : k + 1], self.preview, 0)
-                if self.params.live_reference
+                if self._live_reference
                 else ref[k : k + self.preview]
             )
             u = np.asarray(controller.step(meas, rows), dtype=float)
@@ -313,8 +319,8 @@ class Loop:
         solve_s = time.perf_counter() - t0
         limit = self._u_absurd
         # one test for NaN, inf and the absurd: a NaN compares False; |u|^2 within the limit's
-        # square is the cheap sufficient test, the maximum the exact one
-        if u.shape != (4,) or not (u.dot(u) <= limit * limit or abs(u).max() <= limit):
+        # square (in plain floats) is the cheap sufficient test, the maximum the exact one
+        if u.shape != (4,) or not (sum_sq4(u) <= limit * limit or abs(u).max() <= limit):
             log.command_sent_rad[k] = np.nan
             raise self._error(_bad_command(log.controller, t_k, u, limit), k + 1)
         return u, solve_s

@@ -14,6 +14,7 @@ Both are applied by editing a :class:`mujoco.MjSpec` of the XML before compiling
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import mujoco
@@ -80,6 +81,9 @@ class Plant:
             )
         self._nut_q = nut_qpos_addresses(m)
         self._tissue = TissueForce(m, self.params.tissue) if self.params.drive_limits else None
+        if self._tissue is not None:
+            self._tissue.bind(self.data)
+        self._dt = float(m.opt.timestep)  # (MjModel.opt makes a new wrapper at every look)
         self._slide_q = np.array([m.joint(f"slide_{a}").qposadr[0] for a in AXES])
         self._rotor_q = np.array([m.joint(f"rotor_{a}").qposadr[0] for a in AXES])
         self._rotor_dof = np.array([m.joint(f"rotor_{a}").dofadr[0] for a in AXES])
@@ -96,8 +100,10 @@ class Plant:
         contiguous = bool(np.array_equal(act, np.arange(act[0], act[0] + 4)))
         self._ctrl = self.data.ctrl[act[0] : act[0] + 4] if contiguous else None
         # encoder noise drawn in blocks from self.rng (the same sequence as one draw per sample)
-        self._noise = np.zeros((0, 4))
-        self._noise_next = 0
+        self._noise = self._noise_scaled = np.zeros((_NOISE_BLOCK, 4))
+        self._noise_rows: list[list[float]] = []
+        self._noise_next = _NOISE_BLOCK  # none drawn yet
+        self._noise_std = math.nan  # the std of _noise_scaled
         # MuJoCo's warning counters, as views bound once (read after every physics chunk): the
         # instability warnings' counts, as one contiguous slice when their indices are adjacent
         self._unstable = [
@@ -105,8 +111,11 @@ class Plant:
         ]
         idx = sorted(int(getattr(mujoco.mjtWarning, n)) for n in _UNSTABLE_WARNINGS)
         counts = self.data.warning.number
+        # as a memoryview: its tobytes() skips numpy's method dispatch
         self._unstable_counts = (
-            counts[idx[0] : idx[-1] + 1] if idx == list(range(idx[0], idx[-1] + 1)) else None
+            memoryview(counts[idx[0] : idx[-1] + 1])
+            if idx == list(range(idx[0], idx[-1] + 1))
+            else None
         )
         self._no_warnings = bytes(0 if self._unstable_counts is None else counts[idx].nbytes)
         #: simulated time (s) of the state whose stage 1 (kinematics, velocities) was computed
@@ -219,27 +228,49 @@ class Plant:
         its ``mj_step2``, with the commands set in between; the physics is that of ``mj_step``,
         without a second kinematics pass per control period to read the tip.
         """
-        if type(n) is not int and int(n) != n or n < 1:
+        if type(n) is not int:
+            if int(n) != n:
+                raise UserError(f"step: n must be a positive integer, got {n!r}")
+            n = int(n)
+        if n < 1:
             raise UserError(f"step: n must be a positive integer, got {n!r}")
         m, d, tissue = self.model, self.data, self._tissue
-        if d.time != self._staged_time:  # moved outside the plant: stage the state first
+        t_s = d.time
+        if t_s != self._staged_time:  # moved outside the plant: stage the state first
             mujoco.mj_step1(m, d)
-        n = int(n)
-        hold = n if tissue is None else tissue.hold_steps  # the tissue force is held per chunk
-        left = n
-        while left > 0:
-            if tissue is not None:
-                tissue.apply(d)
-            chunk = left if left < hold else hold
-            rest = chunk
-            if left == n:  # the call's first step: its stage 1 is done
-                mujoco.mj_step2(m, d)
-                rest -= 1
-            if rest:
-                mujoco.mj_step(m, d, nstep=rest)
-            left -= chunk
+        # the tissue force is recomputed every hold_steps from the call's first step on; a call
+        # ending (with a step of slack for the rounding of time) before it starts has none to do
+        if tissue is None or t_s + (n + 1) * self._dt < tissue.start_s:
+            mujoco.mj_step2(m, d)
+            if n > 1:
+                mujoco.mj_step(m, d, n - 1)
+        else:
+            self._step_held(n, tissue)
         mujoco.mj_step1(m, d)
         self._staged_time = d.time
+
+    def _step_held(self, n: int, tissue: TissueForce) -> None:
+        """:meth:`step`'s ``n`` steps with the tissue force recomputed every ``hold_steps``."""
+        m, d = self.model, self.data
+        hold, start_s, apply = tissue.hold_steps, tissue.start_s, tissue.apply_bound
+        t_s = d.time
+        if t_s >= start_s:
+            apply(t_s)
+        mujoco.mj_step2(m, d)  # the call's first step: its stage 1 is done
+        if n <= hold:
+            if n > 1:
+                mujoco.mj_step(m, d, n - 1)
+            return
+        if hold > 1:
+            mujoco.mj_step(m, d, hold - 1)
+        left = n - hold
+        while left > 0:
+            t_s = d.time
+            if t_s >= start_s:
+                apply(t_s)
+            chunk = left if left < hold else hold
+            mujoco.mj_step(m, d, chunk)
+            left -= chunk
 
     def instability(self) -> str | None:
         """None while the physics is sound; otherwise which of MuJoCo's instability warnings
@@ -285,28 +316,74 @@ class Plant:
         call: what the loop records at a control instant. The encoders draw noise as
         :meth:`encoders_m` does."""
         blocks = self._qpos.take(self._slide_q)  # a copy
-        encoders = self._encode(blocks)
+        s = self.sensors
+        std, res = s.encoder_noise_m, s.encoder_resolution_m
+        if std > 0 and res > 0:
+            encoders = self._encode_floats(blocks, std, res)
+        else:
+            encoders = self._encode(blocks)
         if self.data.time != self._staged_time:
             mujoco.mj_kinematics(self.model, self.data)
         return encoders, blocks, self._tip_xpos.copy()
 
+    def _encode_floats(self, blocks: np.ndarray, std_m: float, res_m: float) -> np.ndarray:
+        """:meth:`_encode` of ``blocks`` (4,) m with noise of std ``std_m`` and resolution
+        ``res_m`` (m), in plain floats: the same operations, value by value, as numpy's on four
+        values (whose per-call cost is many times the arithmetic's)."""
+        i = self._noise_row(std_m)
+        n0, n1, n2, n3 = self._noise_rows[i]
+        b0, b1, b2, b3 = blocks.tolist()
+        x0, x1, x2, x3 = (b0 + n0) / res_m, (b1 + n1) / res_m, (b2 + n2) / res_m, (b3 + n3) / res_m
+        try:
+            # round: half to even as np.rint, but an int; a zero takes x's sign as rint's does
+            r0, r1, r2, r3 = round(x0), round(x1), round(x2), round(x3)
+        except (ValueError, OverflowError):  # a non-finite block: numpy's way, the same draw
+            y = blocks + self._noise_scaled[i]
+            np.divide(y, res_m, out=y)
+            np.rint(y, out=y)
+            y *= res_m
+            return y
+        return np.array(
+            (
+                r0 * res_m if r0 else math.copysign(0.0, x0) * res_m,
+                r1 * res_m if r1 else math.copysign(0.0, x1) * res_m,
+                r2 * res_m if r2 else math.copysign(0.0, x2) * res_m,
+                r3 * res_m if r3 else math.copysign(0.0, x3) * res_m,
+            )
+        )
+
     def _encode(self, y: np.ndarray) -> np.ndarray:
         s = self.sensors
-        if s.encoder_noise_m > 0:
-            y = y + self._next_noise(s.encoder_noise_m)
-        if s.encoder_resolution_m > 0:
-            # rint: the same as np.round(., 0) (half to even), without its Python wrapper
+        std = s.encoder_noise_m
+        if std > 0:
+            i = self._noise_row(std)  # (before _noise_scaled is read: it may draw a new block)
+            y = y + self._noise_scaled[i]  # a new array: the steps below may work in place
+            res = s.encoder_resolution_m
+            if res > 0:
+                # rint: the same as np.round(., 0) (half to even), without its Python wrapper
+                np.divide(y, res, out=y)
+                np.rint(y, out=y)
+                y *= res
+        elif s.encoder_resolution_m > 0:
             y = y / s.encoder_resolution_m
             np.rint(y, out=y)
             y *= s.encoder_resolution_m
         return y
 
-    def _next_noise(self, std_m: float) -> np.ndarray:
-        """(4,) Gaussian encoder noise of std ``std_m`` (m): the next row of a block of standard
-        normals drawn from ``self.rng``, the same sequence as one ``normal(0, std, 4)`` per row."""
-        if self._noise_next >= len(self._noise):
+    def _noise_row(self, std_m: float) -> int:
+        """The index of the next row of Gaussian encoder noise of std ``std_m`` (m) in
+        ``_noise_scaled`` (4,) and ``_noise_rows`` (its floats): the next row of a block of
+        standard normals drawn from ``self.rng``, the same sequence as one ``normal(0, std, 4)``
+        per row."""
+        i = self._noise_next
+        if i >= _NOISE_BLOCK:
             self._noise = self.rng.standard_normal((_NOISE_BLOCK, 4))
-            self._noise_next = 0
-        row = self._noise[self._noise_next]
-        self._noise_next += 1
-        return std_m * row  # normal(0, std) is 0 + std * standard_normal, bit for bit
+            self._noise_std = math.nan
+            i = 0
+        if std_m != self._noise_std:
+            # normal(0, std) is 0 + std * standard_normal, bit for bit: scaled once per block
+            self._noise_scaled = std_m * self._noise
+            self._noise_rows = self._noise_scaled.tolist()
+            self._noise_std = std_m
+        self._noise_next = i + 1
+        return i
