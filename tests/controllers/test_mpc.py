@@ -25,7 +25,7 @@ from needlebot.controllers import Measurement, create
 from needlebot.controllers.base import ControlContext
 from needlebot.controllers.mpc import MPC, MPCConfigError, MPCSettings, effective_arx
 from needlebot.controllers.mpc import qpgroup as mpc_qpgroup
-from needlebot.controllers.qp import QPSolution, QPSolveError
+from needlebot.controllers.qp import QPSolution, QPSolveError, QPSolver
 from needlebot.core.config import ConfigError
 from needlebot.core.errors import RunError
 from needlebot.kinematics import Geometry
@@ -186,11 +186,11 @@ def test_the_qp_plans_within_the_speed_bound():
 
 
 def test_solver_failure_falls_back(monkeypatch, caplog):
-    class Broken:
+    class Broken(QPSolver):
         def solve(self, *args, **kwargs):
             raise QPSolveError("simulated back-end failure")
 
-    monkeypatch.setattr(mpc_qpgroup, "make_solver", lambda *a, **k: Broken())
+    monkeypatch.setattr(mpc_qpgroup, "make_solver", lambda name, p, st: Broken(p, st))
     ctrl = create("mpc-delay-aware", context(), max_motor_speed_rad_s=5.0)
     with caplog.at_level(logging.WARNING, logger="needlebot.controllers.mpc"):
         Y, U = run(ctrl, plant_model(), step_ref, 20)
@@ -205,11 +205,11 @@ def test_solver_failure_falls_back(monkeypatch, caplog):
 def test_wrong_or_non_finite_qp_result_falls_back(monkeypatch, bad):
     """A back end that returns a vector of the wrong length, NaN or nothing is a failure."""
 
-    class Wrong:
+    class Wrong(QPSolver):
         def solve(self, *args, **kwargs):
             return QPSolution(x=bad, found=True, status="found")
 
-    monkeypatch.setattr(mpc_qpgroup, "make_solver", lambda *a, **k: Wrong())
+    monkeypatch.setattr(mpc_qpgroup, "make_solver", lambda name, p, st: Wrong(p, st))
     ctrl = create("mpc-delay-aware", context(), max_motor_speed_rad_s=5.0)
     _, U = run(ctrl, plant_model(), step_ref, 20)
     assert ctrl.stats()["fallbacks"] > 0

@@ -36,6 +36,8 @@ _WARN_EVERY = 100
 #: Relative change of the tip Jacobian that makes the tip-mode Hessian be rebuilt.
 _JAC_REBUILD_RTOL = 1e-3
 _MAX, _MIN, _ANY = np.maximum.reduce, np.minimum.reduce, np.logical_or.reduce
+#: Every axis violating (no fast-path test: every group's QP is solved).
+_ALL_AXES = np.ones(4, dtype=bool)
 
 
 # ---------------------------------------------------------------------------------- controller
@@ -288,21 +290,22 @@ class MPC:
             g_all = np.einsum("anc,an->ac", self._theta, self._jw @ err).ravel()
             dU = -sla.cho_solve(group.cho, g_all)
         dU = dU.reshape(4, nc)
-        bad = self._violations(dU) if s.fast_path else np.ones(4, dtype=bool)
+        bad = self._violations(dU) if s.fast_path else _ALL_AXES
         if bad is None:
             return dU[:, 0]
         self._active_steps += 1
+        # only the first moves are used: the QPs' solutions go into dU's first column
+        first = dU[:, 0]
+        flags = bad.tolist()  # Python bools: a group's test is then no numpy call
         for group in self._groups:
             ax = group.rows  # a slice: views, not the copies an index array makes
-            if not _ANY(bad[ax]):
+            if not any(flags[ax]):
                 continue
-            g = g_all if g_all is not None else -group.H @ dU[ax.start]
+            g = g_all if g_all is not None else group.linear_term(dU[ax.start])
             sol = group.solve(g, self._u_prev[ax])
-            if sol is None:
-                dU[ax] = 0.0  # fallback: hold the previous command (clipped in _apply)
-            else:
-                dU[ax] = sol.reshape(len(group.axes), nc)
-        return dU[:, 0]
+            # a fallback holds the previous command (clipped in _apply)
+            first[ax] = 0.0 if sol is None else sol[::nc]
+        return first
 
     def _violations(self, dU: np.ndarray) -> np.ndarray | None:
         """(4,) True for the axes whose planned moves dU (4, Nc) break a Δu or u bound, or None

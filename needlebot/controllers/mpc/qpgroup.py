@@ -61,6 +61,7 @@ class QPGroup:
         self._u_min = mpc._u_min[self.rows].copy()
         self._u_max = mpc._u_max[self.rows].copy()
         self.H = H
+        self._neg_H = -H  # the linear term of a block group is (-H) dU0 (see linear_term)
         self.cho = self._built_cho = sla.cho_factor(H)
         self._G = np.kron(np.eye(k), mpc._L)
         du = mpc._du_max
@@ -69,6 +70,7 @@ class QPGroup:
         self._lg = np.empty(k * nc)
         self._ug = np.empty(k * nc)
         self._x_shape = (k * nc,)  # the solution's
+        self._g = np.empty(k * nc)  # the linear term (linear_term's output)
         self._bind_bounds()
         self._solver: QPSolver | None = None
         self._new_hessian = False
@@ -84,7 +86,9 @@ class QPGroup:
         twin.__dict__.update(self.__dict__)
         twin.mpc = mpc
         twin.H, twin.cho = self._built_H, self._built_cho
+        twin._neg_H = -twin.H
         twin._lg, twin._ug = np.empty_like(self._lg), np.empty_like(self._ug)
+        twin._g = np.empty_like(self._g)
         twin._bind_bounds()
         twin._solver = None
         twin._new_hessian = False
@@ -120,8 +124,14 @@ class QPGroup:
 
     def set_hessian(self, H: np.ndarray) -> None:
         self.H = H
+        self._neg_H = -H
         self.cho = sla.cho_factor(H)
         self._new_hessian = True
+
+    def linear_term(self, du_free: np.ndarray) -> np.ndarray:
+        """The QP's linear term ``-H du_free`` (k Nc,) for the unconstrained optimum
+        ``du_free`` (k Nc,), into this group's own buffer (overwritten by the next call)."""
+        return np.matmul(self._neg_H, du_free, out=self._g)
 
     def solve(self, g: np.ndarray, u_prev: np.ndarray) -> np.ndarray | None:
         """Solve for ΔU (k Nc,) given the linear term and the previous commands; None on failure."""
@@ -144,14 +154,12 @@ class QPGroup:
             P = None
             if self._new_hessian:
                 P, self._new_hessian = self.H, False
-            sol = solver.solve(g, self._lb, self._ub, self._lg, self._ug, P=P)
-            x = None if sol.x is None else np.asarray(sol.x, dtype=float).reshape(-1)
+            x = solver.solve_rows(g, self._lg, self._ug, P=P)
             # x.x finite is the cheap sufficient test (a nan or inf in x makes it so); the
             # exact one only when it fails
-            if x is None or x.shape != self._x_shape or not _finite(x):
-                got = "no vector" if x is None else f"{x.shape[0]} values"
+            if x.shape != self._x_shape or not _finite(x):
                 need = self._x_shape[0]
-                raise QPSolveError(f"back end returned {got}, need {need} finite values")
+                raise QPSolveError(f"back end returned {x.size} values, need {need} finite ones")
             return x
         except Exception as exc:  # noqa: BLE001 - any back-end failure must not crash the run
             mpc._fallback(exc)

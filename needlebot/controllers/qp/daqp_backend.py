@@ -43,6 +43,7 @@ class DaqpSolver(QPSolver):
             "primal_tol": self.settings.eps_abs,
             "iter_limit": self.settings.max_iter,
         }
+        self._own_simple = True  # the simple rows hold the problem's bounds
         flag, _ = self._model.setup(
             np.ascontiguousarray(problem.P),
             np.ascontiguousarray(problem.q),
@@ -67,20 +68,41 @@ class DaqpSolver(QPSolver):
     def solve(self, q, lb, ub, lg=None, ug=None, P=None) -> QPSolution:
         t0 = time.perf_counter()
         self._fill_bounds(lb, ub, lg, ug)
-        model = self._model
-        if P is not None:
-            model.update(H=np.ascontiguousarray(P), f=q, bupper=self._bupper, blower=self._blower)
-        else:
-            model.update(f=q, bupper=self._bupper, blower=self._blower)
-        x, fval, flag, info = model.solve()
-        dt = time.perf_counter() - t0
-        if flag < 1:
-            raise QPSolveError(f"DAQP did not find an optimum (exit flag {flag})")
+        # the simple rows now hold these bounds, not necessarily the problem's
+        self._own_simple = lb is self.problem.lb and ub is self.problem.ub
+        x, fval, flag, info = self._run(q, P)
         return QPSolution(
             x=np.asarray(x),
             found=True,
             status=f"exitflag {flag}",
             iterations=int(info.get("iterations", -1)),
-            solve_time_s=dt,
+            solve_time_s=time.perf_counter() - t0,
             obj=float(fval),
         )
+
+    def solve_rows(self, q, lg, ug, P=None) -> np.ndarray:
+        """:meth:`QPSolver.solve_rows`: only the general rows' bounds are clipped in (the
+        simple rows keep the problem's), and no :class:`QPSolution` is built."""
+        bu, bl, gu, gl = self._parts
+        if not self._own_simple:
+            p = self.problem
+            assert p.lb is not None and p.ub is not None  # set by QPProblem.__post_init__
+            np.minimum(p.ub, _DAQP_INF, out=bu)
+            np.maximum(p.lb, -_DAQP_INF, out=bl)
+            self._own_simple = True
+        np.minimum(ug, _DAQP_INF, out=gu)
+        np.maximum(lg, -_DAQP_INF, out=gl)
+        return self._run(q, P)[0]
+
+    def _run(self, q: np.ndarray, P: np.ndarray | None) -> tuple:
+        """Update the workspace (the linear term, the bounds, the Hessian when given) and solve:
+        DAQP's (x, fval, exitflag, info); QPSolveError when it finds no optimum."""
+        model = self._model
+        if P is not None:
+            model.update(H=np.ascontiguousarray(P), f=q, bupper=self._bupper, blower=self._blower)
+        else:
+            model.update(f=q, bupper=self._bupper, blower=self._blower)
+        out = model.solve()
+        if out[2] < 1:
+            raise QPSolveError(f"DAQP did not find an optimum (exit flag {out[2]})")
+        return out

@@ -180,3 +180,21 @@ class QPSolver(ABC):
         P: np.ndarray | None = None,
     ) -> QPSolution:
         """Solve with new data; raise :class:`QPSolveError` when no optimum is found."""
+
+    def solve_rows(
+        self,
+        q: np.ndarray,
+        lg: np.ndarray,
+        ug: np.ndarray,
+        P: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """The solution x (n,) for a new linear term ``q`` (n,) and general rows' bounds
+        ``lg``/``ug`` (m,), the simple bounds those of :attr:`problem`; raise
+        :class:`QPSolveError` when no optimum is found. The per-step call of a parametric QP:
+        a back end may override it without building a :class:`QPSolution`."""
+        p = self.problem
+        assert p.lb is not None and p.ub is not None  # set by QPProblem.__post_init__
+        x = self.solve(q, p.lb, p.ub, lg, ug, P=P).x
+        if x is None:
+            raise QPSolveError(f"{self.name}: no solution vector")
+        return np.asarray(x, dtype=float).reshape(-1)
