@@ -202,3 +202,32 @@ def test_a_long_prior_does_not_move_the_robot_ahead_of_its_reference(plant):
     assert np.abs(log.blocks_m[early, 1]).max() < 0.1e-3
     assert log.stats["delay_model_ms"] == pytest.approx(250.0)  # learned
     assert abs(log.blocks_m[-1, 1] - 5e-3) < 0.2e-3  # and the step is made
+
+
+def test_the_plan_is_the_planned_moves_added_up_and_clipped_to_the_travel():
+    """Towards a reference beyond the travel, the plan's rows past the first are the command
+    plus the core's planned moves added up (those of the state the step started from), clipped
+    to the travel: the same bits as numpy's cumsum and clip of them, and some rows on a bound."""
+    model = surrogate_plant_model()
+    travel_m = 2e-3
+    ctrl = create("mpc-delay-aware", surrogate_context(model, delay_s=0.03, travel_m=travel_m))
+    p = LinearPlant(model, delay_steps=3)
+    ctrl.reset(Measurement(0.0, p.output()), np.zeros(4))
+    ctrl.plan_rad()  # the first call: plans from the next step on
+    lo, hi = ctrl.core._u_min, ctrl.core._u_max
+    on_bound = 0
+    for k in range(40):
+        ramp = np.minimum(1.0, (k + np.arange(ctrl.preview_steps)) / 20)  # previewed
+        ref = ramp[:, None] * np.array([1.5, -1.5, 1.2, -1.2]) * travel_m
+        core = ctrl.core
+        u = ctrl.step(Measurement(k * 0.01, p.output()), ref)
+        head = ctrl._pre_xi  # the state the step started from, then the step's d and r_g
+        z = np.concatenate([head, core._z[len(head) :]])
+        moves = (core._K @ z).reshape(4, -1)
+        expect = np.clip((u[:, None] + np.cumsum(moves[:, 1:], axis=1)).T, lo, hi)
+        plan = ctrl.plan_rad()
+        assert plan[1:].tobytes() == expect.tobytes(), k
+        np.testing.assert_array_equal(plan[0], u)
+        on_bound += int(np.sum((plan[1:] == lo) | (plan[1:] == hi)))
+        p.apply(u)
+    assert on_bound > 0

@@ -44,6 +44,12 @@ from needlebot.controllers.mpc.settings import MPCConfigError, MPCSettings, reso
 from needlebot.core.config import build
 from needlebot.link.estimator import DelayEstimator
 
+_ACCUMULATE = np.add.accumulate
+try:  # the ufunc np.clip calls for float arrays and array bounds
+    from numpy._core.umath import clip as _CLIP  # type: ignore[attr-defined]
+except ImportError:  # pragma: no cover - another numpy layout
+    _CLIP = np.clip
+
 #: Uplink samples, all within half a period, that make a steady delay. With 3, a jittery link's
 #: first samples fell that close by chance (2 seeds in 16 over 250 +- 50 ms); more samples learn a
 #: constant delay later, which a short lead-in feels (the paper experiment's 250 ms row).
@@ -285,10 +291,13 @@ class LinkMPC:
             z[core._y_slot] = self._blocks  # the measured outputs the step used
         nc = core.settings.nc_steps
         moves = (core._K @ z).reshape(4, nc)
-        plan = self._last_u[:, None] + np.cumsum(moves[:, 1:], axis=1)
+        # np.cumsum and np.clip are Python wrappers around these ufuncs (the same arithmetic);
+        # the sum's operands swapped (IEEE addition commutes)
+        plan = _ACCUMULATE(moves[:, 1:], axis=1)
+        plan += self._last_u[:, None]
         out = np.empty((nc, 4))
         out[0] = self._last_u
-        out[1:] = np.clip(plan.T, core._u_min, core._u_max)
+        _CLIP(plan.T, core._u_min, core._u_max, out=out[1:])
         self._last_plan = out
         return out
 

@@ -72,10 +72,9 @@ def condensed_prediction(
         power = Am @ power
         rows[i] = (Cm @ power)[0]  # Cm Am^(i+1)
     psi = rows[j0 - 1 : last]  # lags j0..last
-    theta = np.zeros((np_steps, nc_steps))
-    for r, j in enumerate(range(j0, last + 1)):
-        for i in range(min(j, nc_steps)):
-            theta[r, i] = markov[j - 1 - i]
+    # theta[r, i] = h[j0 + r - 1 - i] for the moves before the output's lag, else 0
+    lag = (j0 - 1) + np.arange(np_steps)[:, None] - np.arange(nc_steps)[None, :]
+    theta = np.where(lag >= 0, markov[np.maximum(lag, 0)], 0.0)
     return psi, theta
 
 
