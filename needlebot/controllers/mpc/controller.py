@@ -332,7 +332,7 @@ class MPC:
         lo = np.maximum(room_lo, -self._du_max)
         hi = np.minimum(room_hi, self._du_max)
         empty = lo > hi
-        if empty.any():
+        if _ANY(empty):
             toward = np.clip(
                 np.clip(up, self._u_min, self._u_max) - up, -self._du_max, self._du_max
             )

@@ -214,7 +214,8 @@ class LinkMPC:
                     self._update_delay()
             if echo.sent_s != measurement.time_s:
                 blocks = self._aged(blocks, measurement.time_s - echo.sent_s)
-                measurement = measurement._replace(blocks_m=blocks)
+                # a new tuple directly: NamedTuple._replace is a Python-level rebuild
+                measurement = Measurement(measurement.time_s, blocks, measurement.tip_m, echo)
         if self._learn and not self._learned:
             if self._estimator.uplink_s() is None:
                 # no estimate yet and no plans sent (commands applied on arrival, not at their
@@ -242,7 +243,7 @@ class LinkMPC:
         if lag <= 0 or not self.settings.offset_free or lag > len(self._y_model):
             return blocks
         core = self.core
-        now = core._s[core._y_slot]
+        now = core._s.take(core._y_slot)
         return np.asarray(blocks, dtype=float) + (now - self._y_model[-lag])
 
     def _update_delay(self) -> None:
