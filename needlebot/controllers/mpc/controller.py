@@ -13,7 +13,7 @@ import scipy.linalg as sla
 
 from needlebot.controllers.base import ControlContext, Measurement
 from needlebot.controllers.mpc.fastpath import FastPath
-from needlebot.controllers.mpc.naive import naive_moves
+from needlebot.controllers.mpc.naive import naive_step
 from needlebot.controllers.mpc.prediction import build_axis, error_matrix
 from needlebot.controllers.mpc.qpgroup import QPGroup, build_block_groups, build_tip_group
 from needlebot.controllers.mpc.settings import (
@@ -117,6 +117,7 @@ class MPC:
         self._times: list[float] = []
         self._last_time = 0.0
         self._active_steps = 0
+        self._was_bad = False  # the last _violations test found a bound broken
         self._initialised = False
 
     # ------------------------------------------------------------------ set-up
@@ -234,7 +235,7 @@ class MPC:
         ref.ravel().take(self._ref_idx, out=self._r_g)
         self._travel_room = (self._u_min - self._u_prev, self._u_max - self._u_prev)
         if self.settings.naive:
-            du0 = self._naive_step(self._xi, self._r_g, ref)
+            du0 = naive_step(self, ref)
         else:
             du0 = self._moves(self._xi, self._r_g, ref)
         u = self._apply(du0)
@@ -311,18 +312,20 @@ class MPC:
         """(4,) True for the axes whose planned moves dU (4, Nc) break a Δu or u bound, or None
         when none does."""
         # The whole-array test first: it decides the common case with a few reductions, and
-        # when it passes, every axis passes its own test below. The ufuncs' reductions, not
-        # np.max or the array methods (Python wrappers): these run every step on tiny arrays.
+        # when it passes, every axis passes its own test below (so skipping it after a step
+        # that broke a bound, as the next one most likely does too, gives the same answer).
+        # The ufuncs' reductions, not np.max or the array methods (Python wrappers).
         lo, hi = self._travel_room
         travel = dU.cumsum(axis=1)  # u - u_prev over the control horizon
         step_abs = abs(dU)
-        if _MAX(step_abs, None) <= self._du_max and _MIN(travel, None) >= _MAX(lo):
-            if _MAX(travel, None) <= _MIN(hi):
+        if not self._was_bad and _MAX(step_abs, None) <= self._du_max:
+            if _MIN(travel, None) >= _MAX(lo) and _MAX(travel, None) <= _MIN(hi):
                 return None
         bad = _MAX(step_abs, 1) > self._du_max
         bad |= _MIN(travel, 1) < lo
         bad |= _MAX(travel, 1) > hi
-        return bad if _ANY(bad) else None
+        self._was_bad = was_bad = bool(_ANY(bad))
+        return bad if was_bad else None
 
     def _apply(self, du0: np.ndarray) -> np.ndarray:
         """Project the first move onto {|Δu| <= du_max} ∩ {u_min <= u_prev + Δu <= u_max}; when
@@ -341,32 +344,6 @@ class MPC:
         u = up + np.minimum(np.maximum(du0, lo), hi)
         up[:] = u
         return u
-
-    def _naive_step(self, xi: np.ndarray, r_g: np.ndarray, ref: np.ndarray) -> np.ndarray:
-        """The first moves of the naive path (:func:`naive_moves`); zero on a solver failure."""
-        s = self.settings
-        jw = (
-            s.output_weight * np.eye(4)
-            if s.track == "blocks"
-            else self._tip_weights(ref[max(ax.j0 for ax in self.axes)])
-        )
-        self._qp_calls += 1
-        try:
-            return naive_moves(
-                self.context,
-                s,
-                xi,
-                self._d,
-                r_g,
-                jw,
-                self._u_prev,
-                self._u_min,
-                self._u_max,
-                self._du_max,
-            )
-        except Exception as exc:  # noqa: BLE001 - any back-end failure falls back
-            self._fallback(exc)
-            return np.zeros(4)
 
     def _fallback(self, exc: Exception) -> None:
         self._fallbacks += 1

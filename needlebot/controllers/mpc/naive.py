@@ -3,6 +3,8 @@ step and solve it with ``qpsolvers.solve_qp`` from scratch (the authors' approac
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import scipy.linalg as sla
 
@@ -82,3 +84,31 @@ def naive_moves(
             f"qpsolvers/{s.naive_solver} returned {x.shape[0]} values (need {4 * nc} finite)"
         )
     return x.reshape(4, nc)[:, 0]
+
+
+def naive_step(mpc: Any, ref: np.ndarray) -> np.ndarray:
+    """The first moves (4,) rad of ``mpc``'s naive path (:func:`naive_moves` on its state, the
+    reference rows ``ref`` (preview, 4) m giving the tip weights); zero on a solver failure."""
+    s = mpc.settings
+    jw = (
+        s.output_weight * np.eye(4)
+        if s.track == "blocks"
+        else mpc._tip_weights(ref[max(ax.j0 for ax in mpc.axes)])
+    )
+    mpc._qp_calls += 1
+    try:
+        return naive_moves(
+            mpc.context,
+            s,
+            mpc._xi,
+            mpc._d,
+            mpc._r_g,
+            jw,
+            mpc._u_prev,
+            mpc._u_min,
+            mpc._u_max,
+            mpc._du_max,
+        )
+    except Exception as exc:  # noqa: BLE001 - any back-end failure falls back
+        mpc._fallback(exc)
+        return np.zeros(4)
