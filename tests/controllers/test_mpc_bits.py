@@ -54,3 +54,18 @@ def test_the_constrained_step_gives_the_bits_of_its_plain_formulation(name, ref_
     stats = fast.stats()
     assert stats["constrained_steps"] > 30 and stats["qp_solves"] > stats["constrained_steps"]
     assert U_fast.tobytes() == U_plain.tobytes()
+
+
+@pytest.mark.parametrize("name", ["mpc-paper", "mpc-delay-aware"])
+def test_the_fast_paths_probe_decides_as_the_whole_product(name):
+    """After a step the fast path could not take, the row that broke it alone decides the next
+    step when it is beyond its bound by more than the rounding: the same commands, bit for bit,
+    as a twin whose probe never decides."""
+    kw = {"max_motor_speed_rad_s": 60.0}
+    probed = create(name, context(delay_s=0.0), **kw)
+    whole = create(name, context(delay_s=0.0), **kw)
+    fast_p, fast_w = (getattr(c, "core", c)._fast for c in (probed, whole))
+    fast_w._probe_tol = np.inf
+    for ref_fn in (step_ref, lambda t: sines(4 * t)):
+        assert _run(probed, ref_fn).tobytes() == _run(whole, ref_fn).tobytes()
+    assert fast_p.probe_exits > 20 and fast_w.probe_exits == 0

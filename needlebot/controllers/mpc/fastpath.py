@@ -17,6 +17,10 @@ from typing import Any
 import numpy as np
 
 
+#: The unit roundoff of float64 (half its machine epsilon).
+_UNIT_ROUNDOFF = 2.0**-53
+
+
 class FastPath:
     """The per-axis affine step of ``mpc`` (built once, after its gains).
 
@@ -75,6 +79,7 @@ class FastPath:
                 blocks[i][:, len(s_idx) : len(s_idx) + pad] = 0.0
         self._blocks = blocks
         self._w_idx = np.concatenate(cols)
+        self._cols = np.stack(cols)  # (4, n_col): each axis's columns of w
         if len(mpc._w) != ncol or mpc._w[one] != 1.0:
             raise _NotBlockwise  # not the layout this product was built for
         src = []
@@ -89,7 +94,7 @@ class FastPath:
         self._src = np.concatenate(src)
         self._dst = np.concatenate(dst).astype(int)
         self._ref_idx = mpc._ref_idx
-        for shared in (self._blocks, self._w_idx, self._src, self._dst):
+        for shared in (self._blocks, self._w_idx, self._cols, self._src, self._dst):
             shared.flags.writeable = False  # shared with copies (:meth:`copy_for`)
         self._bind(mpc)
 
@@ -109,12 +114,18 @@ class FastPath:
         self._r_g = mpc._r_g
         self._w_flat = self._w.reshape(-1)
         self._out_flat = self._out.reshape(-1)
+        # A bound row that broke the last full step, as (columns, row, |row|), or None.
+        self._probe: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        n = self._cols.shape[1]
+        gamma = n * _UNIT_ROUNDOFF / (1.0 - n * _UNIT_ROUNDOFF)  # a length-n dot's error bound
+        self._probe_tol = 4.0 * gamma  # the product's error and the probe's, with room
+        self.probe_exits = 0  # steps the probe alone decided
 
     def copy_for(self, mpc: Any) -> FastPath:
         """This fast path for ``mpc``, a copy of the core it was built for: the same (read-only)
         blocks and indices, ``mpc``'s buffer and new scratch arrays."""
         twin = object.__new__(FastPath)
-        twin._blocks, twin._w_idx = self._blocks, self._w_idx
+        twin._blocks, twin._w_idx, twin._cols = self._blocks, self._w_idx, self._cols
         twin._src, twin._dst, twin._ref_idx = self._src, self._dst, self._ref_idx
         twin._bind(mpc)
         return twin
@@ -139,14 +150,29 @@ class FastPath:
         # z), so that what reads z after the step (the plan a delay-aware MPC sends) sees them
         ref_flat.take(self._ref_idx, out=self._r_g)
         self._y_part[:] = y_m
+        probe = self._probe
+        if probe is not None:
+            # The row that broke the last step, alone: beyond 1 by more than the rounding of
+            # either dot product (|a|.|w| times the bound of a length-n dot's error), the
+            # batched product's row is beyond 1 too, and the step would not be taken.
+            cols, row, row_abs = probe
+            w = self._w_ext.take(cols)
+            if abs(row.dot(w)) - 1.0 > self._probe_tol * row_abs.dot(abs(w)):
+                self.probe_exits += 1
+                return False
         self._w_ext.take(self._w_idx, out=self._w_flat)
         np.matmul(self._blocks, self._w, out=self._out)
         # |row| > 1 as a comparison and a count, not a max(): numpy's float max reduction runs
         # AVX-512 code on CPUs that have it, and the core's clock transition after it slows the
         # MuJoCo step that follows (measured with the bench's paired runs)
         np.abs(self._check, out=self._check_abs)
-        if np.count_nonzero(np.greater(self._check_abs, 1.0, out=self._check_over)):
+        over = self._check_over
+        if np.count_nonzero(np.greater(self._check_abs, 1.0, out=over)):
+            axis, r = divmod(int(over.argmax()), 2 * self._mpc.settings.nc_steps)  # first beyond 1
+            row = self._blocks[axis, r]
+            self._probe = (self._cols[axis], row, abs(row))
             return False
+        self._probe = None
         self._z[self._dst] = self._out_flat.take(self._src)
         return True
 
