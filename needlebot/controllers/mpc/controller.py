@@ -239,7 +239,7 @@ class MPC:
         else:
             du0 = self._moves(self._xi, self._r_g, ref)
         u = self._apply(du0)
-        s[:] = self._A_all @ s + self._B_all @ u
+        s[:] = self._A_all.dot(s) + self._B_all.dot(u)  # .dot: matmul's gemv, less overhead
         dt = time.perf_counter() - t0
         self._last_time = dt
         self._times.append(dt)
@@ -274,7 +274,7 @@ class MPC:
     def _moves(self, xi: np.ndarray, r_g: np.ndarray, ref: np.ndarray) -> np.ndarray:
         s, nc = self.settings, self.settings.nc_steps
         if s.track == "blocks":
-            dU = self._K @ self._z
+            dU = self._K.dot(self._z)
             g_all = None
         else:
             group = self._groups[0]

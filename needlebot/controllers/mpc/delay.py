@@ -291,7 +291,7 @@ class LinkMPC:
         if not core.settings.offset_free:
             z[core._y_slot] = self._blocks  # the measured outputs the step used
         nc = core.settings.nc_steps
-        moves = (core._K @ z).reshape(4, nc)
+        moves = core._K.dot(z).reshape(4, nc)  # the gemv of K @ z, without matmul's overhead
         # np.cumsum and np.clip are Python wrappers around these ufuncs (the same arithmetic);
         # the sum's operands swapped (IEEE addition commutes)
         plan = _ACCUMULATE(moves[:, 1:], axis=1)

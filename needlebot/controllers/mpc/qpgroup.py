@@ -70,7 +70,6 @@ class QPGroup:
         self._lg = np.empty(k * nc)
         self._ug = np.empty(k * nc)
         self._x_shape = (k * nc,)  # the solution's
-        self._g = np.empty(k * nc)  # the linear term (linear_term's output)
         self._bind_bounds()
         self._solver: QPSolver | None = None
         self._new_hessian = False
@@ -88,7 +87,6 @@ class QPGroup:
         twin.H, twin.cho = self._built_H, self._built_cho
         twin._neg_H = -twin.H
         twin._lg, twin._ug = np.empty_like(self._lg), np.empty_like(self._ug)
-        twin._g = np.empty_like(self._g)
         twin._bind_bounds()
         twin._solver = None
         twin._new_hessian = False
@@ -130,8 +128,9 @@ class QPGroup:
 
     def linear_term(self, du_free: np.ndarray) -> np.ndarray:
         """The QP's linear term ``-H du_free`` (k Nc,) for the unconstrained optimum
-        ``du_free`` (k Nc,), into this group's own buffer (overwritten by the next call)."""
-        return np.matmul(self._neg_H, du_free, out=self._g)
+        ``du_free`` (k Nc,): ``(-H) @ du_free`` by the same gemv (``dot`` has less overhead
+        than the matmul ufunc, with or without an output buffer)."""
+        return self._neg_H.dot(du_free)
 
     def solve(self, g: np.ndarray, u_prev: np.ndarray) -> np.ndarray | None:
         """Solve for ΔU (k Nc,) given the linear term and the previous commands; None on failure."""
