@@ -16,7 +16,6 @@ from typing import Any
 
 import numpy as np
 
-
 #: The unit roundoff of float64 (half its machine epsilon).
 _UNIT_ROUNDOFF = 2.0**-53
 
