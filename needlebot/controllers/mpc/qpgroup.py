@@ -98,6 +98,7 @@ class QPGroup:
         k, nc = len(self.axes), self.mpc.settings.nc_steps
         self._lg_rows, self._ug_rows = self._lg.reshape(k, nc), self._ug.reshape(k, nc)
         self._u_min_col, self._u_max_col = self._u_min[:, None], self._u_max[:, None]
+        self._u_min_one, self._u_max_one = self._u_min[0], self._u_max[0]  # np.float64
 
     def _make_solver(self, g: np.ndarray, u_prev: np.ndarray, H: np.ndarray | None = None) -> None:
         mpc = self.mpc
@@ -140,9 +141,14 @@ class QPGroup:
             self._set_up, pending = False, self._new_hessian
             self._make_solver(np.zeros(k * mpc.settings.nc_steps), np.zeros(k), self._built_H)
             self._new_hessian = pending
-        u_col = u_prev[:, None]
-        np.subtract(self._u_min_col, u_col, out=self._lg_rows)
-        np.subtract(self._u_max_col, u_col, out=self._ug_rows)
+        if len(self.axes) == 1:  # one float difference, filled in (the same IEEE subtraction)
+            up = u_prev[0]
+            self._lg.fill(self._u_min_one - up)
+            self._ug.fill(self._u_max_one - up)
+        else:
+            u_col = u_prev[:, None]
+            np.subtract(self._u_min_col, u_col, out=self._lg_rows)
+            np.subtract(self._u_max_col, u_col, out=self._ug_rows)
         mpc._qp_calls += 1
         try:
             solver = self._solver
