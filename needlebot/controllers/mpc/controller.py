@@ -13,7 +13,7 @@ import scipy.linalg as sla
 
 from needlebot.controllers.base import ControlContext, Measurement
 from needlebot.controllers.mpc.fastpath import FastPath
-from needlebot.controllers.mpc.naive import naive_moves
+from needlebot.controllers.mpc.naive import naive_step
 from needlebot.controllers.mpc.prediction import build_axis, error_matrix
 from needlebot.controllers.mpc.qpgroup import QPGroup, build_block_groups, build_tip_group
 from needlebot.controllers.mpc.settings import (
@@ -36,6 +36,8 @@ _WARN_EVERY = 100
 #: Relative change of the tip Jacobian that makes the tip-mode Hessian be rebuilt.
 _JAC_REBUILD_RTOL = 1e-3
 _MAX, _MIN, _ANY = np.maximum.reduce, np.minimum.reduce, np.logical_or.reduce
+#: Every axis violating (no fast-path test: every group's QP is solved).
+_ALL_AXES = np.ones(4, dtype=bool)
 
 
 # ---------------------------------------------------------------------------------- controller
@@ -115,6 +117,7 @@ class MPC:
         self._times: list[float] = []
         self._last_time = 0.0
         self._active_steps = 0
+        self._was_bad = False  # the last _violations test found a bound broken
         self._initialised = False
 
     # ------------------------------------------------------------------ set-up
@@ -232,11 +235,11 @@ class MPC:
         ref.ravel().take(self._ref_idx, out=self._r_g)
         self._travel_room = (self._u_min - self._u_prev, self._u_max - self._u_prev)
         if self.settings.naive:
-            du0 = self._naive_step(self._xi, self._r_g, ref)
+            du0 = naive_step(self, ref)
         else:
             du0 = self._moves(self._xi, self._r_g, ref)
         u = self._apply(du0)
-        s[:] = self._A_all @ s + self._B_all @ u
+        s[:] = self._A_all.dot(s) + self._B_all.dot(u)  # .dot: matmul's gemv, less overhead
         dt = time.perf_counter() - t0
         self._last_time = dt
         self._times.append(dt)
@@ -271,7 +274,7 @@ class MPC:
     def _moves(self, xi: np.ndarray, r_g: np.ndarray, ref: np.ndarray) -> np.ndarray:
         s, nc = self.settings, self.settings.nc_steps
         if s.track == "blocks":
-            dU = self._K @ self._z
+            dU = self._K.dot(self._z)
             g_all = None
         else:
             group = self._groups[0]
@@ -288,38 +291,41 @@ class MPC:
             g_all = np.einsum("anc,an->ac", self._theta, self._jw @ err).ravel()
             dU = -sla.cho_solve(group.cho, g_all)
         dU = dU.reshape(4, nc)
-        bad = self._violations(dU) if s.fast_path else np.ones(4, dtype=bool)
+        bad = self._violations(dU) if s.fast_path else _ALL_AXES
         if bad is None:
             return dU[:, 0]
         self._active_steps += 1
+        # only the first moves are used: the QPs' solutions go into dU's first column
+        first = dU[:, 0]
+        flags = bad.tolist()  # Python bools: a group's test is then no numpy call
         for group in self._groups:
             ax = group.rows  # a slice: views, not the copies an index array makes
-            if not _ANY(bad[ax]):
+            if not any(flags[ax]):
                 continue
-            g = g_all if g_all is not None else -group.H @ dU[ax.start]
+            g = g_all if g_all is not None else group.linear_term(dU[ax.start])
             sol = group.solve(g, self._u_prev[ax])
-            if sol is None:
-                dU[ax] = 0.0  # fallback: hold the previous command (clipped in _apply)
-            else:
-                dU[ax] = sol.reshape(len(group.axes), nc)
-        return dU[:, 0]
+            # a fallback holds the previous command (clipped in _apply)
+            first[ax] = 0.0 if sol is None else sol[::nc]
+        return first
 
     def _violations(self, dU: np.ndarray) -> np.ndarray | None:
         """(4,) True for the axes whose planned moves dU (4, Nc) break a Δu or u bound, or None
         when none does."""
         # The whole-array test first: it decides the common case with a few reductions, and
-        # when it passes, every axis passes its own test below. The ufuncs' reductions, not
-        # np.max or the array methods (Python wrappers): these run every step on tiny arrays.
+        # when it passes, every axis passes its own test below (so skipping it after a step
+        # that broke a bound, as the next one most likely does too, gives the same answer).
+        # The ufuncs' reductions, not np.max or the array methods (Python wrappers).
         lo, hi = self._travel_room
         travel = dU.cumsum(axis=1)  # u - u_prev over the control horizon
         step_abs = abs(dU)
-        if _MAX(step_abs, None) <= self._du_max and _MIN(travel, None) >= _MAX(lo):
-            if _MAX(travel, None) <= _MIN(hi):
+        if not self._was_bad and _MAX(step_abs, None) <= self._du_max:
+            if _MIN(travel, None) >= _MAX(lo) and _MAX(travel, None) <= _MIN(hi):
                 return None
         bad = _MAX(step_abs, 1) > self._du_max
         bad |= _MIN(travel, 1) < lo
         bad |= _MAX(travel, 1) > hi
-        return bad if _ANY(bad) else None
+        self._was_bad = was_bad = bool(_ANY(bad))
+        return bad if was_bad else None
 
     def _apply(self, du0: np.ndarray) -> np.ndarray:
         """Project the first move onto {|Δu| <= du_max} ∩ {u_min <= u_prev + Δu <= u_max}; when
@@ -329,7 +335,7 @@ class MPC:
         lo = np.maximum(room_lo, -self._du_max)
         hi = np.minimum(room_hi, self._du_max)
         empty = lo > hi
-        if empty.any():
+        if _ANY(empty):
             toward = np.clip(
                 np.clip(up, self._u_min, self._u_max) - up, -self._du_max, self._du_max
             )
@@ -338,32 +344,6 @@ class MPC:
         u = up + np.minimum(np.maximum(du0, lo), hi)
         up[:] = u
         return u
-
-    def _naive_step(self, xi: np.ndarray, r_g: np.ndarray, ref: np.ndarray) -> np.ndarray:
-        """The first moves of the naive path (:func:`naive_moves`); zero on a solver failure."""
-        s = self.settings
-        jw = (
-            s.output_weight * np.eye(4)
-            if s.track == "blocks"
-            else self._tip_weights(ref[max(ax.j0 for ax in self.axes)])
-        )
-        self._qp_calls += 1
-        try:
-            return naive_moves(
-                self.context,
-                s,
-                xi,
-                self._d,
-                r_g,
-                jw,
-                self._u_prev,
-                self._u_min,
-                self._u_max,
-                self._du_max,
-            )
-        except Exception as exc:  # noqa: BLE001 - any back-end failure falls back
-            self._fallback(exc)
-            return np.zeros(4)
 
     def _fallback(self, exc: Exception) -> None:
         self._fallbacks += 1

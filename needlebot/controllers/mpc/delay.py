@@ -44,6 +44,12 @@ from needlebot.controllers.mpc.settings import MPCConfigError, MPCSettings, reso
 from needlebot.core.config import build
 from needlebot.link.estimator import DelayEstimator
 
+_ACCUMULATE = np.add.accumulate
+try:  # the ufunc np.clip calls for float arrays and array bounds
+    from numpy._core.umath import clip as _CLIP  # type: ignore[attr-defined]
+except ImportError:  # pragma: no cover - another numpy layout
+    _CLIP = np.clip
+
 #: Uplink samples, all within half a period, that make a steady delay. With 3, a jittery link's
 #: first samples fell that close by chance (2 seeds in 16 over 250 +- 50 ms); more samples learn a
 #: constant delay later, which a short lead-in feels (the paper experiment's 250 ms row).
@@ -208,7 +214,8 @@ class LinkMPC:
                     self._update_delay()
             if echo.sent_s != measurement.time_s:
                 blocks = self._aged(blocks, measurement.time_s - echo.sent_s)
-                measurement = measurement._replace(blocks_m=blocks)
+                # a new tuple directly: NamedTuple._replace is a Python-level rebuild
+                measurement = Measurement(measurement.time_s, blocks, measurement.tip_m, echo)
         if self._learn and not self._learned:
             if self._estimator.uplink_s() is None:
                 # no estimate yet and no plans sent (commands applied on arrival, not at their
@@ -236,7 +243,7 @@ class LinkMPC:
         if lag <= 0 or not self.settings.offset_free or lag > len(self._y_model):
             return blocks
         core = self.core
-        now = core._s[core._y_slot]
+        now = core._s.take(core._y_slot)
         return np.asarray(blocks, dtype=float) + (now - self._y_model[-lag])
 
     def _update_delay(self) -> None:
@@ -284,11 +291,14 @@ class LinkMPC:
         if not core.settings.offset_free:
             z[core._y_slot] = self._blocks  # the measured outputs the step used
         nc = core.settings.nc_steps
-        moves = (core._K @ z).reshape(4, nc)
-        plan = self._last_u[:, None] + np.cumsum(moves[:, 1:], axis=1)
+        moves = core._K.dot(z).reshape(4, nc)  # the gemv of K @ z, without matmul's overhead
+        # np.cumsum and np.clip are Python wrappers around these ufuncs (the same arithmetic);
+        # the sum's operands swapped (IEEE addition commutes)
+        plan = _ACCUMULATE(moves[:, 1:], axis=1)
+        plan += self._last_u[:, None]
         out = np.empty((nc, 4))
         out[0] = self._last_u
-        out[1:] = np.clip(plan.T, core._u_min, core._u_max)
+        _CLIP(plan.T, core._u_min, core._u_max, out=out[1:])
         self._last_plan = out
         return out
 

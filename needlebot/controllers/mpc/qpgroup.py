@@ -61,6 +61,7 @@ class QPGroup:
         self._u_min = mpc._u_min[self.rows].copy()
         self._u_max = mpc._u_max[self.rows].copy()
         self.H = H
+        self._neg_H = -H  # the linear term of a block group is (-H) dU0 (see linear_term)
         self.cho = self._built_cho = sla.cho_factor(H)
         self._G = np.kron(np.eye(k), mpc._L)
         du = mpc._du_max
@@ -84,6 +85,7 @@ class QPGroup:
         twin.__dict__.update(self.__dict__)
         twin.mpc = mpc
         twin.H, twin.cho = self._built_H, self._built_cho
+        twin._neg_H = -twin.H
         twin._lg, twin._ug = np.empty_like(self._lg), np.empty_like(self._ug)
         twin._bind_bounds()
         twin._solver = None
@@ -96,6 +98,7 @@ class QPGroup:
         k, nc = len(self.axes), self.mpc.settings.nc_steps
         self._lg_rows, self._ug_rows = self._lg.reshape(k, nc), self._ug.reshape(k, nc)
         self._u_min_col, self._u_max_col = self._u_min[:, None], self._u_max[:, None]
+        self._u_min_one, self._u_max_one = self._u_min[0], self._u_max[0]  # np.float64
 
     def _make_solver(self, g: np.ndarray, u_prev: np.ndarray, H: np.ndarray | None = None) -> None:
         mpc = self.mpc
@@ -120,8 +123,15 @@ class QPGroup:
 
     def set_hessian(self, H: np.ndarray) -> None:
         self.H = H
+        self._neg_H = -H
         self.cho = sla.cho_factor(H)
         self._new_hessian = True
+
+    def linear_term(self, du_free: np.ndarray) -> np.ndarray:
+        """The QP's linear term ``-H du_free`` (k Nc,) for the unconstrained optimum
+        ``du_free`` (k Nc,): ``(-H) @ du_free`` by the same gemv (``dot`` has less overhead
+        than the matmul ufunc, with or without an output buffer)."""
+        return self._neg_H.dot(du_free)
 
     def solve(self, g: np.ndarray, u_prev: np.ndarray) -> np.ndarray | None:
         """Solve for ΔU (k Nc,) given the linear term and the previous commands; None on failure."""
@@ -131,9 +141,14 @@ class QPGroup:
             self._set_up, pending = False, self._new_hessian
             self._make_solver(np.zeros(k * mpc.settings.nc_steps), np.zeros(k), self._built_H)
             self._new_hessian = pending
-        u_col = u_prev[:, None]
-        np.subtract(self._u_min_col, u_col, out=self._lg_rows)
-        np.subtract(self._u_max_col, u_col, out=self._ug_rows)
+        if len(self.axes) == 1:  # one float difference, filled in (the same IEEE subtraction)
+            up = u_prev[0]
+            self._lg.fill(self._u_min_one - up)
+            self._ug.fill(self._u_max_one - up)
+        else:
+            u_col = u_prev[:, None]
+            np.subtract(self._u_min_col, u_col, out=self._lg_rows)
+            np.subtract(self._u_max_col, u_col, out=self._ug_rows)
         mpc._qp_calls += 1
         try:
             solver = self._solver
@@ -144,14 +159,12 @@ class QPGroup:
             P = None
             if self._new_hessian:
                 P, self._new_hessian = self.H, False
-            sol = solver.solve(g, self._lb, self._ub, self._lg, self._ug, P=P)
-            x = None if sol.x is None else np.asarray(sol.x, dtype=float).reshape(-1)
+            x = solver.solve_rows(g, self._lg, self._ug, P=P)
             # x.x finite is the cheap sufficient test (a nan or inf in x makes it so); the
             # exact one only when it fails
-            if x is None or x.shape != self._x_shape or not _finite(x):
-                got = "no vector" if x is None else f"{x.shape[0]} values"
+            if x.shape != self._x_shape or not _finite(x):
                 need = self._x_shape[0]
-                raise QPSolveError(f"back end returned {got}, need {need} finite values")
+                raise QPSolveError(f"back end returned {x.size} values, need {need} finite ones")
             return x
         except Exception as exc:  # noqa: BLE001 - any back-end failure must not crash the run
             mpc._fallback(exc)
