@@ -32,8 +32,10 @@ def test_trials_run_on_the_cluster_into_one_study_on_postgresql(
     trials = trials_of(postgres_url, "on-cluster")
     assert sorted(t.number for t in trials) == [0, 1, 2, 3]
     assert all(t.state in (State.COMPLETE, State.PRUNED) for t in trials)
-    # the trials ran in the two worker processes, not here
-    assert len({t.user_attrs["worker"] for t in trials}) == 2
+    # the trials ran in the cluster's worker processes, not here (how the scheduler spreads
+    # four short tasks over two workers depends on timing: one worker may take them all)
+    ran_in = {t.user_attrs["worker"] for t in trials}
+    assert f"{socket.gethostname()}:{os.getpid()}" not in ran_in and 1 <= len(ran_in) <= 2
     assert summary["n_trials"] == 4
     assert summary["ran_on"] == f"Dask at {address} (2 workers, 2 threads)"
     assert summary["best_value"] == min(t.value for t in trials if t.state == State.COMPLETE)
