@@ -84,7 +84,12 @@ def test_ctrl_c_stops_the_clusters_running_trials(tmp_path):
     """A terminal's Ctrl-C reaches the whole process group, the local workers too: they carry
     on, and the running trials stop at their next case, recorded failed."""
     path = tmp_path / "slow.toml"
-    path.write_text(TINY.format(duration_s=4.0, sampler="random"))  # a case takes a while
+    # ten cases a trial: a trial caught running is still far from its last case when the
+    # signal comes, so it must stop at the next one (two short cases could both finish first)
+    ten = "delays_ms = [" + ", ".join(str(25 * i) for i in range(10)) + "]"
+    text = TINY.format(duration_s=30.0, sampler="random").replace("delays_ms = [0, 150]", ten)
+    assert ten in text
+    path.write_text(text)
     out = tmp_path / "out"
     args = [str(path), "--cluster", "local:2", "--out", str(out), "--trials", "8"]
     proc = tune_process(*args, new_session=True)
