@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from needlebot.link.channel import Channel, ChannelParams
-from needlebot.link.packets import CommandPacket, MeasurementPacket
+from needlebot.link.packets import CommandPacket, MeasurementPacket, new_tuple
 
 
 @dataclass(frozen=True)
@@ -47,7 +47,8 @@ class Link:
     ) -> float | None:
         """Send a command plan (k, 4) (rad, rows ``period_s`` apart) at ``t_s`` (s), optionally
         planned to start at ``apply_s`` (s). Returns its arrival time (s), or None if lost."""
-        packet = CommandPacket(seq, t_s, plan_rad, period_s, apply_s)
+        # made every control period: the tuple directly, not through the generated __new__
+        packet = new_tuple(CommandPacket, (seq, t_s, plan_rad, period_s, apply_s))
         return self.uplink.send(t_s, packet)
 
     def commands_due(self, t_s: float) -> list[tuple[float, CommandPacket]]:

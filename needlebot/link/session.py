@@ -10,7 +10,7 @@ import numpy as np
 
 from needlebot.link import Link, LinkEcho, LinkParams, Playout, PlayoutParams
 from needlebot.link.clocks import SimClock
-from needlebot.link.packets import CommandPacket, new_tuple, sum_sq4
+from needlebot.link.packets import sum_sq4
 from needlebot.plant import Plant
 
 #: Tolerance (in physics steps) when an event time is turned into the step that carries it.
@@ -42,8 +42,7 @@ class LinkSession:
         clock: SimClock | None = None,
     ) -> None:
         self.link = Link(params, seed=seed)
-        # the channels, asked every period or physics chunk (Link's methods wrap them)
-        self._uplink, self._downlink = self.link.uplink, self.link.downlink
+        self._uplink = self.link.uplink  # asked every physics chunk (Link's methods wrap it)
         self.clock = clock
         self._last_step = 0
         if clock is not None:
@@ -76,13 +75,13 @@ class LinkSession:
                 rx_received_s=packet.rx_received_s + e,
             )
         self._meas_seq += 1
-        self._downlink.send(packet.sent_s, packet)  # Link.send_measurement
+        self.link.send_measurement(packet)
 
     def receive(self, t_s: float) -> tuple[np.ndarray, LinkEcho] | None:
         """The newest measurement arrived at the controller by ``t_s`` (its blocks (4,) m and
         its echo), or None when nothing newer than the last one has arrived."""
         best = None
-        for arrival_s, packet in self._downlink.due(t_s):  # Link.measurements_due
+        for arrival_s, packet in self.link.measurements_due(t_s):
             if packet.seq > self._newest:
                 self._newest = packet.seq
                 best = (arrival_s, packet)
@@ -97,8 +96,7 @@ class LinkSession:
         """Send a command plan (k, 4) rad at ``t_s``."""
         if self.clock is not None and apply_s is not None:
             apply_s -= self.clock.error_s(t_s)  # the robot's clock is not the controller's
-        # Link.send_command
-        self._uplink.send(t_s, new_tuple(CommandPacket, (seq, t_s, plan_rad, period_s, apply_s)))
+        self.link.send_command(t_s, seq, plan_rad, period_s, apply_s)
 
     def _events(self, plant: Plant, step: int) -> None:
         """Deliver the packets due at ``step`` and set the command in force on the plant."""

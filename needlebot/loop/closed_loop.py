@@ -252,9 +252,10 @@ class Loop:
     ) -> np.ndarray:
         """The reading with non-finite axes held at the last good value (a drive's behaviour)."""
         bad = self._bad
-        # |enc|^2 < inf is a cheap test of the common case (every reading finite); the exact
-        # test runs only when it fails. Non-finite blocks make the encoders non-finite too.
-        if not enc.dot(enc) < np.inf and not np.isfinite(enc).all():
+        # |enc|^2 < inf is a cheap test of the common case (every reading finite; the same test
+        # as _period's inline one); the exact test runs only when it fails. Non-finite blocks
+        # make the encoders non-finite too.
+        if not sum_sq4(enc) < _INF and not np.isfinite(enc).all():
             if not np.isfinite(blocks).all():
                 raise self._error(
                     f"physics diverged at t = {t_k:.3f} s (non-finite block positions)", k

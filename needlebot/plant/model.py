@@ -338,11 +338,7 @@ class Plant:
             # round: half to even as np.rint, but an int; a zero takes x's sign as rint's does
             r0, r1, r2, r3 = round(x0), round(x1), round(x2), round(x3)
         except (ValueError, OverflowError):  # a non-finite block: numpy's way, the same draw
-            y = blocks + self._noise_scaled[i]
-            np.divide(y, res_m, out=y)
-            np.rint(y, out=y)
-            y *= res_m
-            return y
+            return _quantise(blocks + self._noise_scaled[i], res_m)
         return np.array(
             (
                 r0 * res_m if r0 else math.copysign(0.0, x0) * res_m,
@@ -357,17 +353,11 @@ class Plant:
         std = s.encoder_noise_m
         if std > 0:
             i = self._noise_row(std)  # (before _noise_scaled is read: it may draw a new block)
-            y = y + self._noise_scaled[i]  # a new array: the steps below may work in place
-            res = s.encoder_resolution_m
-            if res > 0:
-                # rint: the same as np.round(., 0) (half to even), without its Python wrapper
-                np.divide(y, res, out=y)
-                np.rint(y, out=y)
-                y *= res
+            y = y + self._noise_scaled[i]  # a new array: _quantise may work in place
+            if s.encoder_resolution_m > 0:
+                y = _quantise(y, s.encoder_resolution_m)
         elif s.encoder_resolution_m > 0:
-            y = y / s.encoder_resolution_m
-            np.rint(y, out=y)
-            y *= s.encoder_resolution_m
+            y = _quantise(y.copy(), s.encoder_resolution_m)
         return y
 
     def _noise_row(self, std_m: float) -> int:
@@ -387,3 +377,13 @@ class Plant:
             self._noise_std = std_m
         self._noise_next = i + 1
         return i
+
+
+def _quantise(y: np.ndarray, res_m: float) -> np.ndarray:
+    """``y`` (m), an array of the caller's own, rounded in place to whole multiples of
+    ``res_m`` (m), half to even; returned."""
+    # rint: the same as np.round(., 0) (half to even), without its Python wrapper
+    np.divide(y, res_m, out=y)
+    np.rint(y, out=y)
+    y *= res_m
+    return y
